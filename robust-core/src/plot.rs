@@ -12,6 +12,9 @@
 //! * the tracking-error statistics over time, mean +- one standard deviation per state, for
 //!   closed loop, open loop and TVLQR (figure 4).
 //!
+//! For comparisons of more policies than these three, [`curves`] draws a [`CurveFigure`] (one
+//! curve per policy over time, in panels) and [`bars`] a [`BarFigure`] (grouped bars).
+//!
 //! Text is rendered with the bundled DejaVu Sans font (`assets/`), registered with plotters'
 //! `ab_glyph` backend, so nothing links fontconfig or freetype.
 
@@ -869,4 +872,212 @@ pub fn write_all(data: &FigureData, dir: impl AsRef<Path>) -> Result<Vec<PathBuf
         written.push(path);
     }
     Ok(written)
+}
+
+/// Curves of several policies over time, in one or more panels with a shared legend: e.g. the
+/// mean error of one state per policy, without and with saturation.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CurveFigure {
+    /// The title above all panels.
+    pub title: String,
+    /// The time step in seconds (step `k` is drawn at `k * dt`).
+    pub dt: f64,
+    /// The label of the vertical axis.
+    pub y_desc: String,
+    /// One legend label per curve; curve `i` of every panel gets colour `i`.
+    pub labels: Vec<String>,
+    /// Each panel: its title and one series per label (values per step, NaN where missing).
+    pub panels: Vec<(String, Vec<Vec<f64>>)>,
+}
+
+/// A grouped bar chart: one group of bars per category, one bar per series.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BarFigure {
+    /// The title.
+    pub title: String,
+    /// The label of the vertical axis.
+    pub y_desc: String,
+    /// The categories along the horizontal axis (`\n` breaks a label into lines).
+    pub categories: Vec<String>,
+    /// Each series: its legend label and one value per category (NaN draws no bar).
+    pub series: Vec<(String, Vec<f64>)>,
+}
+
+struct Curves<'a>(&'a CurveFigure);
+
+impl Draw for Curves<'_> {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult {
+        let f = self.0;
+        let color = |i: usize| PALETTE[i % PALETTE.len()];
+        let entries: Vec<Entry> = f
+            .labels
+            .iter()
+            .enumerate()
+            .map(|(i, l)| Entry::solid(l.clone(), color(i).stroke_width(4)))
+            .collect();
+        let root = title(root, &f.title)?;
+        let root = with_legend(&root, &entries)?;
+        let steps = f
+            .panels
+            .iter()
+            .flat_map(|(_, s)| s.iter().map(Vec::len))
+            .max()
+            .unwrap_or(1);
+        let t_end = (steps.max(2) - 1) as f64 * f.dt;
+        let top = f
+            .panels
+            .iter()
+            .flat_map(|(_, s)| s.iter().flatten().copied())
+            .filter(|v| v.is_finite())
+            .fold(0.0_f64, f64::max);
+        let y_top = if top > 0.0 { top * 1.05 } else { 1.0 };
+        for (area, (name, series)) in root.split_evenly((f.panels.len(), 1)).iter().zip(&f.panels) {
+            let area = area.titled(name, font(DESC_SIZE)).map_err(err)?;
+            let mut chart = axes(&area, 0.0..t_end, 0.0..y_top, "time [s]", &f.y_desc)?;
+            for (i, values) in series.iter().enumerate() {
+                let pts = finite_points(
+                    values
+                        .iter()
+                        .enumerate()
+                        .map(|(k, v)| (k as f64 * f.dt, *v)),
+                );
+                chart
+                    .draw_series(LineSeries::new(pts, color(i).stroke_width(4)))
+                    .map_err(err)?;
+            }
+        }
+        Ok(())
+    }
+}
+
+struct Bars<'a>(&'a BarFigure);
+
+impl Draw for Bars<'_> {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult {
+        let f = self.0;
+        let color = |i: usize| PALETTE[i % PALETTE.len()];
+        let entries: Vec<Entry> = f
+            .series
+            .iter()
+            .enumerate()
+            .map(|(i, (l, _))| Entry::solid(l.clone(), color(i).stroke_width(14)))
+            .collect();
+        let full = root;
+        let root = title(root, &f.title)?;
+        let root = with_legend(&root, &entries)?;
+        // Room below the axis for category labels of up to three lines.
+        let lines = f
+            .categories
+            .iter()
+            .map(|c| c.lines().count())
+            .max()
+            .unwrap_or(1) as u32;
+        let (plot_area, _) = root.split_vertically(root.dim_in_pixel().1 - lines * 32);
+        let n = f.categories.len() as f64;
+        let top = f
+            .series
+            .iter()
+            .flat_map(|(_, v)| v.iter().copied())
+            .filter(|v| v.is_finite())
+            .fold(0.0_f64, f64::max);
+        let y_top = if top > 0.0 { top * 1.12 } else { 1.0 };
+        let mut chart = ChartBuilder::on(&plot_area)
+            .margin(18)
+            .x_label_area_size(10)
+            .y_label_area_size(105)
+            .build_cartesian_2d(0.0..n, 0.0..y_top)
+            .map_err(err)?;
+        chart
+            .configure_mesh()
+            .disable_x_mesh()
+            .disable_x_axis()
+            .y_desc(f.y_desc.as_str())
+            .label_style(font(LABEL_SIZE))
+            .axis_desc_style(font(DESC_SIZE))
+            .y_labels(7)
+            .y_label_formatter(&tick)
+            .light_line_style(TRANSPARENT)
+            .bold_line_style(BLACK.mix(0.08))
+            .axis_style(BLACK.mix(0.8).stroke_width(2))
+            .draw()
+            .map_err(err)?;
+        let groups = f.series.len().max(1) as f64;
+        let width = 0.8 / groups;
+        let value_style = font(LABEL_SIZE - 4).pos(Pos::new(HPos::Center, VPos::Bottom));
+        for (s, (_, values)) in f.series.iter().enumerate() {
+            for (c, v) in values.iter().enumerate() {
+                if !v.is_finite() || c >= f.categories.len() {
+                    continue;
+                }
+                let x0 = c as f64 + 0.1 + s as f64 * width;
+                chart
+                    .draw_series(std::iter::once(Rectangle::new(
+                        [(x0, 0.0), (x0 + width * 0.92, *v)],
+                        color(s).filled(),
+                    )))
+                    .map_err(err)?;
+                chart
+                    .draw_series(std::iter::once(Text::new(
+                        format!("{v:.2}"),
+                        (x0 + width * 0.46, *v),
+                        value_style.clone(),
+                    )))
+                    .map_err(err)?;
+            }
+        }
+        // Category names under the axis, in backend pixels on the whole figure.
+        let label_style = font(LABEL_SIZE).pos(Pos::new(HPos::Center, VPos::Top));
+        for (c, name) in f.categories.iter().enumerate() {
+            let (x, y) = chart.backend_coord(&(c as f64 + 0.5, 0.0));
+            for (line, text) in name.lines().enumerate() {
+                full.draw(&Text::new(
+                    text.to_string(),
+                    (x, y + 12 + line as i32 * 30),
+                    label_style.clone(),
+                ))
+                .map_err(err)?;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Draw a [`CurveFigure`] into `path` (SVG or PNG by extension).
+pub fn curves(figure: &CurveFigure, path: impl AsRef<Path>) -> Result<(), PlotError> {
+    let bad = |m: &str| Err(PlotError::InvalidData(m.to_string()));
+    if !(figure.dt.is_finite() && figure.dt > 0.0) {
+        return bad("the time step must be positive and finite");
+    }
+    if figure.panels.is_empty() || figure.labels.is_empty() {
+        return bad("a curve figure needs at least one panel and one label");
+    }
+    if figure
+        .panels
+        .iter()
+        .any(|(_, s)| s.len() != figure.labels.len())
+    {
+        return bad("every panel needs one series per label");
+    }
+    let legend_rows = figure.labels.len().div_ceil(3) as u32;
+    let height = 120 + legend_rows * LEGEND_ROW + 520 * figure.panels.len() as u32;
+    render(path.as_ref(), (WIDTH, height), &Curves(figure))
+}
+
+/// Draw a [`BarFigure`] into `path` (SVG or PNG by extension).
+pub fn bars(figure: &BarFigure, path: impl AsRef<Path>) -> Result<(), PlotError> {
+    if figure.categories.is_empty() || figure.series.is_empty() {
+        return Err(PlotError::InvalidData(
+            "a bar chart needs at least one category and one series".to_string(),
+        ));
+    }
+    if figure
+        .series
+        .iter()
+        .any(|(_, v)| v.len() != figure.categories.len())
+    {
+        return Err(PlotError::InvalidData(
+            "every series needs one value per category".to_string(),
+        ));
+    }
+    render(path.as_ref(), (WIDTH, 800), &Bars(figure))
 }
