@@ -11,11 +11,13 @@
 //! * [`nlp`]: the interface every nonlinear program implements for the solver;
 //! * [`linsolve`], [`kkt`], [`ipm`]: the sparse primal-dual interior-point solver;
 //! * [`transcription`], [`robust`]: a model and a scenario turned into an NLP, with the robust term;
+//! * [`policy`]: feedback policy classes beyond the constant gain, composed with the robust term;
 //! * [`sim`], [`lqr`], [`report`], [`plot`]: closed-loop evaluation, baselines, JSON and figures.
 
 // The `model!` macro expands to `::robust_core::...` paths; this makes them resolve here too.
 extern crate self as robust_core;
 
+pub mod band_ldlt;
 pub mod banded;
 pub mod derivatives;
 pub mod ipm;
@@ -25,6 +27,7 @@ pub mod lqr;
 pub mod model;
 pub mod nlp;
 pub mod plot;
+pub mod policy;
 pub mod report;
 pub mod robust;
 pub mod sim;

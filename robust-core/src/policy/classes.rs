@@ -1,0 +1,358 @@
+//! The built-in policy classes and [`Builtin`], the one chosen by name at run time.
+//!
+//! In: a class's sizes (hidden units, features). Out: types implementing
+//! [`PolicyClass`]: the paper's constant gain, time-varying gains, a one-hidden-layer `tanh`
+//! network fed the nominal state and the deviation, and a gain scheduled on fixed features of
+//! the nominal state.
+
+use super::{PolicyClass, PolicyError};
+use crate::model::Scalar;
+use nalgebra::SMatrix;
+use std::str::FromStr;
+
+/// `K dx` with the gain's row-major entries taken from `p`.
+fn linear<D: Scalar, const NX: usize, const NU: usize>(p: &[D], dx: &[D; NX]) -> [D; NU] {
+    std::array::from_fn(|a| {
+        let mut s = D::zero();
+        for b in 0..NX {
+            s += p[a * NX + b] * dx[b];
+        }
+        s
+    })
+}
+
+fn row_major<const NX: usize, const NU: usize>(w: &SMatrix<f64, NU, NX>) -> Vec<f64> {
+    (0..NU * NX).map(|q| w[(q / NX, q % NX)]).collect()
+}
+
+/// The paper's policy: `pi = W dx` with one gain for the whole horizon, `theta = vec(W)`
+/// (row-major). Its linearisation is its parameter vector, so the transcription solves it
+/// directly, with `W` in the border of the KKT matrix.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ConstantGain;
+
+impl<const NX: usize, const NU: usize> PolicyClass<NX, NU> for ConstantGain {
+    fn name(&self) -> String {
+        "constant".into()
+    }
+
+    fn shared_params(&self) -> usize {
+        NU * NX
+    }
+
+    fn feedback<D: Scalar>(
+        &self,
+        theta: &[D],
+        _theta_k: &[D],
+        _nominal: &[D; NX],
+        dx: &[D; NX],
+    ) -> [D; NU] {
+        linear(theta, dx)
+    }
+
+    fn initial_params(&self, w: &SMatrix<f64, NU, NX>) -> (Vec<f64>, Vec<f64>) {
+        (row_major(w), Vec::new())
+    }
+}
+
+/// One gain per stage: `pi = K_k dx`, `theta_k = vec(K_k)` (row-major), no shared parameters.
+/// It contains the constant gain, so its optimum is never worse.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct TimeVaryingGain;
+
+impl<const NX: usize, const NU: usize> PolicyClass<NX, NU> for TimeVaryingGain {
+    fn name(&self) -> String {
+        "time-varying".into()
+    }
+
+    fn shared_params(&self) -> usize {
+        0
+    }
+
+    fn stage_params(&self) -> usize {
+        NU * NX
+    }
+
+    fn feedback<D: Scalar>(
+        &self,
+        _theta: &[D],
+        theta_k: &[D],
+        _nominal: &[D; NX],
+        dx: &[D; NX],
+    ) -> [D; NU] {
+        linear(theta_k, dx)
+    }
+
+    fn initial_params(&self, w: &SMatrix<f64, NU, NX>) -> (Vec<f64>, Vec<f64>) {
+        (Vec::new(), row_major(w))
+    }
+}
+
+/// A one-hidden-layer `tanh` network of the nominal state and the deviation,
+/// `pi = W2 (tanh(W1x x + W1d dx + b) - tanh(W1x x + b))`, zero at `dx = 0` by construction.
+///
+/// Its linearisation `K(x) = W2 diag(1 - tanh^2(W1x x + b)) W1d` is a gain that varies with the
+/// nominal state through a learned schedule; beyond the linearisation it saturates smoothly.
+/// Parameters, in order: `W1x` (hidden x nx, row-major), `W1d` (hidden x nx), `b` (hidden),
+/// `W2` (nu x hidden).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Mlp {
+    hidden: usize,
+}
+
+impl Mlp {
+    /// A network with `hidden` units (at least one).
+    pub fn new(hidden: usize) -> Result<Self, PolicyError> {
+        if hidden == 0 {
+            return Err(PolicyError::InvalidClass(
+                "the network needs at least one hidden unit".into(),
+            ));
+        }
+        Ok(Mlp { hidden })
+    }
+
+    /// The number of hidden units.
+    pub fn hidden(&self) -> usize {
+        self.hidden
+    }
+
+    /// The bias of unit `h` at the start: spread over `[-0.5, 0.5]` so that the units differ.
+    fn initial_bias(&self, h: usize) -> f64 {
+        if self.hidden == 1 {
+            0.0
+        } else {
+            h as f64 / (self.hidden - 1) as f64 - 0.5
+        }
+    }
+}
+
+impl<const NX: usize, const NU: usize> PolicyClass<NX, NU> for Mlp {
+    fn name(&self) -> String {
+        format!("mlp:{}", self.hidden)
+    }
+
+    fn shared_params(&self) -> usize {
+        self.hidden * (2 * NX + 1 + NU)
+    }
+
+    fn feedback<D: Scalar>(
+        &self,
+        theta: &[D],
+        _theta_k: &[D],
+        nominal: &[D; NX],
+        dx: &[D; NX],
+    ) -> [D; NU] {
+        let hn = self.hidden;
+        let (w1x, rest) = theta.split_at(hn * NX);
+        let (w1d, rest) = rest.split_at(hn * NX);
+        let (bias, w2) = rest.split_at(hn);
+        let mut out = [D::zero(); NU];
+        for h in 0..hn {
+            let mut s = bias[h];
+            let mut t = D::zero();
+            for i in 0..NX {
+                s += w1x[h * NX + i] * nominal[i];
+                t += w1d[h * NX + i] * dx[i];
+            }
+            let act = (s + t).tanh() - s.tanh();
+            for (a, o) in out.iter_mut().enumerate() {
+                *o += w2[a * hn + h] * act;
+            }
+        }
+        out
+    }
+
+    fn initial_params(&self, w: &SMatrix<f64, NU, NX>) -> (Vec<f64>, Vec<f64>) {
+        let hn = self.hidden;
+        // Small, deterministic weights on the nominal state so that the schedule has a
+        // gradient from the start.
+        let w1x: Vec<f64> = (0..hn * NX)
+            .map(|p| if p % 2 == 0 { 0.1 } else { -0.1 })
+            .collect();
+        let bias: Vec<f64> = (0..hn).map(|h| self.initial_bias(h)).collect();
+        // Unit h drives control h % nu; W2 W1d reproduces w at the nominal state 0.
+        let mut w2 = vec![0.0; NU * hn];
+        let mut w1d = vec![0.0; hn * NX];
+        for h in 0..hn {
+            let a = h % NU;
+            w2[a * hn + h] = 1.0;
+            let count = (0..hn).filter(|g| g % NU == a).count() as f64;
+            let slope = 1.0 - bias[h].tanh().powi(2);
+            for b in 0..NX {
+                w1d[h * NX + b] = w[(a, b)] / (count * slope);
+            }
+        }
+        let mut theta = w1x;
+        theta.extend(w1d);
+        theta.extend(bias);
+        theta.extend(w2);
+        (theta, Vec::new())
+    }
+}
+
+/// The fixed features `phi_j(x)` of the nominal state a [`Scheduled`] gain combines.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ScheduleFeatures {
+    /// `1, x_1, ..., x_nx`.
+    Affine,
+    /// `1, sin x_1, ..., sin x_nx, cos x_1, ..., cos x_nx` (angles).
+    Trig,
+}
+
+impl ScheduleFeatures {
+    fn count(self, nx: usize) -> usize {
+        match self {
+            ScheduleFeatures::Affine => 1 + nx,
+            ScheduleFeatures::Trig => 1 + 2 * nx,
+        }
+    }
+
+    fn value<D: Scalar, const NX: usize>(self, j: usize, x: &[D; NX]) -> D {
+        match (self, j) {
+            (_, 0) => D::one(),
+            (ScheduleFeatures::Affine, j) => x[j - 1],
+            (ScheduleFeatures::Trig, j) if j <= NX => x[j - 1].sin(),
+            (ScheduleFeatures::Trig, j) => x[j - 1 - NX].cos(),
+        }
+    }
+}
+
+/// A gain scheduled on the nominal state: `pi = K(x) dx`, `K(x) = sum_j phi_j(x) Theta_j`
+/// with fixed features `phi_j` ([`ScheduleFeatures`]) and `theta = (vec Theta_0, vec Theta_1,
+/// ...)` (each row-major).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Scheduled {
+    /// The features.
+    pub features: ScheduleFeatures,
+}
+
+impl<const NX: usize, const NU: usize> PolicyClass<NX, NU> for Scheduled {
+    fn name(&self) -> String {
+        match self.features {
+            ScheduleFeatures::Affine => "scheduled".into(),
+            ScheduleFeatures::Trig => "scheduled:trig".into(),
+        }
+    }
+
+    fn shared_params(&self) -> usize {
+        self.features.count(NX) * NU * NX
+    }
+
+    fn feedback<D: Scalar>(
+        &self,
+        theta: &[D],
+        _theta_k: &[D],
+        nominal: &[D; NX],
+        dx: &[D; NX],
+    ) -> [D; NU] {
+        let nw = NU * NX;
+        let mut out = [D::zero(); NU];
+        for j in 0..self.features.count(NX) {
+            let phi = self.features.value(j, nominal);
+            let part: [D; NU] = linear(&theta[j * nw..(j + 1) * nw], dx);
+            for a in 0..NU {
+                out[a] += phi * part[a];
+            }
+        }
+        out
+    }
+
+    fn initial_params(&self, w: &SMatrix<f64, NU, NX>) -> (Vec<f64>, Vec<f64>) {
+        // Theta_0 = w and the rest zero: K(x) = w everywhere.
+        let mut theta = row_major(w);
+        theta.resize(self.features.count(NX) * NU * NX, 0.0);
+        (theta, Vec::new())
+    }
+}
+
+/// A built-in class chosen at run time, by name: `constant`, `time-varying`, `mlp:H`,
+/// `scheduled` (affine features) or `scheduled:trig`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Builtin {
+    /// [`ConstantGain`].
+    Constant,
+    /// [`TimeVaryingGain`].
+    TimeVarying,
+    /// [`Mlp`].
+    Mlp(Mlp),
+    /// [`Scheduled`].
+    Scheduled(Scheduled),
+}
+
+impl FromStr for Builtin {
+    type Err = PolicyError;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        let bad = || {
+            PolicyError::InvalidClass(format!(
+                "`{s}`: expected constant, time-varying, mlp:H (H hidden units), scheduled or \
+                 scheduled:trig"
+            ))
+        };
+        match s.trim() {
+            "constant" => Ok(Builtin::Constant),
+            "time-varying" => Ok(Builtin::TimeVarying),
+            "scheduled" | "scheduled:affine" => Ok(Builtin::Scheduled(Scheduled {
+                features: ScheduleFeatures::Affine,
+            })),
+            "scheduled:trig" => Ok(Builtin::Scheduled(Scheduled {
+                features: ScheduleFeatures::Trig,
+            })),
+            other => match other.strip_prefix("mlp:") {
+                Some(h) => Ok(Builtin::Mlp(Mlp::new(h.parse().map_err(|_| bad())?)?)),
+                None => Err(bad()),
+            },
+        }
+    }
+}
+
+impl<const NX: usize, const NU: usize> PolicyClass<NX, NU> for Builtin {
+    fn name(&self) -> String {
+        match self {
+            Builtin::Constant => PolicyClass::<NX, NU>::name(&ConstantGain),
+            Builtin::TimeVarying => PolicyClass::<NX, NU>::name(&TimeVaryingGain),
+            Builtin::Mlp(m) => PolicyClass::<NX, NU>::name(m),
+            Builtin::Scheduled(s) => PolicyClass::<NX, NU>::name(s),
+        }
+    }
+
+    fn shared_params(&self) -> usize {
+        match self {
+            Builtin::Constant => PolicyClass::<NX, NU>::shared_params(&ConstantGain),
+            Builtin::TimeVarying => PolicyClass::<NX, NU>::shared_params(&TimeVaryingGain),
+            Builtin::Mlp(m) => PolicyClass::<NX, NU>::shared_params(m),
+            Builtin::Scheduled(s) => PolicyClass::<NX, NU>::shared_params(s),
+        }
+    }
+
+    fn stage_params(&self) -> usize {
+        match self {
+            Builtin::TimeVarying => PolicyClass::<NX, NU>::stage_params(&TimeVaryingGain),
+            _ => 0,
+        }
+    }
+
+    fn feedback<D: Scalar>(
+        &self,
+        theta: &[D],
+        theta_k: &[D],
+        nominal: &[D; NX],
+        dx: &[D; NX],
+    ) -> [D; NU] {
+        match self {
+            Builtin::Constant => ConstantGain.feedback(theta, theta_k, nominal, dx),
+            Builtin::TimeVarying => TimeVaryingGain.feedback(theta, theta_k, nominal, dx),
+            Builtin::Mlp(m) => m.feedback(theta, theta_k, nominal, dx),
+            Builtin::Scheduled(s) => s.feedback(theta, theta_k, nominal, dx),
+        }
+    }
+
+    fn initial_params(&self, w: &SMatrix<f64, NU, NX>) -> (Vec<f64>, Vec<f64>) {
+        match self {
+            Builtin::Constant => ConstantGain.initial_params(w),
+            Builtin::TimeVarying => TimeVaryingGain.initial_params(w),
+            Builtin::Mlp(m) => m.initial_params(w),
+            Builtin::Scheduled(s) => s.initial_params(w),
+        }
+    }
+}

@@ -1,0 +1,526 @@
+//! A policy class composed with a program written in terms of per-stage gains.
+//!
+//! In: an inner [`NlpProblem`] whose variables include one gain `K_k` (nu x nx, row-major) per
+//! stage ([`StageGainLayout`]: the transcription with per-stage gains), and a
+//! [`PolicyClass`]. Out: [`PolicyProblem`], the program in the policy's parameters: each `K_k`
+//! is replaced by `K(x_k, theta_k, theta)`, `theta_k` taking the place of `K_k` in the stage's
+//! block and `theta` appended last (the dense border), so the KKT matrix stays block-banded.
+//!
+//! With `phi(y) = v` the map from the outer variables `y` to the inner ones `v` (the identity
+//! except on the gains), derivatives follow by the chain rule: gradient `J^T grad f`, Jacobian
+//! `J_c J`, Lagrangian Hessian `J^T H J + sum_k sum_q (dL/dK_k,q) hess K_k,q` with
+//! `J = d phi / d y`; `dK/dy` and the contracted `hess K` come from [`super::gain_jacobian`] and
+//! [`super::gain_hessian`]. Structures may list an entry more than once (the solver sums them),
+//! which keeps the expansion a plain list of terms.
+
+use super::{PolicyClass, gain_hessian, gain_jacobian};
+use crate::nlp::{EvalError, NlpProblem};
+use nalgebra::{DMatrix, SMatrix};
+
+/// Where an inner program keeps the per-stage gains and the states they depend on.
+pub trait StageGainLayout<const NX: usize, const NU: usize>: NlpProblem {
+    /// Number of stages `N`.
+    fn stage_count(&self) -> usize;
+    /// Index of the first entry of `x_k`.
+    fn state_at(&self, k: usize) -> usize;
+    /// Index of the first entry of `K_k` (row-major), `None` where stage `k` has no gain.
+    fn stage_gain_at(&self, k: usize) -> Option<usize>;
+}
+
+/// One stage with a gain.
+#[derive(Debug, Clone)]
+struct StageMap {
+    stage: usize,
+    /// First inner index of `K_k`.
+    gain: usize,
+    /// Inner index of `x_k`.
+    state: usize,
+    /// First outer index of `theta_k`.
+    theta_k: usize,
+    /// Outer indices of `y = (x_k, theta_k, theta)`.
+    deps: Vec<usize>,
+}
+
+/// A factor of one expanded term: 1, or an entry `dK_q / dy_j` of stage `s`.
+#[derive(Debug, Clone, Copy)]
+enum Coef {
+    One,
+    Gain { s: usize, q: usize, j: usize },
+}
+
+/// One outer Jacobian entry: inner entry `inner` times `coef`.
+#[derive(Debug, Clone, Copy)]
+struct JacTerm {
+    inner: usize,
+    coef: Coef,
+}
+
+/// One outer Hessian entry: `factor * h[inner] * u * v`.
+#[derive(Debug, Clone, Copy)]
+struct HessTerm {
+    inner: usize,
+    u: Coef,
+    v: Coef,
+    factor: f64,
+}
+
+/// The program of a [`PolicyClass`] over an inner program with per-stage gains.
+pub struct PolicyProblem<P, C, const NX: usize, const NU: usize> {
+    inner: P,
+    class: C,
+    n: usize,
+    /// Inner index to outer index (`None` for gain entries).
+    outer_of: Vec<Option<usize>>,
+    /// Inner index of a gain entry: `(stage map, q)`.
+    gain_of: Vec<Option<(usize, usize)>>,
+    stages: Vec<StageMap>,
+    /// First outer index of `theta`.
+    theta0: usize,
+    jac_terms: Vec<JacTerm>,
+    hess_terms: Vec<HessTerm>,
+    /// Inner Jacobian entries in a gain column: `(entry, row, stage map, q)`.
+    gain_columns: Vec<(usize, usize, usize, usize)>,
+    jac_struct: Vec<(usize, usize)>,
+    hess_struct: Vec<(usize, usize)>,
+    /// Per stage map, the outer Hessian entries of `hess K`: local `(i, j)` pairs of `deps`.
+    k_pairs: Vec<(usize, usize)>,
+    // Caches at `at`.
+    at: Vec<f64>,
+    v: Vec<f64>,
+    jk: Vec<DMatrix<f64>>,
+    inner_jac: Vec<f64>,
+    inner_hess: Vec<f64>,
+    inner_grad: Vec<f64>,
+}
+
+impl<P, C, const NX: usize, const NU: usize> PolicyProblem<P, C, NX, NU>
+where
+    P: StageGainLayout<NX, NU>,
+    C: PolicyClass<NX, NU>,
+{
+    /// The program of `class` over `inner`.
+    pub fn new(inner: P, class: C) -> Self {
+        let nw = NU * NX;
+        let (ntk, nth) = (class.stage_params(), class.shared_params());
+        let n_inner = inner.num_variables();
+        let mut gain_start = vec![None; n_inner];
+        let mut stage_list = Vec::new();
+        for k in 0..inner.stage_count() {
+            if let Some(g) = inner.stage_gain_at(k) {
+                gain_start[g] = Some(stage_list.len());
+                stage_list.push((k, g, inner.state_at(k)));
+            }
+        }
+        let mut outer_of = vec![None; n_inner];
+        let mut gain_of = vec![None; n_inner];
+        let mut theta_k_at = vec![0; stage_list.len()];
+        let mut next = 0;
+        let mut i = 0;
+        while i < n_inner {
+            if let Some(s) = gain_start[i] {
+                theta_k_at[s] = next;
+                next += ntk;
+                for q in 0..nw {
+                    gain_of[i + q] = Some((s, q));
+                }
+                i += nw;
+            } else {
+                outer_of[i] = Some(next);
+                next += 1;
+                i += 1;
+            }
+        }
+        let theta0 = next;
+        let n = theta0 + nth;
+        let stages: Vec<StageMap> = stage_list
+            .iter()
+            .zip(&theta_k_at)
+            .map(|(&(stage, gain, state), &tk)| {
+                let mut deps: Vec<usize> = (0..NX)
+                    .map(|i| outer_of[state + i].unwrap_or(usize::MAX))
+                    .collect();
+                deps.extend(tk..tk + ntk);
+                deps.extend(theta0..theta0 + nth);
+                StageMap {
+                    stage,
+                    gain,
+                    state,
+                    theta_k: tk,
+                    deps,
+                }
+            })
+            .collect();
+        let ny = NX + ntk + nth;
+        let mut p = PolicyProblem {
+            inner,
+            class,
+            n,
+            outer_of,
+            gain_of,
+            stages,
+            theta0,
+            jac_terms: Vec::new(),
+            hess_terms: Vec::new(),
+            gain_columns: Vec::new(),
+            jac_struct: Vec::new(),
+            hess_struct: Vec::new(),
+            k_pairs: (0..ny).flat_map(|i| (0..=i).map(move |j| (i, j))).collect(),
+            at: vec![f64::NAN; n],
+            v: vec![0.0; n_inner],
+            jk: Vec::new(),
+            inner_jac: Vec::new(),
+            inner_hess: Vec::new(),
+            inner_grad: vec![0.0; n_inner],
+        };
+        p.jk = vec![DMatrix::zeros(nw, ny); p.stages.len()];
+        p.plan();
+        p
+    }
+
+    /// The outer indices and factors an inner variable expands to.
+    fn expand(&self, v: usize) -> Vec<(usize, Coef)> {
+        match (self.outer_of[v], self.gain_of[v]) {
+            (Some(o), _) => vec![(o, Coef::One)],
+            (None, Some((s, q))) => self.stages[s]
+                .deps
+                .iter()
+                .enumerate()
+                .map(|(j, &d)| (d, Coef::Gain { s, q, j }))
+                .collect(),
+            (None, None) => Vec::new(),
+        }
+    }
+
+    /// The expansion of both structures into lists of terms (and the outer structures).
+    fn plan(&mut self) {
+        let js = self.inner.jacobian_structure();
+        let hs = self.inner.hessian_structure();
+        self.inner_jac = vec![0.0; js.len()];
+        self.inner_hess = vec![0.0; hs.len()];
+        let mut jac_terms = Vec::new();
+        let mut jac_struct = Vec::new();
+        let mut gain_columns = Vec::new();
+        for (e, &(r, c)) in js.iter().enumerate() {
+            if let Some((s, q)) = self.gain_of[c] {
+                gain_columns.push((e, r, s, q));
+            }
+            for (o, coef) in self.expand(c) {
+                jac_terms.push(JacTerm { inner: e, coef });
+                jac_struct.push((r, o));
+            }
+        }
+        let mut hess_terms = Vec::new();
+        let mut hess_struct = Vec::new();
+        for (e, &(a, b)) in hs.iter().enumerate() {
+            let ua = self.expand(a);
+            let ub = self.expand(b);
+            for &(oi, ci) in &ua {
+                for &(oj, cj) in &ub {
+                    if a == b && oi < oj {
+                        // h u u^T: each unordered pair once.
+                        continue;
+                    }
+                    let factor = if a != b && oi == oj { 2.0 } else { 1.0 };
+                    hess_terms.push(HessTerm {
+                        inner: e,
+                        u: ci,
+                        v: cj,
+                        factor,
+                    });
+                    hess_struct.push((oi.max(oj), oi.min(oj)));
+                }
+            }
+        }
+        for st in &self.stages {
+            for &(i, j) in &self.k_pairs {
+                let (a, b) = (st.deps[i], st.deps[j]);
+                hess_struct.push((a.max(b), a.min(b)));
+            }
+        }
+        self.jac_terms = jac_terms;
+        self.hess_terms = hess_terms;
+        self.gain_columns = gain_columns;
+        self.jac_struct = jac_struct;
+        self.hess_struct = hess_struct;
+    }
+
+    /// The inner program.
+    pub fn inner(&self) -> &P {
+        &self.inner
+    }
+
+    /// The inner program, mutably (to read its diagnostics at an inner point).
+    pub fn inner_mut(&mut self) -> &mut P {
+        &mut self.inner
+    }
+
+    /// The policy class.
+    pub fn class(&self) -> &C {
+        &self.class
+    }
+
+    /// The shared parameters `theta` of an outer point.
+    pub fn theta<'a>(&self, x: &'a [f64]) -> &'a [f64] {
+        &x[self.theta0..self.theta0 + self.class.shared_params()]
+    }
+
+    /// The parameters `theta_k` of every stage with a gain (empty sets when the class has none),
+    /// with the stage index.
+    pub fn theta_stages(&self, x: &[f64]) -> Vec<(usize, Vec<f64>)> {
+        let ntk = self.class.stage_params();
+        self.stages
+            .iter()
+            .map(|s| (s.stage, x[s.theta_k..s.theta_k + ntk].to_vec()))
+            .collect()
+    }
+
+    /// The inner point (states, controls, gains `K_k = K(x_k, theta_k, theta)`, ...) of an
+    /// outer point.
+    pub fn inner_point(&self, x: &[f64]) -> Vec<f64> {
+        let mut v = vec![0.0; self.outer_of.len()];
+        self.map_point(x, &mut v, None);
+        v
+    }
+
+    /// Writes `phi(x)` into `v`, and `dK/dy` into `jk` when given.
+    fn map_point(&self, x: &[f64], v: &mut [f64], mut jk: Option<&mut [DMatrix<f64>]>) {
+        for (i, o) in self.outer_of.iter().enumerate() {
+            if let Some(o) = o {
+                v[i] = x[*o];
+            }
+        }
+        let theta = self.theta(x);
+        let ntk = self.class.stage_params();
+        for (s, st) in self.stages.iter().enumerate() {
+            let xk: [f64; NX] = std::array::from_fn(|i| v[st.state + i]);
+            let tk = &x[st.theta_k..st.theta_k + ntk];
+            let k: SMatrix<f64, NU, NX> = match jk.as_deref_mut() {
+                Some(jk) => {
+                    let (k, j) = gain_jacobian(&self.class, theta, tk, &xk);
+                    jk[s] = j;
+                    k
+                }
+                None => super::gain(&self.class, theta, tk, &xk),
+            };
+            for q in 0..NU * NX {
+                v[st.gain + q] = k[(q / NX, q % NX)];
+            }
+        }
+    }
+
+    fn refresh(&mut self, x: &[f64]) -> Result<(), EvalError> {
+        if x.iter().any(|v| !v.is_finite()) {
+            return Err(EvalError::new("non-finite variables"));
+        }
+        if self.at.as_slice() != x {
+            let mut v = std::mem::take(&mut self.v);
+            let mut jk = std::mem::take(&mut self.jk);
+            self.map_point(x, &mut v, Some(&mut jk));
+            self.v = v;
+            self.jk = jk;
+            self.at.copy_from_slice(x);
+        }
+        if self.v.iter().any(|v| !v.is_finite()) || self.jk.iter().any(|j| !all(j.iter())) {
+            return Err(EvalError::new("non-finite policy gain"));
+        }
+        Ok(())
+    }
+
+    fn coef(&self, c: Coef) -> f64 {
+        match c {
+            Coef::One => 1.0,
+            Coef::Gain { s, q, j } => self.jk[s][(q, j)],
+        }
+    }
+}
+
+fn all<'a>(mut v: impl Iterator<Item = &'a f64>) -> bool {
+    v.all(|x| x.is_finite())
+}
+
+impl<P, C, const NX: usize, const NU: usize> NlpProblem for PolicyProblem<P, C, NX, NU>
+where
+    P: StageGainLayout<NX, NU>,
+    C: PolicyClass<NX, NU>,
+{
+    fn num_variables(&self) -> usize {
+        self.n
+    }
+
+    fn num_constraints(&self) -> usize {
+        self.inner.num_constraints()
+    }
+
+    fn variable_bounds(&self, lower: &mut [f64], upper: &mut [f64]) {
+        let ni = self.outer_of.len();
+        let (mut lo, mut up) = (vec![0.0; ni], vec![0.0; ni]);
+        self.inner.variable_bounds(&mut lo, &mut up);
+        lower.fill(f64::NEG_INFINITY);
+        upper.fill(f64::INFINITY);
+        for (i, o) in self.outer_of.iter().enumerate() {
+            if let Some(o) = o {
+                lower[*o] = lo[i];
+                upper[*o] = up[i];
+            }
+        }
+    }
+
+    fn constraint_bounds(&self, lower: &mut [f64], upper: &mut [f64]) {
+        self.inner.constraint_bounds(lower, upper);
+    }
+
+    fn initial_point(&self, x: &mut [f64]) {
+        let mut v = vec![0.0; self.outer_of.len()];
+        self.inner.initial_point(&mut v);
+        x.fill(0.0);
+        for (i, o) in self.outer_of.iter().enumerate() {
+            if let Some(o) = o {
+                x[*o] = v[i];
+            }
+        }
+        let Some(first) = self.stages.first() else {
+            return;
+        };
+        // The inner start's gain (the scenario's initial W) as the class's starting point.
+        let w = SMatrix::<f64, NU, NX>::from_fn(|a, b| v[first.gain + a * NX + b]);
+        let (theta, theta_k) = self.class.initial_params(&w);
+        let nth = self.class.shared_params();
+        let ntk = self.class.stage_params();
+        if theta.len() == nth {
+            x[self.theta0..self.theta0 + nth].copy_from_slice(&theta);
+        }
+        if theta_k.len() == ntk {
+            for st in &self.stages {
+                x[st.theta_k..st.theta_k + ntk].copy_from_slice(&theta_k);
+            }
+        }
+    }
+
+    fn jacobian_structure(&self) -> Vec<(usize, usize)> {
+        self.jac_struct.clone()
+    }
+
+    fn hessian_structure(&self) -> Vec<(usize, usize)> {
+        self.hess_struct.clone()
+    }
+
+    fn objective(&mut self, x: &[f64]) -> Result<f64, EvalError> {
+        self.refresh(x)?;
+        let v = std::mem::take(&mut self.v);
+        let f = self.inner.objective(&v);
+        self.v = v;
+        f
+    }
+
+    fn gradient(&mut self, x: &[f64], grad: &mut [f64]) -> Result<(), EvalError> {
+        self.refresh(x)?;
+        let v = std::mem::take(&mut self.v);
+        let mut g = std::mem::take(&mut self.inner_grad);
+        let r = self.inner.gradient(&v, &mut g);
+        self.v = v;
+        self.inner_grad = g;
+        r?;
+        grad.fill(0.0);
+        for (i, o) in self.outer_of.iter().enumerate() {
+            if let Some(o) = o {
+                grad[*o] += self.inner_grad[i];
+            }
+        }
+        for (s, st) in self.stages.iter().enumerate() {
+            for q in 0..NU * NX {
+                let gq = self.inner_grad[st.gain + q];
+                if gq != 0.0 {
+                    for (j, &d) in st.deps.iter().enumerate() {
+                        grad[d] += gq * self.jk[s][(q, j)];
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn constraints(&mut self, x: &[f64], c: &mut [f64]) -> Result<(), EvalError> {
+        self.refresh(x)?;
+        let v = std::mem::take(&mut self.v);
+        let r = self.inner.constraints(&v, c);
+        self.v = v;
+        r
+    }
+
+    fn jacobian_values(&mut self, x: &[f64], values: &mut [f64]) -> Result<(), EvalError> {
+        self.refresh(x)?;
+        let v = std::mem::take(&mut self.v);
+        let mut jv = std::mem::take(&mut self.inner_jac);
+        let r = self.inner.jacobian_values(&v, &mut jv);
+        self.v = v;
+        self.inner_jac = jv;
+        r?;
+        for (out, t) in values.iter_mut().zip(&self.jac_terms) {
+            *out = self.inner_jac[t.inner] * self.coef(t.coef);
+        }
+        Ok(())
+    }
+
+    fn hessian_values(
+        &mut self,
+        x: &[f64],
+        obj_factor: f64,
+        lambda: &[f64],
+        values: &mut [f64],
+    ) -> Result<(), EvalError> {
+        self.refresh(x)?;
+        let v = std::mem::take(&mut self.v);
+        let mut hv = std::mem::take(&mut self.inner_hess);
+        let mut jv = std::mem::take(&mut self.inner_jac);
+        let mut g = std::mem::take(&mut self.inner_grad);
+        let r = self
+            .inner
+            .hessian_values(&v, obj_factor, lambda, &mut hv)
+            .and_then(|_| self.inner.jacobian_values(&v, &mut jv))
+            .and_then(|_| self.inner.gradient(&v, &mut g));
+        self.v = v;
+        self.inner_hess = hv;
+        self.inner_jac = jv;
+        self.inner_grad = g;
+        r?;
+        let nt = self.hess_terms.len();
+        for (out, t) in values[..nt].iter_mut().zip(&self.hess_terms) {
+            *out = t.factor * self.inner_hess[t.inner] * self.coef(t.u) * self.coef(t.v);
+        }
+        // dL/dK_k for every stage: objective and constraint parts.
+        let nw = NU * NX;
+        let mut dl = vec![SMatrix::<f64, NU, NX>::zeros(); self.stages.len()];
+        for (s, st) in self.stages.iter().enumerate() {
+            for q in 0..nw {
+                dl[s][(q / NX, q % NX)] = obj_factor * self.inner_grad[st.gain + q];
+            }
+        }
+        for &(e, r, s, q) in &self.gain_columns {
+            dl[s][(q / NX, q % NX)] += lambda[r] * self.inner_jac[e];
+        }
+        let theta = self.theta(x).to_vec();
+        let ntk = self.class.stage_params();
+        let np = self.k_pairs.len();
+        for (s, st) in self.stages.iter().enumerate() {
+            let out = &mut values[nt + s * np..nt + (s + 1) * np];
+            if dl[s].iter().all(|v| *v == 0.0) {
+                out.fill(0.0);
+                continue;
+            }
+            let xk: [f64; NX] = std::array::from_fn(|i| self.v[st.state + i]);
+            let tk = &x[st.theta_k..st.theta_k + ntk];
+            let h = gain_hessian(&self.class, &theta, tk, &xk, &dl[s]);
+            for (o, &(i, j)) in out.iter_mut().zip(&self.k_pairs) {
+                *o = h[(i, j)];
+            }
+        }
+        if values.iter().any(|v| !v.is_finite()) {
+            return Err(EvalError::new("non-finite Hessian of the policy"));
+        }
+        Ok(())
+    }
+
+    fn has_exact_hessian(&self) -> bool {
+        self.inner.has_exact_hessian()
+    }
+}
