@@ -1,7 +1,8 @@
 //! Closed-loop simulation and seeded Monte Carlo evaluation of feedback policies.
 //!
 //! In: a [`Model`], a [`Discretization`], a nominal trajectory (`N + 1` states, `N` controls),
-//! one or more [`Policy`]s (the optimised constant gain `W`, open loop, time-varying LQR) and
+//! one or more [`Policy`]s (the optimised constant gain `W`, open loop, time-varying LQR, any
+//! [`crate::policy::PolicyClass`] through [`Policy::Parametric`]) and
 //! [`MonteCarloSettings`] (noise model, seed, sample count, saturation). Out: the perturbed
 //! rollouts `u_hat_k = u_k + K_k (x_hat_k - x_k)`, `x_hat_{k+1} = F(x_hat_k, u_hat_k) + w_k`
 //! (deviations are actual minus nominal, as in the robust term) and per-step statistics of the
@@ -73,6 +74,14 @@ pub enum SimError {
         /// The horizon `N`.
         expected: usize,
         /// The number of gains given.
+        got: usize,
+    },
+    /// A parametric policy built for a nominal trajectory of another length.
+    #[error("the parametric policy tracks {got} stages but the horizon is N = {expected}")]
+    PolicyHorizon {
+        /// The horizon `N`.
+        expected: usize,
+        /// The stages of the policy's nominal trajectory.
         got: usize,
     },
     /// A noise draw whose number of steps is not the horizon.
@@ -199,13 +208,17 @@ pub enum Policy<const NX: usize, const NU: usize> {
     Constant(SMatrix<f64, NU, NX>),
     /// `u_hat_k = u_k + K_k dx_k`, one gain per stage `k = 0..N-1` (e.g. time-varying LQR).
     TimeVarying(Vec<SMatrix<f64, NU, NX>>),
+    /// `u_hat_k = u_k + pi(theta, theta_k, x_k, dx_k)`: any [`crate::policy::PolicyClass`] with
+    /// its parameters and the nominal states it tracks (possibly nonlinear in `dx`).
+    Parametric(crate::policy::ParametricPolicy<NX, NU>),
 }
 
 impl<const NX: usize, const NU: usize> Policy<NX, NU> {
-    /// The feedback gain used at stage `k` (`None` for open loop or past the last stage).
+    /// The feedback gain used at stage `k` (`None` for open loop or past the last stage, and
+    /// for a parametric policy, whose linearisation is [`crate::policy::ParametricPolicy::gain`]).
     pub fn gain(&self, k: usize) -> Option<&SMatrix<f64, NU, NX>> {
         match self {
-            Policy::OpenLoop => None,
+            Policy::OpenLoop | Policy::Parametric(_) => None,
             Policy::Constant(w) => Some(w),
             Policy::TimeVarying(gains) => gains.get(k),
         }
@@ -213,6 +226,10 @@ impl<const NX: usize, const NU: usize> Policy<NX, NU> {
 
     /// The control at stage `k` for the nominal control `u` and the state deviation `dx`.
     pub fn control(&self, k: usize, u: &[f64; NU], dx: &SVector<f64, NX>) -> [f64; NU] {
+        if let Policy::Parametric(p) = self {
+            let du = p.feedback(k, dx);
+            return std::array::from_fn(|j| u[j] + du[j]);
+        }
         match self.gain(k) {
             None => *u,
             Some(gain) => {
@@ -239,6 +256,12 @@ impl<const NX: usize, const NU: usize> Policy<NX, NU> {
                     .enumerate()
                     .try_for_each(|(k, g)| check_matrix(g, "the time-varying gains", k))
             }
+            // Its parameters and contract were checked when it was built.
+            Policy::Parametric(p) if p.horizon() != n => Err(SimError::PolicyHorizon {
+                expected: n,
+                got: p.horizon(),
+            }),
+            Policy::Parametric(_) => Ok(()),
         }
     }
 }
@@ -801,7 +824,8 @@ pub fn monte_carlo_with_progress<M: Model<NX, NU>, const NX: usize, const NU: us
 /// The paper's comparison: the optimised gain against open loop and TVLQR on the same noise.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Comparison<const NX: usize, const NU: usize> {
-    /// `u_hat = u_k + W dx` with the optimised constant gain.
+    /// `u_hat = u_k + W dx` with the optimised constant gain (or the policy given to
+    /// [`compare_policy`]).
     pub closed_loop: MonteCarlo<NX, NU>,
     /// `u_hat = u_k`.
     pub open_loop: MonteCarlo<NX, NU>,
@@ -820,8 +844,32 @@ pub fn compare<M: Model<NX, NU>, const NX: usize, const NU: usize>(
     settings: &MonteCarloSettings,
     progress: &(dyn Fn() + Sync),
 ) -> Result<Comparison<NX, NU>, SimError> {
+    compare_policy(
+        model,
+        disc,
+        states,
+        controls,
+        &Policy::Constant(*w),
+        tvlqr_gains,
+        settings,
+        progress,
+    )
+}
+
+/// [`compare`] with any policy in the place of the constant gain (its result is
+/// [`Comparison::closed_loop`]).
+pub fn compare_policy<M: Model<NX, NU>, const NX: usize, const NU: usize>(
+    model: &M,
+    disc: &Discretization,
+    states: &[[f64; NX]],
+    controls: &[[f64; NU]],
+    closed_loop: &Policy<NX, NU>,
+    tvlqr_gains: &[SMatrix<f64, NU, NX>],
+    settings: &MonteCarloSettings,
+    progress: &(dyn Fn() + Sync),
+) -> Result<Comparison<NX, NU>, SimError> {
     let policies = [
-        Policy::Constant(*w),
+        closed_loop.clone(),
         Policy::OpenLoop,
         Policy::TimeVarying(tvlqr_gains.to_vec()),
     ];
