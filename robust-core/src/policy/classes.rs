@@ -8,6 +8,7 @@
 use super::{PolicyClass, PolicyError};
 use crate::model::Scalar;
 use nalgebra::SMatrix;
+use serde::{Deserialize, Serialize};
 use std::str::FromStr;
 
 /// `K dx` with the gain's row-major entries taken from `p`.
@@ -266,8 +267,9 @@ impl<const NX: usize, const NU: usize> PolicyClass<NX, NU> for Scheduled {
 }
 
 /// A built-in class chosen at run time, by name: `constant`, `time-varying`, `mlp:H`,
-/// `scheduled` (affine features) or `scheduled:trig`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// `scheduled` (affine features) or `scheduled:trig` (also its serde form, e.g. in a scenario).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(try_from = "String", into = "String")]
 pub enum Builtin {
     /// [`ConstantGain`].
     Constant,
@@ -277,6 +279,35 @@ pub enum Builtin {
     Mlp(Mlp),
     /// [`Scheduled`].
     Scheduled(Scheduled),
+}
+
+impl Builtin {
+    /// The class's name, as [`FromStr`] reads it.
+    pub fn name(&self) -> String {
+        match self {
+            Builtin::Constant => "constant".into(),
+            Builtin::TimeVarying => "time-varying".into(),
+            Builtin::Mlp(m) => format!("mlp:{}", m.hidden),
+            Builtin::Scheduled(s) => match s.features {
+                ScheduleFeatures::Affine => "scheduled".into(),
+                ScheduleFeatures::Trig => "scheduled:trig".into(),
+            },
+        }
+    }
+}
+
+impl TryFrom<String> for Builtin {
+    type Error = PolicyError;
+
+    fn try_from(s: String) -> Result<Self, Self::Error> {
+        s.parse()
+    }
+}
+
+impl From<Builtin> for String {
+    fn from(b: Builtin) -> String {
+        b.name()
+    }
 }
 
 impl FromStr for Builtin {
@@ -308,12 +339,7 @@ impl FromStr for Builtin {
 
 impl<const NX: usize, const NU: usize> PolicyClass<NX, NU> for Builtin {
     fn name(&self) -> String {
-        match self {
-            Builtin::Constant => PolicyClass::<NX, NU>::name(&ConstantGain),
-            Builtin::TimeVarying => PolicyClass::<NX, NU>::name(&TimeVaryingGain),
-            Builtin::Mlp(m) => PolicyClass::<NX, NU>::name(m),
-            Builtin::Scheduled(s) => PolicyClass::<NX, NU>::name(s),
-        }
+        Builtin::name(self)
     }
 
     fn shared_params(&self) -> usize {

@@ -300,6 +300,11 @@ pub struct Scenario {
     /// (none when absent).
     #[serde(default)]
     pub noise: crate::sim::NoiseModel,
+    /// The feedback policy class optimised with the trajectory: `"constant"` (the paper's gain
+    /// `W`, also when absent), `"time-varying"`, `"mlp:H"`, `"scheduled"` or
+    /// `"scheduled:trig"` (see [`crate::policy`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub policy: Option<crate::policy::Builtin>,
 }
 
 /// The longest horizon a scenario may have: beyond it the start alone would take gigabytes,
@@ -396,6 +401,9 @@ pub enum ScenarioError {
     /// A noise entry that is negative, NaN or infinite.
     #[error("{0}")]
     InvalidNoise(String),
+    /// A policy class the scenario cannot optimise.
+    #[error("policy: {0}")]
+    InvalidPolicy(String),
 }
 
 fn dims(what: &str, expected: usize, found: usize) -> Result<(), ScenarioError> {
@@ -554,6 +562,7 @@ impl Scenario {
             hessian: HessianMode::GaussNewton,
             initial_guess: InitialGuess::default(),
             noise: crate::sim::NoiseModel::None,
+            policy: None,
         }
     }
 
@@ -667,6 +676,7 @@ impl Scenario {
                 "a margin needs a robust form (the gain is fixed when it is off)".into(),
             ));
         }
+        self.validate_policy()?;
         if rb.form == RobustForm::Constraint {
             match &rb.eps {
                 None => {
@@ -708,6 +718,35 @@ impl Scenario {
                 dims(&format!("initial_guess.gain[{a}]"), nx, r.len())?;
                 finite("initial_guess.gain", r)?;
             }
+        }
+        Ok(())
+    }
+
+    /// Whether the policy is a class other than the constant gain.
+    pub fn has_policy_class(&self) -> bool {
+        !matches!(self.policy, None | Some(crate::policy::Builtin::Constant))
+    }
+
+    /// A class other than the constant gain needs a robust form (it is fixed otherwise); one
+    /// with per-stage parameters needs the robust term at every stage (else a stage's gain
+    /// would be a free variable with no curvature).
+    fn validate_policy(&self) -> Result<(), ScenarioError> {
+        if !self.has_policy_class() {
+            return Ok(());
+        }
+        let rb = &self.robust;
+        if rb.form == RobustForm::Off {
+            return Err(ScenarioError::InvalidPolicy(
+                "a policy class needs a robust form (the policy is fixed when it is off)".into(),
+            ));
+        }
+        let every_stage = rb.form == RobustForm::Propagated
+            || rb.margin > 0.0
+            || self.robust_stages() == (0..self.horizon);
+        if self.policy == Some(crate::policy::Builtin::TimeVarying) && !every_stage {
+            return Err(ScenarioError::InvalidPolicy(
+                "time-varying gains need the robust term at every stage".into(),
+            ));
         }
         Ok(())
     }
