@@ -1,17 +1,21 @@
 //! Long horizons: the stage evaluations of the transcription give the same bits whatever the
 //! number of threads.
 //!
-//! In: the benchmark pendulum (default scenario, robust term in the objective, exact Hessian) at
-//! a horizon above the parallel threshold, at a random point. Out: objective, gradient,
-//! constraints, Jacobian and Hessian values evaluated on a one-thread pool (the serial order)
-//! and on a four-thread pool compared bit for bit.
+//! In: the benchmark pendulum (default scenario) at a horizon above the parallel threshold, at a
+//! random point, in the paper's form with the exact and the Gauss-Newton Hessian, in the epigraph
+//! form with input margins, and in the propagated form. Out: objective, gradient, constraints,
+//! Jacobian and Hessian values evaluated on a one-thread pool (the serial order) and on a
+//! four-thread pool compared bit for bit.
 
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use robust_core::Model;
 use robust_core::nlp::NlpProblem;
-use robust_core::transcription::TrajectoryProblem;
+use robust_core::transcription::{HessianMode, RobustForm, Scenario, TrajectoryProblem};
 use robust_models::Pendulum;
+
+/// Above the horizon from which the transcription evaluates stages in parallel.
+const HORIZON: usize = 3000;
 
 /// Everything the solver asks of the problem at one point.
 #[derive(Debug, PartialEq)]
@@ -27,13 +31,27 @@ fn bits(v: &[f64]) -> Vec<u64> {
     v.iter().map(|x| x.to_bits()).collect()
 }
 
-fn evaluate(threads: usize, x: &[f64], lambda: &[f64]) -> Evaluations {
+fn scenario(form: RobustForm, hessian: HessianMode, margin: f64) -> Scenario {
     let mut sc = robust_models::scenarios::default_scenario("pendulum").expect("registered");
-    sc.horizon = 3000;
+    sc.horizon = HORIZON;
+    sc.robust.form = form;
+    sc.robust.margin = margin;
+    if form == RobustForm::Epigraph && sc.robust.alpha == 0.0 {
+        sc.robust.alpha = 1.0;
+    }
+    sc.hessian = hessian;
+    sc
+}
+
+fn problem(sc: &Scenario) -> TrajectoryProblem<Pendulum, 2, 1> {
     let res = sc
         .resolve::<2, 1>(Pendulum::info())
         .expect("valid scenario");
-    let mut nlp = TrajectoryProblem::new(Pendulum::default(), res);
+    TrajectoryProblem::new(Pendulum::default(), res)
+}
+
+fn evaluate(sc: &Scenario, threads: usize, x: &[f64], lambda: &[f64]) -> Evaluations {
+    let mut nlp = problem(sc);
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
@@ -61,20 +79,66 @@ fn evaluate(threads: usize, x: &[f64], lambda: &[f64]) -> Evaluations {
     })
 }
 
-#[test]
-fn parallel_stage_evaluations_equal_serial_bit_for_bit() {
-    let mut sc = robust_models::scenarios::default_scenario("pendulum").expect("registered");
-    sc.horizon = 3000;
-    let res = sc
-        .resolve::<2, 1>(Pendulum::info())
-        .expect("valid scenario");
-    let nlp = TrajectoryProblem::new(Pendulum::default(), res);
+/// One thread against four at a random point (the initial point for the propagated form,
+/// whose ellipsoids must stay positive definite).
+fn check_threads(sc: &Scenario, seed: u64) {
+    let nlp = problem(sc);
     let (n, m) = (nlp.num_variables(), nlp.num_constraints());
-    let mut rng = ChaCha8Rng::seed_from_u64(11);
-    let x: Vec<f64> = (0..n).map(|_| rng.random_range(-1.0..1.0)).collect();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut x = vec![0.0; n];
+    nlp.initial_point(&mut x);
+    let mut keep = vec![false; n];
+    for e in (1..=HORIZON).filter_map(|k| nlp.ellipsoid_index(k)) {
+        keep[e..e + 3].fill(true);
+    }
+    for (v, keep) in x.iter_mut().zip(keep) {
+        if !keep {
+            *v = rng.random_range(-1.0..1.0);
+        }
+    }
     let lambda: Vec<f64> = (0..m).map(|_| rng.random_range(-1.0..1.0)).collect();
-    let serial = evaluate(1, &x, &lambda);
-    let parallel = evaluate(4, &x, &lambda);
-    assert!(serial.hessian.iter().any(|&b| f64::from_bits(b) != 0.0));
+    let serial = evaluate(sc, 1, &x, &lambda);
+    let parallel = evaluate(sc, 4, &x, &lambda);
+    let nonzero = |v: &[u64]| v.iter().filter(|&&b| f64::from_bits(b) != 0.0).count();
+    // The W entries and most stage entries are non-zero: the comparison sees the robust term.
+    // The pendulum's structural zeros leave about 40% of the Hessian entries non-zero; the
+    // last entry is in the W-W block, which sums the stages' shares.
+    assert!(nonzero(&serial.hessian) > serial.hessian.len() / 3);
+    assert!(
+        serial
+            .hessian
+            .last()
+            .is_some_and(|&b| f64::from_bits(b) != 0.0)
+    );
+    assert!(nonzero(&serial.gradient) > serial.gradient.len() / 2);
     assert_eq!(serial, parallel);
+}
+
+#[test]
+fn paper_form_exact_hessian_parallel_equals_serial_bit_for_bit() {
+    check_threads(
+        &scenario(RobustForm::Objective, HessianMode::Exact, 0.0),
+        11,
+    );
+}
+
+#[test]
+fn paper_form_gauss_newton_parallel_equals_serial_bit_for_bit() {
+    check_threads(
+        &scenario(RobustForm::Objective, HessianMode::GaussNewton, 0.0),
+        12,
+    );
+}
+
+#[test]
+fn epigraph_form_with_margins_parallel_equals_serial_bit_for_bit() {
+    check_threads(&scenario(RobustForm::Epigraph, HessianMode::Exact, 1.0), 13);
+}
+
+#[test]
+fn propagated_form_parallel_equals_serial_bit_for_bit() {
+    check_threads(
+        &scenario(RobustForm::Propagated, HessianMode::Exact, 0.0),
+        14,
+    );
 }

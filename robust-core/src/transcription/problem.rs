@@ -181,6 +181,94 @@ fn for_each_stage<T: Send>(
     }
 }
 
+/// Stages per task when a stage loop is split over threads.
+const PARALLEL_GRAIN: usize = 256;
+
+/// Runs `eval(k, block, part)` for every stage `k` in `0..n`, where `block` is the stage's own
+/// slice `out[start(k)..start(k + 1)]` and `part` its `width` entries of `parts`.
+///
+/// On long horizons the stages are split in halves on rayon down to [`PARALLEL_GRAIN`]. Each
+/// stage reads the same inputs and writes only its own slices, so the result does not depend on
+/// the number of threads; sums over stages are left to the caller, in stage order. The error of
+/// the first failing stage wins.
+fn for_each_block<S, E>(
+    n: usize,
+    start: &S,
+    out: &mut [f64],
+    parts: &mut [f64],
+    width: usize,
+    eval: &E,
+) -> Result<(), EvalError>
+where
+    S: Fn(usize) -> usize + Sync,
+    E: Fn(usize, &mut [f64], &mut [f64]) -> Result<(), EvalError> + Sync,
+{
+    let grain = if n >= PARALLEL_MIN_STAGES {
+        PARALLEL_GRAIN
+    } else {
+        n.max(1)
+    };
+    let base = start(0);
+    block_range(
+        0..n,
+        start,
+        &mut out[..start(n) - base],
+        &mut parts[..n * width],
+        width,
+        grain,
+        eval,
+    )
+}
+
+/// [`for_each_block`] on the stages `stages`; `out` and `parts` begin at the first of them.
+fn block_range<S, E>(
+    stages: std::ops::Range<usize>,
+    start: &S,
+    out: &mut [f64],
+    parts: &mut [f64],
+    width: usize,
+    grain: usize,
+    eval: &E,
+) -> Result<(), EvalError>
+where
+    S: Fn(usize) -> usize + Sync,
+    E: Fn(usize, &mut [f64], &mut [f64]) -> Result<(), EvalError> + Sync,
+{
+    let first = stages.start;
+    if stages.len() <= grain {
+        let base = start(first);
+        for k in stages {
+            let (a, b) = (start(k) - base, start(k + 1) - base);
+            let j = (k - first) * width;
+            eval(k, &mut out[a..b], &mut parts[j..j + width])?;
+        }
+        return Ok(());
+    }
+    let mid = first + stages.len() / 2;
+    let (out_lo, out_hi) = out.split_at_mut(start(mid) - start(first));
+    let (parts_lo, parts_hi) = parts.split_at_mut((mid - first) * width);
+    let (lo, hi) = rayon::join(
+        || block_range(first..mid, start, out_lo, parts_lo, width, grain, eval),
+        || block_range(mid..stages.end, start, out_hi, parts_hi, width, grain, eval),
+    );
+    lo?;
+    hi
+}
+
+/// `out[p] = sum_k parts[k * out.len() + p]`, summed in stage order.
+fn sum_parts(parts: &[f64], out: &mut [f64]) {
+    let width = out.len();
+    out.fill(0.0);
+    if width == 0 {
+        return;
+    }
+    for part in parts.chunks_exact(width) {
+        for (o, v) in out.iter_mut().zip(part) {
+            *o += v;
+        }
+    }
+}
+
 /// `(x_k, u_k)` of a primal vector (`k < N`), stages `stride` variables apart.
 fn point<const NX: usize, const NU: usize>(
     x: &[f64],
@@ -242,6 +330,9 @@ pub struct TrajectoryProblem<M, const NX: usize, const NU: usize, C = NoCost, G 
     spec: Vec<Spectrum<NX>>,
     second: Vec<SecondDerivatives<NX, NU>>,
     rob: Vec<RobustDerivatives<NX, NU>>,
+    /// Per-stage partial sums into the `W` entries of the gradient and the Hessian, reduced in
+    /// stage order (allocated once).
+    parts: Vec<f64>,
 }
 
 impl<M: Model<NX, NU>, const NX: usize, const NU: usize>
@@ -291,6 +382,7 @@ where
             spec: vec![zero_spectrum(); nr],
             second: vec![zero_second; n_stages],
             rob: vec![zero_rob; nr],
+            parts: vec![0.0; n_stages * lay.nw * (lay.nw + 1) / 2],
             lay,
             res,
         }
@@ -689,6 +781,238 @@ where
         h
     }
 
+    /// The gradient entries of `(x_k, u_k)` (and zeros for `E_{k+1}`) into `out`, and stage
+    /// `k`'s share of the `W` entries into `part`.
+    fn gradient_stage(&self, x: &[f64], k: usize, out: &mut [f64], part: &mut [f64]) {
+        let r = &self.res;
+        let (xk, uk) = self.stage_point(x, k);
+        let dx = SVector::<f64, NX>::from(xk) - r.goal;
+        let u = SVector::<f64, NU>::from(uk);
+        let mut gx = (r.q + r.q.transpose()) * dx;
+        let mut gu = (r.r + r.r.transpose()) * u;
+        if self.cost.is_active() {
+            let (_, cx, cu) = scalar_gradient(&CostAt(&self.cost, k), &xk, &uk);
+            gx += cx;
+            gu += cu;
+        }
+        part.fill(0.0);
+        if r.form == RobustForm::Objective
+            && let Some(i) = self.robust_index(k)
+        {
+            gx += self.rob[i].grad_x * r.alpha;
+            gu += self.rob[i].grad_u * r.alpha;
+            for a in 0..NU {
+                for b in 0..NX {
+                    part[a * NX + b] = r.alpha * self.rob[i].grad_w[(a, b)];
+                }
+            }
+        }
+        out.fill(0.0);
+        out[..NX].copy_from_slice(gx.as_slice());
+        out[NX..NX + NU].copy_from_slice(gu.as_slice());
+    }
+
+    /// The Jacobian entries of stage `k`'s rows, in the order of the structure, into `out`.
+    fn jacobian_stage(&self, x: &[f64], k: usize, out: &mut [f64]) {
+        let ns = NX + NU;
+        let lay = &self.lay;
+        let j = &self.jac[k];
+        let mut p = 0;
+        for i in 0..NX {
+            for c in 0..NX {
+                out[p] = -j.a[(i, c)];
+                p += 1;
+            }
+            for a in 0..NU {
+                out[p] = -j.b[(i, a)];
+                p += 1;
+            }
+            out[p] = 1.0;
+            p += 1;
+        }
+        if lay.ng > 0 {
+            let (xk, uk) = self.stage_point(x, k);
+            for g in 0..lay.ng {
+                let (_, gx, gu) = scalar_gradient(&PathAt(&self.path, g, k), &xk, &uk);
+                out[p..p + NX].copy_from_slice(gx.as_slice());
+                out[p + NX..p + ns].copy_from_slice(gu.as_slice());
+                p += ns;
+            }
+        }
+        let robust_rows = matches!(self.res.form, RobustForm::Constraint | RobustForm::Epigraph);
+        if robust_rows && let Some(i) = self.robust_index(k) {
+            let sign = if self.res.form == RobustForm::Epigraph {
+                -1.0
+            } else {
+                1.0
+            };
+            let rd = &self.rob[i];
+            for c in 0..NX {
+                out[p] = sign * rd.grad_x[c];
+                p += 1;
+            }
+            for a in 0..NU {
+                out[p] = sign * rd.grad_u[a];
+                p += 1;
+            }
+            for a in 0..NU {
+                for b in 0..NX {
+                    out[p] = sign * rd.grad_w[(a, b)];
+                    p += 1;
+                }
+            }
+            if self.res.form == RobustForm::Epigraph {
+                out[p] = 1.0;
+            }
+        }
+        let extra = self.extra_jacobian_len(k);
+        if extra > 0 {
+            let len = out.len();
+            self.extra_jacobian(x, k, &mut out[len - extra..]);
+        }
+    }
+
+    /// The Lagrangian Hessian entries of stage `k` into `out` (its `(x_k, u_k)` block, the
+    /// `W`-`(x_k, u_k)` rows and the `E_k` entries, in the order of the structure) and the
+    /// stage's share of the `W`-`W` block into `ww`.
+    #[allow(clippy::too_many_arguments)]
+    fn hessian_stage(
+        &self,
+        x: &[f64],
+        k: usize,
+        gain: &SMatrix<f64, NU, NX>,
+        obj_factor: f64,
+        lambda: &[f64],
+        out: &mut [f64],
+        ww: &mut [f64],
+    ) -> Result<(), EvalError> {
+        let lay = &self.lay;
+        let r = &self.res;
+        let ns = NX + NU;
+        let nw = lay.nw;
+        let tri = ns * (ns + 1) / 2;
+        out.fill(0.0);
+        ww.fill(0.0);
+        let (xk, uk) = self.stage_point(x, k);
+        let r0 = lay.row[k];
+        // Defects x_{k+1} - F: the Hessian of lambda^T c is -sum_i lambda_i hess F_i.
+        let lam = SVector::<f64, NX>::from_fn(|i, _| -lambda[r0 + i]);
+        let (mut hxx, mut hxu, mut huu) = self.second[k].lagrangian_hessian(&lam);
+        hxx += (r.q + r.q.transpose()) * obj_factor;
+        huu += (r.r + r.r.transpose()) * obj_factor;
+        if self.cost.is_active() {
+            let (cxx, cxu, cuu) = scalar_hessian(&CostAt(&self.cost, k), &xk, &uk);
+            hxx += cxx * obj_factor;
+            hxu += cxu * obj_factor;
+            huu += cuu * obj_factor;
+        }
+        for g in 0..lay.ng {
+            let mu = lambda[r0 + NX + g];
+            if mu != 0.0 {
+                let (gxx, gxu, guu) = scalar_hessian(&PathAt(&self.path, g, k), &xk, &uk);
+                hxx += gxx * mu;
+                hxu += gxu * mu;
+                huu += guu * mu;
+            }
+        }
+        if let Some(i) = self.robust_index(k) {
+            let coef = self.robust_coef(k, obj_factor, lambda);
+            let gn = match r.hessian {
+                HessianMode::ResidualGaussNewton => {
+                    robust::RobustHessian::gauss_newton(&self.rob[i].gauss_newton)
+                }
+                HessianMode::GaussNewton => robust::spectral_gauss_newton(
+                    &self.second[k],
+                    gain,
+                    &r.weights[i],
+                    &self.rob[i],
+                )
+                .map_err(|e| EvalError::new(format!("robust Hessian at stage {k}: {e}")))?,
+                HessianMode::Exact => robust::exact_hessian(
+                    &self.model,
+                    &r.disc,
+                    &xk,
+                    &uk,
+                    &self.second[k],
+                    gain,
+                    &r.weights[i],
+                    &self.rob[i],
+                )
+                .map_err(|e| EvalError::new(format!("robust Hessian at stage {k}: {e}")))?,
+            };
+            hxx += gn.hxx * coef;
+            hxu += gn.hxu * coef;
+            huu += gn.huu * coef;
+            let cross = &mut out[tri..];
+            let mut p = 0;
+            for q in 0..nw {
+                for j in 0..NX {
+                    cross[p] = coef * gn.wx(q, j);
+                    p += 1;
+                }
+                for j in 0..NU {
+                    cross[p] = coef * gn.wu(q, j);
+                    p += 1;
+                }
+            }
+            let mut p = 0;
+            for q in 0..nw {
+                for s in 0..=q {
+                    ww[p] += coef * gn.ww(q, s);
+                    p += 1;
+                }
+            }
+        }
+        if lay.ne > 0 || !lay.margin.is_empty() {
+            let h = self.extra_hessian(x, k, lambda);
+            hxx += h.zz.fixed_view::<NX, NX>(0, 0);
+            hxu += h.zz.fixed_view::<NX, NU>(0, NX);
+            huu += h.zz.fixed_view::<NU, NU>(NX, NX);
+            let mut p = tri;
+            if lay.ne > 0 {
+                for q in 0..nw {
+                    for j in 0..ns {
+                        out[p] = h.wz[(q, j)];
+                        p += 1;
+                    }
+                }
+                if self.ellipsoid_index(k).is_some() {
+                    for j in 0..ns {
+                        for q in 0..lay.ne {
+                            out[p] = h.ze[(j, q)];
+                            p += 1;
+                        }
+                    }
+                    for q in 0..nw {
+                        for e in 0..lay.ne {
+                            out[p] = h.we[(q, e)];
+                            p += 1;
+                        }
+                    }
+                    if !lay.margin.is_empty() {
+                        for e in 0..lay.ne {
+                            for f in 0..=e {
+                                out[p] = h.ee[(e, f)];
+                                p += 1;
+                            }
+                        }
+                    }
+                }
+            }
+            let mut p = 0;
+            for q in 0..nw {
+                for s in 0..=q {
+                    ww[p] += h.ww[(q, s)];
+                    p += 1;
+                }
+            }
+        }
+        write_stage_block(&hxx, &hxu, &huu, &mut out[..tri]);
+        check(all_finite(out.iter().chain(ww.iter())), || {
+            format!("non-finite Hessian at stage {k}")
+        })
+    }
+
     /// Coefficient of the robust term's Hessian at stage `k` in the Lagrangian.
     fn robust_coef(&self, k: usize, obj_factor: f64, lambda: &[f64]) -> f64 {
         match self.res.form {
@@ -752,6 +1076,17 @@ where
         }
         // Slacks bound d_max >= 0 from above, so they are non-negative too.
         lower[self.lay.slack0..self.lay.w0].fill(0.0);
+        if std::env::var_os("E_DIAG_LB").is_some() {
+            for k in 1..=r.horizon {
+                if let Some(e) = self.ellipsoid_index(k) {
+                    for (p, (i, j)) in super::propagated::packed_pairs(NX).into_iter().enumerate() {
+                        if i == j {
+                            lower[e + p] = 0.0;
+                        }
+                    }
+                }
+            }
+        }
     }
 
     fn constraint_bounds(&self, lower: &mut [f64], upper: &mut [f64]) {
@@ -977,36 +1312,27 @@ where
         if self.res.form == RobustForm::Objective {
             self.ensure_derivs(x)?;
         }
-        grad.fill(0.0);
+        let (n_st, stride, nw) = (self.res.horizon, self.lay.stride, self.lay.nw);
+        let mut parts = std::mem::take(&mut self.parts);
+        let this = &*self;
+        let result = for_each_block(
+            n_st,
+            &|k| k * stride,
+            &mut grad[..this.lay.x_last],
+            &mut parts,
+            nw,
+            &|k, out, part| {
+                this.gradient_stage(x, k, out, part);
+                Ok(())
+            },
+        );
+        sum_parts(&parts[..n_st * nw], &mut grad[self.lay.w0..]);
+        self.parts = parts;
+        result?;
         let r = &self.res;
-        for k in 0..r.horizon {
-            let (xk, uk) = self.stage_point(x, k);
-            let dx = SVector::<f64, NX>::from(xk) - r.goal;
-            let u = SVector::<f64, NU>::from(uk);
-            let mut gx = (r.q + r.q.transpose()) * dx;
-            let mut gu = (r.r + r.r.transpose()) * u;
-            if self.cost.is_active() {
-                let (_, cx, cu) = scalar_gradient(&CostAt(&self.cost, k), &xk, &uk);
-                gx += cx;
-                gu += cu;
-            }
-            if r.form == RobustForm::Objective
-                && let Some(i) = self.robust_index(k)
-            {
-                gx += self.rob[i].grad_x * r.alpha;
-                gu += self.rob[i].grad_u * r.alpha;
-                for a in 0..NU {
-                    for b in 0..NX {
-                        grad[self.lay.w0 + a * NX + b] += r.alpha * self.rob[i].grad_w[(a, b)];
-                    }
-                }
-            }
-            let iz = self.state_index(k);
-            grad[iz..iz + NX].copy_from_slice(gx.as_slice());
-            grad[iz + NX..iz + NX + NU].copy_from_slice(gu.as_slice());
-        }
         let dx = SVector::<f64, NX>::from(self.state(x, r.horizon)) - r.goal;
         let gn = (r.qn + r.qn.transpose()) * dx;
+        grad[self.lay.x_last..self.lay.w0].fill(0.0);
         grad[self.lay.x_last..self.lay.x_last + NX].copy_from_slice(gn.as_slice());
         if r.form == RobustForm::Epigraph {
             grad[self.lay.slack0..self.lay.w0].fill(r.alpha);
@@ -1077,66 +1403,23 @@ where
             self.ensure_values(x)?;
         }
         let lay = &self.lay;
-        let ns = NX + NU;
+        let n_st = self.res.horizon;
         values[..NX].fill(1.0);
-        for k in 0..self.res.horizon {
-            let out = &mut values[lay.jac[k]..lay.jac[k + 1]];
-            let j = &self.jac[k];
-            let mut p = 0;
-            for i in 0..NX {
-                for c in 0..NX {
-                    out[p] = -j.a[(i, c)];
-                    p += 1;
-                }
-                for a in 0..NU {
-                    out[p] = -j.b[(i, a)];
-                    p += 1;
-                }
-                out[p] = 1.0;
-                p += 1;
-            }
-            if lay.ng > 0 {
-                let (xk, uk) = self.stage_point(x, k);
-                for g in 0..lay.ng {
-                    let (_, gx, gu) = scalar_gradient(&PathAt(&self.path, g, k), &xk, &uk);
-                    out[p..p + NX].copy_from_slice(gx.as_slice());
-                    out[p + NX..p + ns].copy_from_slice(gu.as_slice());
-                    p += ns;
-                }
-            }
-            if robust_rows && let Some(i) = self.robust_index(k) {
-                let sign = if self.res.form == RobustForm::Epigraph {
-                    -1.0
-                } else {
-                    1.0
-                };
-                let rd = &self.rob[i];
-                for c in 0..NX {
-                    out[p] = sign * rd.grad_x[c];
-                    p += 1;
-                }
-                for a in 0..NU {
-                    out[p] = sign * rd.grad_u[a];
-                    p += 1;
-                }
-                for a in 0..NU {
-                    for b in 0..NX {
-                        out[p] = sign * rd.grad_w[(a, b)];
-                        p += 1;
-                    }
-                }
-                if self.res.form == RobustForm::Epigraph {
-                    out[p] = 1.0;
-                }
-            }
-            let extra = self.extra_jacobian_len(k);
-            if extra > 0 {
-                let len = out.len();
-                self.extra_jacobian(x, k, &mut out[len - extra..]);
-            }
-        }
-        values[lay.jac[self.res.horizon]..].fill(1.0);
-        check(all_finite(values.iter()), || "non-finite Jacobian".into())
+        for_each_block(
+            n_st,
+            &|k| lay.jac[k],
+            &mut values[lay.jac[0]..],
+            &mut [],
+            0,
+            &|k, out, _| {
+                self.jacobian_stage(x, k, out);
+                check(all_finite(out.iter()), || {
+                    format!("non-finite Jacobian at stage {k}")
+                })
+            },
+        )?;
+        values[lay.jac[n_st]..].fill(1.0);
+        Ok(())
     }
 
     fn hessian_values(
@@ -1148,140 +1431,26 @@ where
     ) -> Result<(), EvalError> {
         check(all_finite(x), || "non-finite variables".into())?;
         self.ensure_derivs(x)?;
-        let lay = &self.lay;
+        let n_st = self.res.horizon;
+        let nww = self.lay.nw * (self.lay.nw + 1) / 2;
+        let ww_start = self.lay.hess[n_st + 1];
+        let gain = self.gain(x);
+        let mut parts = std::mem::take(&mut self.parts);
+        let this = &*self;
+        let result = for_each_block(
+            n_st,
+            &|k| this.lay.hess[k],
+            &mut values[..this.lay.hess[n_st]],
+            &mut parts,
+            nww,
+            &|k, out, ww| this.hessian_stage(x, k, &gain, obj_factor, lambda, out, ww),
+        );
+        sum_parts(&parts[..n_st * nww], &mut values[ww_start..]);
+        self.parts = parts;
+        result?;
         let r = &self.res;
-        let ns = NX + NU;
-        let nw = lay.nw;
-        let ww_start = lay.hess[r.horizon + 1];
-        values.fill(0.0);
-        for k in 0..r.horizon {
-            let (xk, uk) = self.stage_point(x, k);
-            let r0 = lay.row[k];
-            // Defects x_{k+1} - F: the Hessian of lambda^T c is -sum_i lambda_i hess F_i.
-            let lam = SVector::<f64, NX>::from_fn(|i, _| -lambda[r0 + i]);
-            let (mut hxx, mut hxu, mut huu) = self.second[k].lagrangian_hessian(&lam);
-            hxx += (r.q + r.q.transpose()) * obj_factor;
-            huu += (r.r + r.r.transpose()) * obj_factor;
-            if self.cost.is_active() {
-                let (cxx, cxu, cuu) = scalar_hessian(&CostAt(&self.cost, k), &xk, &uk);
-                hxx += cxx * obj_factor;
-                hxu += cxu * obj_factor;
-                huu += cuu * obj_factor;
-            }
-            for g in 0..lay.ng {
-                let mu = lambda[r0 + NX + g];
-                if mu != 0.0 {
-                    let (gxx, gxu, guu) = scalar_hessian(&PathAt(&self.path, g, k), &xk, &uk);
-                    hxx += gxx * mu;
-                    hxu += gxu * mu;
-                    huu += guu * mu;
-                }
-            }
-            let block = lay.hess[k];
-            if let Some(i) = self.robust_index(k) {
-                let coef = self.robust_coef(k, obj_factor, lambda);
-                let gn = match r.hessian {
-                    HessianMode::ResidualGaussNewton => {
-                        robust::RobustHessian::gauss_newton(&self.rob[i].gauss_newton)
-                    }
-                    HessianMode::GaussNewton => robust::spectral_gauss_newton(
-                        &self.second[k],
-                        &self.gain(x),
-                        &r.weights[i],
-                        &self.rob[i],
-                    )
-                    .map_err(|e| EvalError::new(format!("robust Hessian at stage {k}: {e}")))?,
-                    HessianMode::Exact => robust::exact_hessian(
-                        &self.model,
-                        &r.disc,
-                        &xk,
-                        &uk,
-                        &self.second[k],
-                        &self.gain(x),
-                        &r.weights[i],
-                        &self.rob[i],
-                    )
-                    .map_err(|e| EvalError::new(format!("robust Hessian at stage {k}: {e}")))?,
-                };
-                let gn = &gn;
-                hxx += gn.hxx * coef;
-                hxu += gn.hxu * coef;
-                huu += gn.huu * coef;
-                let cross = &mut values[block + ns * (ns + 1) / 2..lay.hess[k + 1]];
-                let mut p = 0;
-                for q in 0..nw {
-                    for j in 0..NX {
-                        cross[p] = coef * gn.wx(q, j);
-                        p += 1;
-                    }
-                    for j in 0..NU {
-                        cross[p] = coef * gn.wu(q, j);
-                        p += 1;
-                    }
-                }
-                let ww = &mut values[ww_start..];
-                let mut p = 0;
-                for q in 0..nw {
-                    for s in 0..=q {
-                        ww[p] += coef * gn.ww(q, s);
-                        p += 1;
-                    }
-                }
-            }
-            if lay.ne > 0 || !lay.margin.is_empty() {
-                let h = self.extra_hessian(x, k, lambda);
-                hxx += h.zz.fixed_view::<NX, NX>(0, 0);
-                hxu += h.zz.fixed_view::<NX, NU>(0, NX);
-                huu += h.zz.fixed_view::<NU, NU>(NX, NX);
-                let mut p = block + ns * (ns + 1) / 2;
-                if self.lay.ne > 0 {
-                    for q in 0..nw {
-                        for j in 0..ns {
-                            values[p] = h.wz[(q, j)];
-                            p += 1;
-                        }
-                    }
-                    if self.ellipsoid_index(k).is_some() {
-                        for j in 0..ns {
-                            for q in 0..lay.ne {
-                                values[p] = h.ze[(j, q)];
-                                p += 1;
-                            }
-                        }
-                        for q in 0..nw {
-                            for e in 0..lay.ne {
-                                values[p] = h.we[(q, e)];
-                                p += 1;
-                            }
-                        }
-                        if !lay.margin.is_empty() {
-                            for e in 0..lay.ne {
-                                for f in 0..=e {
-                                    values[p] = h.ee[(e, f)];
-                                    p += 1;
-                                }
-                            }
-                        }
-                    }
-                }
-                let ww = &mut values[ww_start..];
-                let mut p = 0;
-                for q in 0..nw {
-                    for s in 0..=q {
-                        ww[p] += h.ww[(q, s)];
-                        p += 1;
-                    }
-                }
-            }
-            write_stage_block(
-                &hxx,
-                &hxu,
-                &huu,
-                &mut values[block..block + ns * (ns + 1) / 2],
-            );
-        }
         let qn = (r.qn + r.qn.transpose()) * obj_factor;
-        let out = &mut values[lay.hess[r.horizon]..ww_start];
+        let out = &mut values[self.lay.hess[n_st]..ww_start];
         let mut p = 0;
         for i in 0..NX {
             for j in 0..=i {
@@ -1289,7 +1458,9 @@ where
                 p += 1;
             }
         }
-        check(all_finite(values.iter()), || "non-finite Hessian".into())
+        check(all_finite(values[self.lay.hess[n_st]..].iter()), || {
+            "non-finite Hessian".into()
+        })
     }
 }
 
