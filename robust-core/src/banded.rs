@@ -144,7 +144,7 @@ pub fn band_ordering(pattern: &SymmetricPattern) -> (Vec<usize>, usize) {
     (order, border)
 }
 
-fn check_permutation(perm: &[usize], n: usize) -> Result<(), LinsolveError> {
+pub(crate) fn check_permutation(perm: &[usize], n: usize) -> Result<(), LinsolveError> {
     if perm.len() != n {
         return Err(LinsolveError::InvalidOrdering(format!(
             "length {} for dimension {n}",

@@ -15,10 +15,34 @@
 //! every entry to its slot are computed once, in [`KktSystem::new`]; [`KktSystem::assemble`]
 //! only writes values.
 
+use crate::band_ldlt::BandLdlt;
 use crate::linsolve::{
-    FaerLdlt, Inertia, LinsolveError, Ordering, SymmetricFactorization, SymmetricPattern, Variant,
-    pattern_from_entries,
+    FaerLdlt, Inertia, LinearSolver, LinsolveError, Ordering, SymmetricFactorization,
+    SymmetricPattern, Variant, pattern_from_entries,
 };
+
+/// The factorisation behind a [`KktSystem`].
+#[derive(Debug)]
+enum Backend {
+    Faer(FaerLdlt),
+    Banded(BandLdlt),
+}
+
+impl Backend {
+    fn get(&mut self) -> &mut dyn SymmetricFactorization {
+        match self {
+            Backend::Faer(f) => f,
+            Backend::Banded(b) => b,
+        }
+    }
+
+    fn factor_nnz(&self) -> usize {
+        match self {
+            Backend::Faer(f) => f.factor_nnz(),
+            Backend::Banded(b) => b.factor_nnz(),
+        }
+    }
+}
 
 /// The values of one KKT matrix, borrowed from the solver's state.
 #[derive(Debug, Clone, Copy)]
@@ -61,7 +85,9 @@ pub struct KktSystem {
     k_slot: Vec<usize>,
     values: Vec<f64>,
     max_abs: f64,
-    solver: FaerLdlt,
+    solver: Backend,
+    fallback: Option<String>,
+    rhs: Vec<f64>,
     residual: Vec<f64>,
     correction: Vec<f64>,
 }
@@ -91,6 +117,30 @@ impl KktSystem {
         Self::with_variant(n, m, hessian, jacobian, low_rank, ordering, Variant::Auto)
     }
 
+    /// [`KktSystem::new`] with a chosen linear solver. [`LinearSolver::Banded`] falls back to
+    /// faer (with `ordering`) when the pattern has no usable band; [`KktSystem::fallback`] then
+    /// says why.
+    pub fn with_solver(
+        n: usize,
+        m: usize,
+        hessian: &[(usize, usize)],
+        jacobian: &[(usize, usize)],
+        low_rank: usize,
+        ordering: &Ordering,
+        solver: LinearSolver,
+    ) -> Result<Self, LinsolveError> {
+        Self::build(
+            n,
+            m,
+            hessian,
+            jacobian,
+            low_rank,
+            ordering,
+            solver,
+            Variant::Auto,
+        )
+    }
+
     /// [`KktSystem::new`] with a chosen factorisation variant.
     pub fn with_variant(
         n: usize,
@@ -99,6 +149,21 @@ impl KktSystem {
         jacobian: &[(usize, usize)],
         low_rank: usize,
         ordering: &Ordering,
+        variant: Variant,
+    ) -> Result<Self, LinsolveError> {
+        let faer = LinearSolver::Faer;
+        Self::build(n, m, hessian, jacobian, low_rank, ordering, faer, variant)
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn build(
+        n: usize,
+        m: usize,
+        hessian: &[(usize, usize)],
+        jacobian: &[(usize, usize)],
+        low_rank: usize,
+        ordering: &Ordering,
+        choice: LinearSolver,
         variant: Variant,
     ) -> Result<Self, LinsolveError> {
         let dim = n + m + low_rank;
@@ -139,8 +204,29 @@ impl KktSystem {
         let jac_slot: Vec<usize> = it.by_ref().take(jacobian.len()).collect();
         let v_slot: Vec<usize> = it.by_ref().take(n * low_rank).collect();
         let k_slot: Vec<usize> = it.collect();
-        let mut solver = FaerLdlt::with_variant(variant);
-        solver.analyze(&pattern, ordering)?;
+        let mut fallback = None;
+        let solver = match choice {
+            LinearSolver::Banded => {
+                let mut band = BandLdlt::new();
+                match band.analyze(&pattern, ordering) {
+                    Ok(()) => Some(Backend::Banded(band)),
+                    Err(LinsolveError::NoBandStructure(why)) => {
+                        fallback = Some(why);
+                        None
+                    }
+                    Err(e) => return Err(e),
+                }
+            }
+            LinearSolver::Faer => None,
+        };
+        let solver = match solver {
+            Some(s) => s,
+            None => {
+                let mut faer = FaerLdlt::with_variant(variant);
+                faer.analyze(&pattern, ordering)?;
+                Backend::Faer(faer)
+            }
+        };
         let nnz = pattern.nnz();
         Ok(KktSystem {
             n,
@@ -155,6 +241,8 @@ impl KktSystem {
             values: vec![0.0; nnz],
             max_abs: 0.0,
             solver,
+            fallback,
+            rhs: vec![0.0; dim],
             residual: vec![0.0; dim],
             correction: vec![0.0; dim],
         })
@@ -172,6 +260,24 @@ impl KktSystem {
             negative: self.m + self.r / 2,
             zero: 0,
         }
+    }
+
+    /// The factorisation in use: [`LinearSolver::Banded`] only when the band analysis succeeded.
+    pub fn linear_solver(&self) -> LinearSolver {
+        match self.solver {
+            Backend::Faer(_) => LinearSolver::Faer,
+            Backend::Banded(_) => LinearSolver::Banded,
+        }
+    }
+
+    /// Why the band factorisation was not used, when it was asked for and refused the pattern.
+    pub fn fallback(&self) -> Option<&str> {
+        self.fallback.as_deref()
+    }
+
+    /// The assembled matrix: its pattern (upper triangle) and values.
+    pub fn matrix(&self) -> (&SymmetricPattern, &[f64]) {
+        (&self.pattern, &self.values)
     }
 
     /// Entries of the matrix pattern (upper triangle) and of its factor.
@@ -228,7 +334,7 @@ impl KktSystem {
 
     /// Factors the assembled matrix.
     pub fn factor(&mut self) -> Result<Inertia, LinsolveError> {
-        self.solver.factor(&self.values)
+        self.solver.get().factor(&self.values)
     }
 
     /// Solves `A x = rhs` in place with iterative refinement.
@@ -237,8 +343,17 @@ impl KktSystem {
         rhs: &mut [f64],
         refine: Refinement,
     ) -> Result<SolveReport, LinsolveError> {
-        let b = rhs.to_vec();
-        self.solver.solve_in_place(rhs)?;
+        if rhs.len() != self.rhs.len() {
+            return Err(LinsolveError::WrongLength {
+                expected: self.rhs.len(),
+                got: rhs.len(),
+            });
+        }
+        // The right-hand side is kept for the residuals (a buffer of the analysis: no allocation).
+        let b = &mut self.rhs;
+        b.copy_from_slice(rhs);
+        let solver = self.solver.get();
+        solver.solve_in_place(rhs)?;
         let norm_b = b.iter().fold(0.0_f64, |a, x| a.max(x.abs()));
         let mut steps = 0;
         let mut ratio;
@@ -261,7 +376,7 @@ impl KktSystem {
                 break;
             }
             self.correction.copy_from_slice(&self.residual);
-            self.solver.solve_in_place(&mut self.correction)?;
+            solver.solve_in_place(&mut self.correction)?;
             for i in 0..b.len() {
                 rhs[i] += self.correction[i];
             }
@@ -468,5 +583,49 @@ mod tests {
                 rep.residual_ratio
             );
         }
+    }
+
+    /// A low-rank block (L-BFGS) is a border of `r` dense rows: the band path takes it.
+    #[test]
+    fn band_backend_takes_the_low_rank_block() {
+        let (n, m, hess, jac) = trajectory_pattern(50);
+        let mut k =
+            KktSystem::with_solver(n, m, &hess, &jac, 4, &Ordering::Amd, LinearSolver::Banded)
+                .expect("analysis");
+        assert_eq!(k.linear_solver(), LinearSolver::Banded);
+        let hv = vec![0.0; hess.len()];
+        let jv: Vec<f64> = (0..jac.len())
+            .map(|i| 0.1 * ((i % 11) as f64 - 5.0) + 0.05)
+            .collect();
+        let diag = vec![3.0; n];
+        let v: Vec<f64> = (0..n * 4).map(|i| 0.01 * ((i % 13) as f64 - 6.0)).collect();
+        let mut km = vec![0.0; 16];
+        km[0] = 2.0;
+        km[5] = -1.0;
+        km[10] = 1.5;
+        km[15] = -0.5;
+        k.assemble(&KktValues {
+            hessian: &hv,
+            diagonal: &diag,
+            jacobian: &jv,
+            delta_w: 0.0,
+            delta_c: 1e-8,
+            low_rank: Some((&v, &km)),
+        })
+        .expect("assembly");
+        let inertia = k.factor().expect("factor");
+        assert_eq!(inertia, k.expected_inertia());
+        let mut rhs = vec![1.0; k.dim()];
+        let report = k
+            .solve(
+                &mut rhs,
+                Refinement {
+                    min_steps: 1,
+                    max_steps: 5,
+                    residual_ratio_max: 1e-13,
+                },
+            )
+            .expect("solve");
+        assert!(report.residual_ratio <= 1e-13, "{report:?}");
     }
 }

@@ -17,6 +17,7 @@
 // The `model!` macro expands to `::robust_core::...` paths; this makes them resolve here too.
 extern crate self as robust_core;
 
+pub mod band_ldlt;
 pub mod banded;
 pub mod derivatives;
 pub mod ipm;

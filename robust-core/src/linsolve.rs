@@ -66,6 +66,22 @@ pub enum LinsolveError {
     /// The backend could not allocate or analyse.
     #[error("factorisation backend failed: {0}")]
     Backend(String),
+    /// The band factorisation refuses a pattern without a usable band structure.
+    #[error("no usable band structure: {0}")]
+    NoBandStructure(String),
+}
+
+/// Which factorisation the KKT system uses (IPOPT's `linear_solver`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LinearSolver {
+    /// faer's general sparse `L D L^T` ([`FaerLdlt`]) with the chosen ordering.
+    #[default]
+    Faer,
+    /// The band `L D L^T` with a dense border
+    /// ([`BandLdlt`](crate::band_ldlt::BandLdlt)); falls back to faer when the pattern has no
+    /// usable band.
+    Banded,
 }
 
 /// Signs of the pivots of `D`: equal to the inertia of the matrix when the factorisation exists.
@@ -224,14 +240,22 @@ impl FaerLdlt {
         )
     }
 
-    fn pivots(&self, symbolic: &SymbolicCholesky<usize>) -> Vec<f64> {
-        let mut d = Vec::with_capacity(self.n);
+    /// Positive and negative pivots of `D`, counted in place (no allocation per factorisation).
+    fn pivot_signs(&self, symbolic: &SymbolicCholesky<usize>) -> (usize, usize) {
+        let (mut positive, mut negative) = (0, 0);
+        let mut tally = |d: f64| {
+            if d > 0.0 {
+                positive += 1;
+            } else if d < 0.0 {
+                negative += 1;
+            }
+        };
         match symbolic.raw() {
             SymbolicCholeskyRaw::Simplicial(s) => {
                 // The first entry of each column of L holds the pivot.
                 let cp = s.col_ptr();
                 for j in 0..self.n {
-                    d.push(self.l_values[cp[j]]);
+                    tally(self.l_values[cp[j]]);
                 }
             }
             SymbolicCholeskyRaw::Supernodal(s) => {
@@ -239,12 +263,12 @@ impl FaerLdlt {
                 for k in 0..s.n_supernodes() {
                     let block = l.supernode(k).val();
                     for c in 0..block.ncols() {
-                        d.push(block[(c, c)]);
+                        tally(block[(c, c)]);
                     }
                 }
             }
         }
-        d
+        (positive, negative)
     }
 }
 
@@ -349,9 +373,7 @@ impl SymmetricFactorization for FaerLdlt {
             );
             match res {
                 Ok(_) => {
-                    let d = self.pivots(&symbolic);
-                    let positive = d.iter().filter(|&&v| v > 0.0).count();
-                    let negative = d.iter().filter(|&&v| v < 0.0).count();
+                    let (positive, negative) = self.pivot_signs(&symbolic);
                     Ok(Inertia {
                         positive,
                         negative,

@@ -792,7 +792,15 @@ pub(crate) fn run(
         Ordering::Custom(p) if start.restoration && p.len() != n + m + rank => Ordering::Amd,
         other => other.clone(),
     };
-    let kkt = KktSystem::new(n, m, inner.hess_structure(), &jac_t, rank, &ordering);
+    let kkt = KktSystem::with_solver(
+        n,
+        m,
+        inner.hess_structure(),
+        &jac_t,
+        rank,
+        &ordering,
+        st.linear_solver,
+    );
     sh.la_seconds += t.elapsed().as_secs_f64();
     let mut s = Solver {
         st,
@@ -838,7 +846,13 @@ pub(crate) fn run(
         );
     }
     match kkt {
-        Ok(k) => s.kkt = Some(k),
+        Ok(k) => {
+            if let Some(why) = k.fallback() {
+                let line = format!("linear_solver = banded: falling back to faer ({why})");
+                sh.observer.message(&line);
+            }
+            s.kkt = Some(k)
+        }
         Err(e) => {
             let status = match e {
                 LinsolveError::InvalidOrdering(_) => Status::InvalidOption,

@@ -6,7 +6,7 @@
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-use crate::linsolve::Ordering;
+use crate::linsolve::{LinearSolver, Ordering};
 
 /// How the Hessian of the Lagrangian is obtained (IPOPT's `hessian_approximation`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -188,6 +188,10 @@ pub struct Settings {
     /// one slack per inequality in constraint order); one of another length ends the solve
     /// with `InvalidOption`. The restoration phase's larger matrix uses AMD.
     pub ordering: Ordering,
+    /// The KKT factorisation (IPOPT's `linear_solver`): faer's sparse `L D L^T`, or the band
+    /// `L D L^T` with the dense rows (the gain `W`) last, which falls back to faer when the
+    /// pattern has no usable band. With `banded`, [`Ordering::Amd`] means the band ordering.
+    pub linear_solver: LinearSolver,
 }
 
 impl Default for Settings {
@@ -259,6 +263,7 @@ impl Default for Settings {
             residual_ratio_max: 1e-10,
             residual_ratio_singular: 1e-5,
             ordering: Ordering::Amd,
+            linear_solver: LinearSolver::Faer,
         }
     }
 }

@@ -1,0 +1,218 @@
+//! The band KKT factorisation against faer on the transcription's own KKT matrices, and in a
+//! full solve.
+//!
+//! In: KKT matrices of real transcriptions (every robust form of the pendulum with a path
+//! constraint, the cart-pole) at random points, with barrier diagonals and regularisations of
+//! the sizes the solver uses; the paper's pendulum. Out: the band backend's inertia equals
+//! faer's and a dense eigenvalue oracle's, its refined residuals are at round-off, and the
+//! pendulum solved with it reaches faer's optimum.
+
+use robust_core::kkt::{KktSystem, KktValues, Refinement};
+use robust_core::linsolve::{LinearSolver, Ordering};
+use robust_core::transcription::NoCost;
+
+/// A path constraint `1 - x_1^2 / 100 - u_0^2 / 4 >= 0` (speed and torque in an ellipse).
+struct Ellipse;
+
+impl<const NX: usize, const NU: usize> robust_core::transcription::PathConstraints<NX, NU>
+    for Ellipse
+{
+    fn count(&self) -> usize {
+        1
+    }
+
+    fn value<D: robust_core::Scalar>(&self, _: usize, _: usize, x: &[D; NX], u: &[D; NU]) -> D {
+        D::one() - x[1] * x[1] / 100.0 - u[0] * u[0] / 4.0
+    }
+}
+
+/// The KKT data of a real transcription at a random point: `(n, m, hessian, jacobian)` with
+/// one slack per inequality row (as the solver adds them), and the values.
+struct RealKkt {
+    n: usize,
+    m: usize,
+    hess: Vec<(usize, usize)>,
+    jac: Vec<(usize, usize)>,
+    hv: Vec<f64>,
+    jv: Vec<f64>,
+}
+
+fn real_kkt<P: robust_core::nlp::NlpProblem>(nlp: &mut P, seed: u64) -> RealKkt {
+    use rand::{RngExt, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let (nv, m) = (nlp.num_variables(), nlp.num_constraints());
+    let mut x = vec![0.0; nv];
+    nlp.initial_point(&mut x);
+    x.iter_mut().for_each(|v| *v += rng.random_range(-0.3..0.3));
+    let lam: Vec<f64> = (0..m).map(|_| rng.random_range(-1.0..1.0)).collect();
+    let (mut lo, mut hi) = (vec![0.0; m], vec![0.0; m]);
+    nlp.constraint_bounds(&mut lo, &mut hi);
+    let mut jac = nlp.jacobian_structure();
+    let mut jv = vec![0.0; jac.len()];
+    nlp.jacobian_values(&x, &mut jv).expect("jacobian");
+    let mut n = nv;
+    for r in 0..m {
+        if lo[r] != hi[r] {
+            jac.push((r, n));
+            jv.push(-1.0);
+            n += 1;
+        }
+    }
+    let hess = nlp.hessian_structure();
+    let mut hv = vec![0.0; hess.len()];
+    nlp.hessian_values(&x, 1.0, &lam, &mut hv).expect("hessian");
+    RealKkt {
+        n,
+        m,
+        hess,
+        jac,
+        hv,
+        jv,
+    }
+}
+
+fn pendulum_problem(
+    form: robust_core::transcription::RobustForm,
+    horizon: usize,
+) -> robust_core::transcription::TrajectoryProblem<robust_models::Pendulum, 2, 1, NoCost, Ellipse> {
+    use robust_core::Model;
+    let mut sc = robust_models::scenarios::default_scenario("pendulum").expect("registered");
+    sc.horizon = horizon;
+    sc.robust.form = form;
+    sc.robust.eps = Some(robust_core::transcription::Eps::Constant(0.5));
+    // Margins add the input-margin rows of the propagated form (and a coupling of u_k to W).
+    if form != robust_core::transcription::RobustForm::Off {
+        sc.robust.margin = 1.0;
+    }
+    let res = sc
+        .resolve::<2, 1>(robust_models::Pendulum::info())
+        .expect("valid scenario");
+    robust_core::transcription::TrajectoryProblem::with_extras(
+        robust_models::Pendulum::default(),
+        res,
+        NoCost,
+        Ellipse,
+    )
+}
+
+/// Inertia (against faer, and a dense eigenvalue oracle) and refined residuals of the band
+/// factorisation on KKT matrices of the transcription: every robust form, a path constraint
+/// on every stage, and the cart-pole (4 states) with its default scenario.
+#[test]
+fn band_backend_matches_faer_on_transcription_kkt_matrices() {
+    use robust_core::Model;
+    use robust_core::transcription::RobustForm;
+    let mut cases: Vec<(String, RealKkt)> = Vec::new();
+    for form in [
+        RobustForm::Objective,
+        RobustForm::Constraint,
+        RobustForm::Epigraph,
+        RobustForm::Propagated,
+        RobustForm::Off,
+    ] {
+        let mut nlp = pendulum_problem(form, 20);
+        cases.push((format!("pendulum {form:?}"), real_kkt(&mut nlp, 1)));
+    }
+    let mut sc = robust_models::scenarios::default_scenario("cart-pole").expect("registered");
+    sc.horizon = 12;
+    let res = sc
+        .resolve::<4, 1>(robust_models::CartPole::info())
+        .expect("valid scenario");
+    let mut nlp =
+        robust_core::transcription::TrajectoryProblem::new(robust_models::CartPole::default(), res);
+    cases.push(("cart-pole".into(), real_kkt(&mut nlp, 2)));
+    let refine = Refinement {
+        min_steps: 1,
+        max_steps: 10,
+        residual_ratio_max: 1e-12,
+    };
+    for (name, kkt) in &cases {
+        for (dw, sigma) in [(0.0, 1e-2), (1.0, 1.0), (1e-4, 1e2)] {
+            let diag: Vec<f64> = (0..kkt.n).map(|i| sigma * (1.0 + (i % 7) as f64)).collect();
+            let values = KktValues {
+                hessian: &kkt.hv,
+                diagonal: &diag,
+                jacobian: &kkt.jv,
+                delta_w: dw,
+                delta_c: 1e-8,
+                low_rank: None,
+            };
+            let mut results = Vec::new();
+            for solver in [LinearSolver::Faer, LinearSolver::Banded] {
+                let mut k = KktSystem::with_solver(
+                    kkt.n,
+                    kkt.m,
+                    &kkt.hess,
+                    &kkt.jac,
+                    0,
+                    &Ordering::Amd,
+                    solver,
+                )
+                .expect("analysis");
+                assert_eq!(k.linear_solver(), solver, "{name}: {:?}", k.fallback());
+                k.assemble(&values).expect("assembly");
+                let inertia = k.factor().expect("factor");
+                let mut rhs: Vec<f64> = (0..k.dim()).map(|i| (0.37 * i as f64).sin()).collect();
+                let report = (inertia.zero == 0).then(|| k.solve(&mut rhs, refine).expect("solve"));
+                results.push((inertia, report, k.fill()));
+            }
+            let (faer, band) = (&results[0], &results[1]);
+            assert_eq!(faer.0, band.0, "{name}, delta_w {dw}: inertia");
+            if let Some(report) = band.1 {
+                assert!(
+                    report.residual_ratio <= 1e-12,
+                    "{name}: residual {:e}",
+                    report.residual_ratio
+                );
+            }
+            // The oracle: eigenvalues of the dense matrix.
+            let k = KktSystem::new(kkt.n, kkt.m, &kkt.hess, &kkt.jac, 0, &Ordering::Amd)
+                .expect("analysis");
+            let dim = k.dim();
+            let mut dense = nalgebra::DMatrix::<f64>::zeros(dim, dim);
+            let mut k = k;
+            k.assemble(&values).expect("assembly");
+            let (pattern, stored) = k.matrix();
+            for j in 0..dim {
+                for p in pattern.col_ptr[j]..pattern.col_ptr[j + 1] {
+                    let i = pattern.row_idx[p];
+                    dense[(i, j)] = stored[p];
+                    dense[(j, i)] = stored[p];
+                }
+            }
+            let eig = dense.symmetric_eigen();
+            let pos = eig.eigenvalues.iter().filter(|&&v| v > 0.0).count();
+            if band.0.zero == 0 {
+                assert_eq!(
+                    (band.0.positive, band.0.negative),
+                    (pos, dim - pos),
+                    "{name}"
+                );
+            }
+        }
+    }
+}
+
+/// The pendulum of the paper solved with the band factorisation reaches faer's optimum.
+#[test]
+fn band_backend_solves_the_pendulum_to_the_same_optimum() {
+    use robust_core::ipm::{Settings, Silent, Status};
+    let sc = robust_models::scenarios::default_scenario("pendulum").expect("registered");
+    let model = robust_models::Pendulum::default();
+    let mut objectives = Vec::new();
+    for solver in [LinearSolver::Faer, LinearSolver::Banded] {
+        let settings = Settings {
+            linear_solver: solver,
+            ..Settings::default()
+        };
+        let sol = robust_core::transcription::solve_trajectory(&model, &sc, &settings, &mut Silent)
+            .expect("solve");
+        assert_eq!(sol.ipm.status, Status::Optimal, "{solver:?}");
+        objectives.push(sol.ipm.objective);
+    }
+    let rel = (objectives[0] - objectives[1]).abs() / objectives[0].abs();
+    assert!(
+        rel <= 1e-8,
+        "objectives {objectives:?}, relative difference {rel:e}"
+    );
+}
