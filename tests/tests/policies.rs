@@ -2,10 +2,18 @@
 //! contract `pi(0) = 0`, bad parameters, and solves and simulations with every class.
 
 use nalgebra::{DMatrix, SMatrix};
+use robust_core::Model;
+use robust_core::nlp::NlpProblem;
 use robust_core::policy::{
-    Builtin, ConstantGain, Mlp, ParametricPolicy, PolicyClass, PolicyError, ScheduleFeatures,
-    Scheduled, TimeVaryingGain, check_origin, gain, gain_hessian, gain_jacobian,
+    Builtin, ConstantGain, Mlp, ParametricPolicy, PolicyClass, PolicyError, PolicyProblem,
+    ScheduleFeatures, Scheduled, TimeVaryingGain, check_origin, gain, gain_hessian, gain_jacobian,
 };
+use robust_core::sim::NoiseModel;
+use robust_core::transcription::{
+    HessianMode, NoConstraints, NoCost, RobustForm, Scenario, TrajectoryProblem, Weight,
+};
+use robust_models::Pendulum;
+use robust_tests::hs::check_derivatives;
 
 /// Deterministic "random" numbers in [-1, 1].
 fn numbers(n: usize, seed: u64) -> Vec<f64> {
@@ -239,4 +247,154 @@ fn bad_parameters_are_typed_errors() {
     bad[2][1] = f64::NAN;
     let e = Pol::new(ConstantGain, vec![1.0, 2.0], Vec::new(), bad);
     assert!(matches!(e, Err(PolicyError::NonFinite { index: 2, .. })));
+}
+
+/// A short pendulum scenario with the given form, margin and exact Hessians.
+fn small_scenario(form: RobustForm, kappa: f64) -> Scenario {
+    let mut sc = Scenario::new(4, 0.05, vec![0.1, 0.0], vec![0.6, 0.2]);
+    sc.terminal_constraint = true;
+    sc.cost.q = Some(Weight::Diagonal(vec![1.0, 0.5]));
+    sc.cost.r = Some(Weight::Diagonal(vec![0.1]));
+    sc.robust.form = form;
+    sc.robust.alpha = 2.0;
+    sc.robust.s = Some(Weight::Diagonal(vec![1.0, 2.0]));
+    sc.robust.p = Some(Weight::Full(vec![vec![1.0, 0.2], vec![0.2, 1.5]]));
+    sc.robust.margin = kappa;
+    sc.bounds.control_lower = Some(vec![-3.0]);
+    sc.bounds.control_upper = Some(vec![3.0]);
+    sc.noise = NoiseModel::Uniform {
+        half_width: vec![0.1, 0.15],
+    };
+    sc.hessian = HessianMode::Exact;
+    sc
+}
+
+/// A point near the start with every variable moved, gains away from zero.
+fn moved_start<P: NlpProblem>(p: &P, seed: u64) -> Vec<f64> {
+    let mut x = vec![0.0; p.num_variables()];
+    p.initial_point(&mut x);
+    let moves = numbers(x.len(), seed);
+    for (xi, d) in x.iter_mut().zip(moves) {
+        *xi += 0.3 * d;
+    }
+    x
+}
+
+#[test]
+fn composed_program_derivatives_match_differences() {
+    let cases = [
+        (RobustForm::Objective, 0.0),
+        (RobustForm::Constraint, 0.0),
+        (RobustForm::Propagated, 0.0),
+        (RobustForm::Propagated, 0.5),
+        (RobustForm::Objective, 0.5),
+    ];
+    for (form, kappa) in cases {
+        let mut sc = small_scenario(form, kappa);
+        if form == RobustForm::Constraint {
+            sc.robust.eps = Some(robust_core::transcription::Eps::Constant(50.0));
+        }
+        let res = sc.resolve::<2, 1>(Pendulum::info()).expect("scenario");
+        for class in classes() {
+            let inner = TrajectoryProblem::with_stage_gains(
+                Pendulum::default(),
+                res.clone(),
+                NoCost,
+                NoConstraints,
+            );
+            let mut p = PolicyProblem::new(inner, class);
+            let mut x = moved_start(&p, 5);
+            // Positive definite ellipsoids, as the margins' square roots need.
+            for k in 1..=4 {
+                if let Some(e) = p.inner().ellipsoid_index(k) {
+                    for (q, v) in [0.8, 0.1, 0.6].into_iter().enumerate() {
+                        x[p.outer_index(e + q).expect("E entry")] = v;
+                    }
+                }
+            }
+            let lambda = numbers(p.num_constraints(), 9);
+            let errs = check_derivatives(&mut p, &x, 0.7, &lambda).expect("derivatives");
+            assert!(
+                errs.max() < 1e-5,
+                "{form:?} kappa {kappa}, {}: {errs:?}",
+                PolicyClass::<2, 1>::name(&class)
+            );
+        }
+    }
+}
+
+#[test]
+fn per_stage_gains_equal_to_w_reproduce_the_border_program() {
+    for (form, kappa) in [(RobustForm::Objective, 0.0), (RobustForm::Propagated, 0.5)] {
+        let res = small_scenario(form, kappa)
+            .resolve::<2, 1>(Pendulum::info())
+            .expect("scenario");
+        let mut border = TrajectoryProblem::new(Pendulum::default(), res.clone());
+        let mut staged =
+            TrajectoryProblem::with_stage_gains(Pendulum::default(), res, NoCost, NoConstraints);
+        let mut policy = PolicyProblem::new(
+            TrajectoryProblem::with_stage_gains(
+                Pendulum::default(),
+                border.resolved().clone(),
+                NoCost,
+                NoConstraints,
+            ),
+            ConstantGain,
+        );
+        // The same point in the three layouts.
+        let xb = moved_start(&border, 21);
+        let w = border.gain(&xb);
+        let mut xs = vec![0.0; staged.num_variables()];
+        let mut xp = vec![0.0; policy.num_variables()];
+        for k in 0..=4 {
+            let (b, s) = (border.state_index(k), staged.state_index(k));
+            let len = if k < 4 { 3 } else { 2 };
+            xs[s..s + len].copy_from_slice(&xb[b..b + len]);
+            for e in 1..=4 {
+                if let (Some(eb), Some(es)) = (border.ellipsoid_index(e), staged.ellipsoid_index(e))
+                {
+                    xs[es..es + 3].copy_from_slice(&xb[eb..eb + 3]);
+                }
+            }
+            if k < 4 {
+                let g = staged.stage_gain_index(k).expect("gain");
+                xs[g] = w[(0, 0)];
+                xs[g + 1] = w[(0, 1)];
+            }
+        }
+        // The policy program's variables: the staged ones without the gains, then theta = W.
+        let mut o = 0;
+        for (i, v) in xs.iter().enumerate() {
+            if (0..4).any(|k| {
+                let g = staged.stage_gain_index(k).expect("gain");
+                (g..g + 2).contains(&i)
+            }) {
+                continue;
+            }
+            xp[o] = *v;
+            o += 1;
+        }
+        xp[o] = w[(0, 0)];
+        xp[o + 1] = w[(0, 1)];
+        assert_eq!(policy.inner_point(&xp), xs);
+        let fb = border.objective(&xb).expect("objective");
+        let fs = staged.objective(&xs).expect("objective");
+        let fp = policy.objective(&xp).expect("objective");
+        assert_eq!(fb, fs, "{form:?}");
+        assert_eq!(fb, fp, "{form:?}");
+        let m = border.num_constraints();
+        let (mut cb, mut cs) = (vec![0.0; m], vec![0.0; m]);
+        border.constraints(&xb, &mut cb).expect("constraints");
+        staged.constraints(&xs, &mut cs).expect("constraints");
+        assert_eq!(cb, cs, "{form:?}");
+        // The gradient in W is the sum of the per-stage gradients in K_k.
+        let mut gb = vec![0.0; border.num_variables()];
+        let mut gp = vec![0.0; policy.num_variables()];
+        border.gradient(&xb, &mut gb).expect("gradient");
+        policy.gradient(&xp, &mut gp).expect("gradient");
+        let w0 = border.gain_index().expect("W");
+        for q in 0..2 {
+            assert!((gb[w0 + q] - gp[o + q]).abs() <= 1e-12 * (1.0 + gb[w0 + q].abs()));
+        }
+    }
 }

@@ -254,6 +254,11 @@ where
         &mut self.inner
     }
 
+    /// The outer index of inner variable `v` (`None` for an entry of a gain `K_k`).
+    pub fn outer_index(&self, v: usize) -> Option<usize> {
+        self.outer_of.get(v).copied().flatten()
+    }
+
     /// The policy class.
     pub fn class(&self) -> &C {
         &self.class

@@ -4,7 +4,9 @@
 //! optionally user stage costs and path constraints, and solver [`Settings`]. Out: the NLP
 //! ([`TrajectoryProblem`], for the interior-point solver) and, through [`solve_trajectory`], a
 //! [`TrajectorySolution`]: states, controls, the gain `W`, `d_max` and the eigengap per stage,
-//! and the solver's own [`Solution`].
+//! and the solver's own [`Solution`]. A policy class other than the constant gain (the
+//! scenario's `policy`, or [`solve_policy_with`]) is solved over per-stage gains composed with
+//! the class ([`crate::policy::PolicyProblem`]); the solution then carries the policy.
 
 mod problem;
 pub mod propagated;
@@ -19,6 +21,7 @@ pub use scenario::{
 use crate::ipm::{self, Observer, Settings, Solution, SolveError, Status};
 use crate::model::Model;
 use crate::nlp::EvalError;
+use crate::policy::{ParametricPolicy, PolicyClass, PolicyError, PolicyProblem, StageGainLayout};
 use nalgebra::SMatrix;
 use std::time::Instant;
 use thiserror::Error;
@@ -36,6 +39,9 @@ pub enum TrajectoryError {
     /// The robust term could not be evaluated at the solver's final point.
     #[error("at the final point: {0}")]
     Eval(#[from] EvalError),
+    /// The policy class or its parameters are invalid.
+    #[error(transparent)]
+    Policy(#[from] PolicyError),
 }
 
 /// The solved trajectory, gain and robust-term diagnostics.
@@ -51,8 +57,13 @@ pub struct TrajectorySolution<const NX: usize, const NU: usize> {
     pub states: Vec<[f64; NX]>,
     /// `u_0..u_{N-1}`.
     pub controls: Vec<[f64; NU]>,
-    /// The feedback gain `W` of `u_hat = u_k + W (x_hat_k - x_k)`.
+    /// The feedback gain `W` of `u_hat = u_k + W (x_hat_k - x_k)`; with a policy class other
+    /// than the constant gain, its linearisation `K_0` at the first stage.
     pub gain: SMatrix<f64, NU, NX>,
+    /// The optimised policy of a class other than the constant gain (its parameters and the
+    /// closed loop for simulation; the linearisations `K_k` from
+    /// [`ParametricPolicy::gains`]); `None` for the paper's constant gain.
+    pub policy: Option<ParametricPolicy<NX, NU>>,
     /// The stages carrying a robust term.
     pub robust_stages: std::ops::Range<usize>,
     /// `d_max,k` for every stage `k = 0..N-1` (evaluated at the final point also where the robust
@@ -97,31 +108,106 @@ where
     C: StageCost<NX, NU>,
     G: PathConstraints<NX, NU>,
 {
+    if let Some(class) = scenario.policy.filter(|_| scenario.has_policy_class()) {
+        return solve_policy_with(model, scenario, class, cost, path, settings, observer);
+    }
     let start = Instant::now();
     let resolved = scenario.resolve::<NX, NU>(M::info())?;
     let mut problem = TrajectoryProblem::with_extras(model.clone(), resolved, cost, path);
     let ipm = ipm::solve_with(&mut problem, settings, observer)?;
-    finish(&mut problem, scenario, ipm, start)
+    let x = ipm.x.clone();
+    finish(&mut problem, scenario, &x, ipm, start, None)
 }
 
-/// Reads the trajectory, gain and per-stage diagnostics out of the solver's final point.
+/// [`solve_trajectory_with`] with the policy class `class` in place of the constant gain
+/// (whatever the scenario's `policy` says): the robust terms see its linearisation
+/// `K(x_k, theta_k, theta)` at every stage, and its parameters are optimised with the
+/// trajectory ([`crate::policy::PolicyProblem`]).
+pub fn solve_policy_with<M, P, C, G, const NX: usize, const NU: usize>(
+    model: &M,
+    scenario: &Scenario,
+    class: P,
+    cost: C,
+    path: G,
+    settings: &Settings,
+    observer: &mut dyn Observer,
+) -> Result<TrajectorySolution<NX, NU>, TrajectoryError>
+where
+    M: Model<NX, NU>,
+    P: PolicyClass<NX, NU> + Clone + 'static,
+    C: StageCost<NX, NU>,
+    G: PathConstraints<NX, NU>,
+{
+    let start = Instant::now();
+    let resolved = scenario.resolve::<NX, NU>(M::info())?;
+    if resolved.form == RobustForm::Off {
+        return Err(ScenarioError::InvalidPolicy(
+            "a policy class needs a robust form (the policy is fixed when it is off)".into(),
+        )
+        .into());
+    }
+    // The class's starting parameters must fit it and keep the contract pi(0) = 0.
+    let (theta0, theta_k0) = class.initial_params(&resolved.w_init);
+    crate::policy::check_params(&class, &theta0, std::slice::from_ref(&theta_k0))?;
+    crate::policy::check_origin(&class, &theta0, &theta_k0, &resolved.x_init[0], 0)?;
+    let n = resolved.horizon;
+    let inner = TrajectoryProblem::with_stage_gains(model.clone(), resolved, cost, path);
+    let mut problem = PolicyProblem::new(inner, class.clone());
+    let ipm = ipm::solve_with(&mut problem, settings, observer)?;
+    let v = problem.inner_point(&ipm.x);
+    let theta = problem.theta(&ipm.x).to_vec();
+    let ntk = class.stage_params();
+    let mut theta_stages = if ntk > 0 {
+        vec![vec![0.0; ntk]; n]
+    } else {
+        Vec::new()
+    };
+    for (k, t) in problem.theta_stages(&ipm.x) {
+        if ntk > 0 {
+            theta_stages[k] = t;
+        }
+    }
+    let states: Vec<[f64; NX]> = (0..=n).map(|k| problem.inner().state(&v, k)).collect();
+    let policy = if all_finite_rows(&states) && theta.iter().all(|t| t.is_finite()) {
+        ParametricPolicy::new(class, theta, theta_stages, states)
+            .map(Some)
+            .or_else(|e| {
+                if ipm.status.is_success() {
+                    Err(e)
+                } else {
+                    Ok(None)
+                }
+            })?
+    } else {
+        None
+    };
+    finish(problem.inner_mut(), scenario, &v, ipm, start, policy)
+}
+
+fn all_finite_rows<const NX: usize>(rows: &[[f64; NX]]) -> bool {
+    rows.iter().all(|r| r.iter().all(|v| v.is_finite()))
+}
+
+/// Reads the trajectory, gain and per-stage diagnostics out of the final point `x` of the
+/// transcription (the solver's, or the inner point of a policy class's program).
 fn finish<M, C, G, const NX: usize, const NU: usize>(
     problem: &mut TrajectoryProblem<M, NX, NU, C, G>,
     scenario: &Scenario,
+    x: &[f64],
     ipm: Solution,
     start: Instant,
+    policy: Option<ParametricPolicy<NX, NU>>,
 ) -> Result<TrajectorySolution<NX, NU>, TrajectoryError>
 where
     M: Model<NX, NU>,
     C: StageCost<NX, NU>,
     G: PathConstraints<NX, NU>,
 {
-    let x = &ipm.x;
     let res = problem.resolved();
     let n = res.horizon;
     let states: Vec<[f64; NX]> = (0..=n).map(|k| problem.state(x, k)).collect();
     let controls: Vec<[f64; NU]> = (0..n).map(|k| problem.control(x, k)).collect();
-    let gain = problem.gain(x);
+    let gain = problem.gain_at(x, 0);
     let robust_stages = res.robust_stages.clone();
     // Diagnostics for every stage, with the robust stages' weights (or the scenario's S and P
     // where the term is off).
@@ -139,6 +225,7 @@ where
         let stage = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
             let j =
                 crate::derivatives::jacobians(problem.model(), &all.disc, &states[k], &controls[k]);
+            let gain = problem.gain_at(x, k);
             crate::robust::spectrum(&j.a, &j.b, &gain, &all.weights[k], all.eigengap_tol)
                 .map_err(|e| e.to_string())
         }))
@@ -162,6 +249,7 @@ where
     let traces = problem.ellipsoid_traces(x);
     let margins = problem.margins(x);
     Ok(TrajectorySolution {
+        policy,
         traces,
         margins,
         status: ipm.status,
@@ -177,4 +265,24 @@ where
         solve_seconds: start.elapsed().as_secs_f64(),
         ipm,
     })
+}
+
+impl<M, C, G, const NX: usize, const NU: usize> StageGainLayout<NX, NU>
+    for TrajectoryProblem<M, NX, NU, C, G>
+where
+    M: Model<NX, NU>,
+    C: StageCost<NX, NU>,
+    G: PathConstraints<NX, NU>,
+{
+    fn stage_count(&self) -> usize {
+        self.resolved().horizon
+    }
+
+    fn state_at(&self, k: usize) -> usize {
+        self.state_index(k)
+    }
+
+    fn stage_gain_at(&self, k: usize) -> Option<usize> {
+        self.stage_gain_index(k)
+    }
 }

@@ -7,7 +7,9 @@
 //! Variables, in this order: `(x_k, u_k)` for `k = 0..N-1`, `x_N`, the epigraph slacks (one per
 //! robust stage, epigraph form only), then the gain `W` (nu x nx, row-major) last, so that the
 //! KKT matrix is block-banded with a dense border. With the robust term off, `W` appears nowhere
-//! and is left out of the program.
+//! and is left out of the program. With per-stage gains ([`TrajectoryProblem::with_stage_gains`],
+//! what a policy class composes with) each stage's block holds its own gain `K_k` after
+//! `(x_k, u_k)` instead, and there is no border.
 //!
 //! Constraints: `x_0 - x_init = 0`; then for each stage `k` the defects
 //! `x_{k+1} - F(x_k, u_k) = 0`, the path constraints `g(x_k, u_k) >= 0` and the robust row
@@ -282,6 +284,35 @@ fn point<const NX: usize, const NU: usize>(
     )
 }
 
+/// Where the gain of each stage is: the border `W` or each stage's own `K_k` (copyable, so
+/// that parallel stage loops can read gains while the caches are written).
+#[derive(Debug, Clone, Copy)]
+struct GainAt<const NU: usize, const NX: usize> {
+    stage: bool,
+    stride: usize,
+    w0: usize,
+    on: bool,
+    init: SMatrix<f64, NU, NX>,
+}
+
+impl<const NU: usize, const NX: usize> GainAt<NU, NX> {
+    fn col(&self, k: usize) -> usize {
+        if self.stage {
+            k * self.stride + NX + NU
+        } else {
+            self.w0
+        }
+    }
+
+    fn at(&self, x: &[f64], k: usize) -> SMatrix<f64, NU, NX> {
+        if !self.on {
+            return self.init;
+        }
+        let c = self.col(k);
+        SMatrix::from_fn(|a, b| x[c + a * NX + b])
+    }
+}
+
 /// Index arithmetic of the variables and constraints.
 #[derive(Debug, Clone, PartialEq)]
 struct Layout {
@@ -293,10 +324,14 @@ struct Layout {
     x_last: usize,
     /// First epigraph slack.
     slack0: usize,
-    /// First entry of `W` (== n when `W` is left out).
+    /// First entry of `W` (== n when `W` is left out or per stage).
     w0: usize,
+    /// Entries of a gain (`nu * nx`, zero with the robust term off).
     nw: usize,
-    /// Variables per stage: `(x_k, u_k)`, then `E_{k+1}` packed (propagated form).
+    /// Whether each stage has its own gain `K_k` (after `u_k`) instead of the border `W`.
+    stage_gains: bool,
+    /// Variables per stage: `(x_k, u_k)`, `K_k` (per-stage gains), then `E_{k+1}` packed
+    /// (propagated form).
     stride: usize,
     /// Packed entries of each `E_k` (zero unless the form is propagated).
     ne: usize,
@@ -356,7 +391,19 @@ where
 {
     /// The problem with a user stage cost and path constraints.
     pub fn with_extras(model: M, res: Resolved<NX, NU>, cost: C, path: G) -> Self {
-        let lay = Self::layout(&res, path.count());
+        Self::build(model, res, cost, path, false)
+    }
+
+    /// The problem with one gain `K_k` per stage `k = 0..N-1` (variables after `u_k`, started
+    /// at the scenario's initial gain) in place of the one `W`: the program a policy class is
+    /// composed with ([`crate::policy::PolicyProblem`]). Without a robust form there are no
+    /// gains.
+    pub fn with_stage_gains(model: M, res: Resolved<NX, NU>, cost: C, path: G) -> Self {
+        Self::build(model, res, cost, path, true)
+    }
+
+    fn build(model: M, res: Resolved<NX, NU>, cost: C, path: G, stage_gains: bool) -> Self {
+        let lay = Self::layout(&res, path.count(), stage_gains);
         let n_stages = res.horizon;
         let zero_jac = Jacobians {
             f: SVector::zeros(),
@@ -388,7 +435,7 @@ where
         }
     }
 
-    fn layout(res: &Resolved<NX, NU>, ng: usize) -> Layout {
+    fn layout(res: &Resolved<NX, NU>, ng: usize, stage_gains: bool) -> Layout {
         let (nx, nu, n_st) = (NX, NU, res.horizon);
         let ns = nx + nu;
         let rs = &res.robust_stages;
@@ -410,13 +457,16 @@ where
             Vec::new()
         };
         let nm = margin.len();
-        let stride = ns + ne;
+        let nw = if robust_on { nu * nx } else { 0 };
+        let stage_gains = stage_gains && nw > 0;
+        // Gain entries in each stage block, and in the border.
+        let (ngs, nwb) = if stage_gains { (nw, 0) } else { (0, nw) };
+        let stride = ns + ngs + ne;
         let x_last = n_st * stride;
         let slack0 = x_last + nx;
         let nslack = if epigraph { rs.len() } else { 0 };
         let w0 = slack0 + nslack;
-        let nw = if robust_on { nu * nx } else { 0 };
-        let n = w0 + nw;
+        let n = w0 + nwb;
         let mut row = Vec::with_capacity(n_st + 1);
         let mut jac = Vec::with_capacity(n_st + 1);
         let mut hess = Vec::with_capacity(n_st + 2);
@@ -442,13 +492,17 @@ where
             if nm > 0 {
                 h += ek * (ek + 1) / 2;
             }
+            // The stage's own K_k-K_k block.
+            if stage_gains && ((robust_on && rs.contains(&k)) || ne > 0 || nm > 0) {
+                h += nw * (nw + 1) / 2;
+            }
         }
         row.push(r);
         jac.push(j);
         hess.push(h);
         h += nx * (nx + 1) / 2;
         hess.push(h);
-        h += nw * (nw + 1) / 2;
+        h += nwb * (nwb + 1) / 2;
         if res.terminal_constraint {
             r += nx;
             j += nx;
@@ -462,6 +516,7 @@ where
             slack0,
             w0,
             nw,
+            stage_gains,
             stride,
             ne,
             paper,
@@ -496,8 +551,9 @@ where
 
     /// Index of the first packed entry of `E_k` (`k = 1..=N`, propagated form only).
     pub fn ellipsoid_index(&self, k: usize) -> Option<usize> {
+        let ngs = if self.lay.stage_gains { self.lay.nw } else { 0 };
         (self.lay.ne > 0 && k >= 1 && k <= self.res.horizon)
-            .then(|| (k - 1) * self.lay.stride + NX + NU)
+            .then(|| (k - 1) * self.lay.stride + NX + NU + ngs)
     }
 
     /// `E_k` of a primal vector (`k = 0..=N`): `E_0 = S^-1`; `None` unless the form is
@@ -525,10 +581,10 @@ where
         if self.res.margin <= 0.0 {
             return None;
         }
-        let w = self.gain(x);
         Some(
             (0..self.res.horizon)
                 .map(|k| {
+                    let w = self.gain_at(x, k);
                     let e = self.margin_ellipsoid(x, k);
                     std::array::from_fn(|a| self.res.margin * super::propagated::spread(a, &w, &e))
                 })
@@ -548,14 +604,47 @@ where
         self.lay.nw > 0 && (self.lay.ne > 0 || self.robust_index(k).is_some())
     }
 
+    /// Whether stage `k` has its own `K_k`-`K_k` Hessian block (per-stage gains).
+    fn has_kk(&self, k: usize) -> bool {
+        self.lay.stage_gains && (self.has_wz(k) || !self.lay.margin.is_empty())
+    }
+
+    /// First column of the gain stage `k` uses: `W` in the border, or its own `K_k`.
+    fn gain_col(&self, k: usize) -> usize {
+        self.gains().col(k)
+    }
+
+    fn gains(&self) -> GainAt<NU, NX> {
+        GainAt {
+            stage: self.lay.stage_gains,
+            stride: self.lay.stride,
+            w0: self.lay.w0,
+            on: self.lay.nw > 0,
+            init: self.res.w_init,
+        }
+    }
+
+    /// Index of the first entry of `K_k` (row-major) with per-stage gains (`k = 0..N-1`).
+    pub fn stage_gain_index(&self, k: usize) -> Option<usize> {
+        (self.lay.stage_gains && k < self.res.horizon).then(|| self.gain_col(k))
+    }
+
+    /// The gain stage `k` uses: `W`, or `K_k` with per-stage gains (the last stage's past the
+    /// end; the initial gain when the robust term is off).
+    pub fn gain_at(&self, x: &[f64], k: usize) -> SMatrix<f64, NU, NX> {
+        self.gains()
+            .at(x, k.min(self.res.horizon.saturating_sub(1)))
+    }
+
     /// Index of the first entry of `u_k` (`k = 0..N-1`).
     pub fn control_index(&self, k: usize) -> usize {
         k * self.lay.stride + NX
     }
 
-    /// Index of the first entry of `W` (row-major); `None` when the robust term is off.
+    /// Index of the first entry of `W` (row-major); `None` when the robust term is off or the
+    /// gains are per stage ([`TrajectoryProblem::stage_gain_index`]).
     pub fn gain_index(&self) -> Option<usize> {
-        (self.lay.nw > 0).then_some(self.lay.w0)
+        (self.lay.nw > 0 && !self.lay.stage_gains).then_some(self.lay.w0)
     }
 
     /// `x_k` of a primal vector.
@@ -570,12 +659,10 @@ where
         std::array::from_fn(|j| x[i + j])
     }
 
-    /// `W` of a primal vector (the initial gain when the robust term is off).
+    /// `W` of a primal vector (the initial gain when the robust term is off; `K_0` with
+    /// per-stage gains).
     pub fn gain(&self, x: &[f64]) -> SMatrix<f64, NU, NX> {
-        match self.gain_index() {
-            Some(w0) => SMatrix::from_fn(|a, b| x[w0 + a * NX + b]),
-            None => self.res.w_init,
-        }
+        self.gain_at(x, 0)
     }
 
     /// `d_max,k` and the relative eigengap at every robust stage of a primal vector.
@@ -602,7 +689,7 @@ where
         if self.values_ok {
             return Ok(());
         }
-        let w = self.gain(x);
+        let gains = self.gains();
         let (model, res, stride) = (&self.model, &self.res, self.lay.stride);
         for_each_stage(&mut self.jac, |k, slot| {
             let (xk, uk) = point::<NX, NU>(x, k, stride);
@@ -617,6 +704,7 @@ where
         let (jac, start) = (&self.jac, res.robust_stages.start);
         for_each_stage(&mut self.spec, |i, slot| {
             let j = &jac[start + i];
+            let w = gains.at(x, start + i);
             *slot = robust::spectrum(&j.a, &j.b, &w, &res.weights[i], res.eigengap_tol)
                 .map_err(|e| EvalError::new(format!("robust term at stage {}: {e}", start + i)))?;
             Ok(())
@@ -631,7 +719,7 @@ where
         if self.derivs_ok {
             return Ok(());
         }
-        let w = self.gain(x);
+        let gains = self.gains();
         let (model, res, stride) = (&self.model, &self.res, self.lay.stride);
         for_each_stage(&mut self.second, |k, slot| {
             let (xk, uk) = point::<NX, NU>(x, k, stride);
@@ -645,6 +733,7 @@ where
         })?;
         let (second, start) = (&self.second, res.robust_stages.start);
         for_each_stage(&mut self.rob, |i, slot| {
+            let w = gains.at(x, start + i);
             *slot = robust::derivatives(&second[start + i], &w, &res.weights[i], res.eigengap_tol)
                 .map_err(|e| EvalError::new(format!("robust term at stage {}: {e}", start + i)))?;
             Ok(())
@@ -691,7 +780,7 @@ where
 
     /// The propagation and margin rows of stage `k`.
     fn extra_constraints(&self, x: &[f64], k: usize, c: &mut [f64]) {
-        let w = self.gain(x);
+        let w = self.gain_at(x, k);
         let uk = self.control(x, k);
         let e = self.margin_ellipsoid(x, k);
         if let Some(next) = self.ellipsoid(x, k + 1) {
@@ -710,7 +799,7 @@ where
     /// the structure.
     fn extra_jacobian(&self, x: &[f64], k: usize, out: &mut [f64]) {
         let lay = &self.lay;
-        let w = self.gain(x);
+        let w = self.gain_at(x, k);
         let e = self.margin_ellipsoid(x, k);
         let has_e = self.ellipsoid_index(k).is_some();
         let mut p = 0;
@@ -757,7 +846,7 @@ where
         lambda: &[f64],
     ) -> super::propagated::StageHessian {
         let mut h = super::propagated::StageHessian::zeros(NX, NU);
-        let w = self.gain(x);
+        let w = self.gain_at(x, k);
         let e = self.margin_ellipsoid(x, k);
         if self.lay.ne > 0 {
             let p0 = self.propagation_row(k);
@@ -810,6 +899,10 @@ where
         out.fill(0.0);
         out[..NX].copy_from_slice(gx.as_slice());
         out[NX..NX + NU].copy_from_slice(gu.as_slice());
+        if self.lay.stage_gains {
+            out[NX + NU..NX + NU + self.lay.nw].copy_from_slice(&part[..self.lay.nw]);
+            part.fill(0.0);
+        }
     }
 
     /// The Jacobian entries of stage `k`'s rows, in the order of the structure, into `out`.
@@ -1008,6 +1101,11 @@ where
             }
         }
         write_stage_block(&hxx, &hxu, &huu, &mut out[..tri]);
+        if self.has_kk(k) {
+            let len = out.len();
+            out[len - ww.len()..].copy_from_slice(ww);
+            ww.fill(0.0);
+        }
         check(all_finite(out.iter().chain(ww.iter())), || {
             format!("non-finite Hessian at stage {k}")
         })
@@ -1081,7 +1179,11 @@ where
                 if let Some(e) = self.ellipsoid_index(k) {
                     for (p, (i, j)) in super::propagated::packed_pairs(NX).into_iter().enumerate() {
                         if i == j {
-                            lower[e + p] = 0.0;
+                            lower[e + p] = if std::env::var_os("E_DIAG_SIG").is_some() {
+                                r.sigma_w[(i, i)]
+                            } else {
+                                0.0
+                            };
                         }
                     }
                 }
@@ -1125,7 +1227,13 @@ where
                 x[i..i + NU].copy_from_slice(&r.u_init[k]);
             }
         }
-        if let Some(w0) = self.gain_index() {
+        let starts: Vec<usize> = match self.gain_index() {
+            Some(w0) => vec![w0],
+            None => (0..r.horizon)
+                .filter_map(|k| self.stage_gain_index(k))
+                .collect(),
+        };
+        for w0 in starts {
             for a in 0..NU {
                 for b in 0..NX {
                     x[w0 + a * NX + b] = r.w_init[(a, b)];
@@ -1141,6 +1249,12 @@ where
             };
             let j = derivatives::jacobians(&self.model, &r.disc, &r.x_init[k], &r.u_init[k]);
             e = super::propagated::propagate(&(j.a + j.b * r.w_init), &e, &r.sigma_w);
+            match std::env::var("E_INIT").as_deref() {
+                Ok("e0") => e = r.e0,
+                Ok("sig") => e = r.sigma_w,
+                Ok("mix") => e = r.e0 + r.sigma_w,
+                _ => {}
+            }
             if !all_finite(e.iter()) {
                 break;
             }
@@ -1178,7 +1292,7 @@ where
                     s.push((r, z + j));
                 }
                 for q in 0..lay.nw {
-                    s.push((r, lay.w0 + q));
+                    s.push((r, self.gain_col(k) + q));
                 }
                 if self.res.form == RobustForm::Epigraph {
                     s.push((r, lay.slack0 + i));
@@ -1198,14 +1312,14 @@ where
                     s.push((p0 + p, e + p));
                 }
                 for q in 0..lay.nw {
-                    s.push((p0 + p, lay.w0 + q));
+                    s.push((p0 + p, self.gain_col(k) + q));
                 }
             }
             let m0 = self.margin_row(k);
             for (i, mr) in lay.margin.iter().enumerate() {
                 s.push((m0 + i, z + NX + mr.control));
                 for b in 0..NX {
-                    s.push((m0 + i, lay.w0 + mr.control * NX + b));
+                    s.push((m0 + i, self.gain_col(k) + mr.control * NX + b));
                 }
                 if let Some(e) = self.ellipsoid_index(k) {
                     for q in 0..lay.ne {
@@ -1235,10 +1349,11 @@ where
                     s.push((z + i, z + j));
                 }
             }
+            let g = self.gain_col(k);
             if self.has_wz(k) {
                 for q in 0..lay.nw {
                     for j in 0..ns {
-                        s.push((lay.w0 + q, z + j));
+                        s.push((g + q, z + j));
                     }
                 }
             }
@@ -1250,7 +1365,7 @@ where
                 }
                 for q in 0..lay.nw {
                     for p in 0..lay.ne {
-                        s.push((lay.w0 + q, e + p));
+                        s.push((g + q, e + p));
                     }
                 }
                 if !lay.margin.is_empty() {
@@ -1261,15 +1376,24 @@ where
                     }
                 }
             }
+            if self.has_kk(k) {
+                for q in 0..lay.nw {
+                    for r in 0..=q {
+                        s.push((g + q, g + r));
+                    }
+                }
+            }
         }
         for i in 0..NX {
             for j in 0..=i {
                 s.push((lay.x_last + i, lay.x_last + j));
             }
         }
-        for q in 0..lay.nw {
-            for r in 0..=q {
-                s.push((lay.w0 + q, lay.w0 + r));
+        if !lay.stage_gains {
+            for q in 0..lay.nw {
+                for r in 0..=q {
+                    s.push((lay.w0 + q, lay.w0 + r));
+                }
             }
         }
         debug_assert_eq!(s.len(), lay.hess_nnz);
@@ -1434,7 +1558,7 @@ where
         let n_st = self.res.horizon;
         let nww = self.lay.nw * (self.lay.nw + 1) / 2;
         let ww_start = self.lay.hess[n_st + 1];
-        let gain = self.gain(x);
+        let gains = self.gains();
         let mut parts = std::mem::take(&mut self.parts);
         let this = &*self;
         let result = for_each_block(
@@ -1443,8 +1567,9 @@ where
             &mut values[..this.lay.hess[n_st]],
             &mut parts,
             nww,
-            &|k, out, ww| this.hessian_stage(x, k, &gain, obj_factor, lambda, out, ww),
+            &|k, out, ww| this.hessian_stage(x, k, &gains.at(x, k), obj_factor, lambda, out, ww),
         );
+        // With per-stage gains the border is empty (the stage blocks hold K_k-K_k).
         sum_parts(&parts[..n_st * nww], &mut values[ww_start..]);
         self.parts = parts;
         result?;
