@@ -90,6 +90,11 @@ pub struct ProblemArgs {
     /// Input margin: keep `KAPPA * sqrt((W E_k W^T)_aa)` between the controls and their bounds.
     #[arg(long, value_name = "KAPPA")]
     pub margin: Option<f64>,
+    /// The feedback policy class: constant (the paper's W), time-varying (one gain per stage),
+    /// mlp:H (a tanh network of H units fed the nominal state and the deviation), scheduled
+    /// (a gain affine in the nominal state) or scheduled:trig (in its sines and cosines).
+    #[arg(long, value_name = "CLASS")]
+    pub policy: Option<String>,
     /// Set a model parameter, e.g. `--param m=1.2` (repeatable).
     #[arg(long = "param", value_name = "NAME=VALUE")]
     pub params: Vec<String>,

@@ -62,9 +62,14 @@ impl ModelVisitor for Simulate<'_> {
         let (model, scenario, solution) = solve_problem(model, &args.problem)?;
         let settings = monte_carlo_settings(&scenario, args.samples, args.seed, args.saturate);
         let evaluation = evaluate::run(&model, &scenario, &solution, &settings)?;
+        let label = match &solution.policy {
+            Some(p) => format!("closed loop {}", p.name()),
+            None => "closed loop W".to_string(),
+        };
         evaluate::print_comparison::<M, NX, NU>(
             &mut std::io::stdout().lock(),
             &evaluation.comparison,
+            &label,
         )?;
         if let Some(path) = &args.problem.json {
             let info = M::info();

@@ -53,6 +53,9 @@ pub enum CliError {
     /// A parameter the model does not have, or a bad value.
     #[error(transparent)]
     Model(#[from] robust_core::ModelError),
+    /// A policy class that is not known.
+    #[error(transparent)]
+    Policy(#[from] robust_core::policy::PolicyError),
     /// Invalid solver settings.
     #[error("invalid solver setting: {0}")]
     Settings(#[from] robust_core::ipm::SettingsError),

@@ -63,12 +63,17 @@ pub fn run<M: Model<NX, NU>, const NX: usize, const NU: usize>(
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     bar.set_message("Monte Carlo");
-    let comparison = sim::compare(
+    // The optimised policy: the constant gain, or the solved policy class.
+    let closed_loop = match &solution.policy {
+        Some(p) => sim::Policy::Parametric(p.clone()),
+        None => sim::Policy::Constant(solution.gain),
+    };
+    let comparison = sim::compare_policy(
         model,
         &disc,
         &solution.states,
         &solution.controls,
-        &solution.gain,
+        &closed_loop,
         &tvlqr.gains,
         settings,
         &|| bar.inc(1),
@@ -109,6 +114,7 @@ pub fn figures<M: Model<NX, NU>, const NX: usize, const NU: usize>(
 pub fn print_comparison<M: Model<NX, NU>, const NX: usize, const NU: usize>(
     out: &mut impl std::io::Write,
     comparison: &Comparison<NX, NU>,
+    closed_loop_label: &str,
 ) -> std::io::Result<()> {
     let first = M::info().states.first().map_or("x_1", |s| s.name);
     let first_col = format!("final |d{first}|");
@@ -119,7 +125,7 @@ pub fn print_comparison<M: Model<NX, NU>, const NX: usize, const NU: usize>(
         "policy", "final |dx| mean", "final |dx| std", &first_col, "mean |dx| (all)", "diverged"
     )?;
     for (name, mc) in [
-        ("closed loop W", &comparison.closed_loop),
+        (closed_loop_label, &comparison.closed_loop),
         ("open loop", &comparison.open_loop),
         ("TVLQR", &comparison.tvlqr),
     ] {

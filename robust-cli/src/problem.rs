@@ -64,6 +64,9 @@ pub fn scenario(args: &ProblemArgs) -> Result<Scenario, CliError> {
     if let Some(kappa) = args.margin {
         scenario.robust.margin = kappa;
     }
+    if let Some(class) = &args.policy {
+        scenario.policy = Some(class.parse()?);
+    }
     Ok(scenario)
 }
 
@@ -151,8 +154,21 @@ pub fn print_summary<const NX: usize, const NU: usize>(
     writeln!(out, "status       {}", status_name(solution))?;
     writeln!(out, "iterations   {}", solution.iterations)?;
     writeln!(out, "objective    {:.10e}", solution.objective)?;
+    if let Some(p) = &solution.policy {
+        writeln!(
+            out,
+            "policy       {} ({} shared, {} per-stage parameters)",
+            p.name(),
+            p.theta().len(),
+            p.theta_stages().first().map_or(0, Vec::len)
+        )?;
+    }
     for (i, row) in matrix_rows(&solution.gain).iter().enumerate() {
-        let label = if i == 0 { "gain W" } else { "" };
+        let label = match (i, &solution.policy) {
+            (0, None) => "gain W",
+            (0, Some(_)) => "gain K_0",
+            _ => "",
+        };
         let entries: Vec<String> = row.iter().map(|v| format!("{v:.6}")).collect();
         writeln!(out, "{label:<12} [{}]", entries.join(", "))?;
     }
