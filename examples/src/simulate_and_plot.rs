@@ -157,6 +157,7 @@ pub fn run(dir: &Path, options: &Options) -> Result<Outcome, ExampleError> {
         d_max: solution.d_max.clone(),
         traces: solution.traces.clone(),
         margins: None,
+        policy: None,
         solve_seconds: solution.solve_seconds,
     };
     let mut files = vec![dir.join("solve.json"), dir.join("simulation.json")];
@@ -168,6 +169,7 @@ pub fn run(dir: &Path, options: &Options) -> Result<Outcome, ExampleError> {
         dt: scenario.dt,
         settings: settings.clone(),
         gain: matrix_rows(&solution.gain),
+        policy: None,
         tvlqr_gains: tvlqr.gains.iter().map(matrix_rows).collect(),
         closed_loop: (&comparison.closed_loop).into(),
         open_loop: (&comparison.open_loop).into(),

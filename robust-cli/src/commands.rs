@@ -85,6 +85,7 @@ impl ModelVisitor for Simulate<'_> {
                 dt: scenario.dt,
                 settings: settings.clone(),
                 gain: matrix_rows(&solution.gain),
+                policy: solution.policy.as_ref().map(Into::into),
                 tvlqr_gains: evaluation.tvlqr.gains.iter().map(matrix_rows).collect(),
                 closed_loop: (&evaluation.comparison.closed_loop).into(),
                 open_loop: (&evaluation.comparison.open_loop).into(),

@@ -261,6 +261,7 @@ pub fn report<M: Model<NX, NU>, const NX: usize, const NU: usize>(
             .margins
             .as_ref()
             .map(|m| m.iter().map(|r| r.to_vec()).collect()),
+        policy: solution.policy.as_ref().map(Into::into),
         solve_seconds: solution.solve_seconds,
     }
 }

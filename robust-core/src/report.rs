@@ -95,8 +95,40 @@ pub struct SolveReport {
     /// The margins `kappa * sqrt((W E_k W^T)_aa)`, `N` rows of `nu` (omitted without a margin).
     #[serde(skip_serializing_if = "Option::is_none", default)]
     pub margins: Option<Vec<Vec<f64>>>,
+    /// The policy class and its parameters (omitted for the paper's constant gain, whose
+    /// parameters are `gain`).
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub policy: Option<PolicyParameters>,
     /// Wall-clock time of the solve in seconds.
     pub solve_seconds: f64,
+}
+
+/// A policy class and its optimised parameters, in a report.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PolicyParameters {
+    /// The class's name, e.g. `"mlp:4"`.
+    pub class: String,
+    /// The shared parameters `theta`.
+    pub theta: Vec<f64>,
+    /// The per-stage parameters `theta_k`, one row per stage (omitted when the class has none).
+    #[serde(skip_serializing_if = "Vec::is_empty", default)]
+    pub theta_stages: Vec<Vec<f64>>,
+    /// The linearisations `K_k = d pi / d dx` at the nominal states, one `nu x nx` matrix
+    /// (rows) per stage.
+    pub gains: Vec<Vec<Vec<f64>>>,
+}
+
+impl<const NX: usize, const NU: usize> From<&crate::policy::ParametricPolicy<NX, NU>>
+    for PolicyParameters
+{
+    fn from(p: &crate::policy::ParametricPolicy<NX, NU>) -> Self {
+        PolicyParameters {
+            class: p.name().to_string(),
+            theta: p.theta().to_vec(),
+            theta_stages: p.theta_stages().to_vec(),
+            gains: p.gains().iter().map(matrix_rows).collect(),
+        }
+    }
 }
 
 /// The outcome of one policy in a simulation report.
@@ -130,11 +162,16 @@ pub struct SimulationReport {
     pub dt: f64,
     /// The settings of the run: samples, seed, noise, saturation.
     pub settings: MonteCarloSettings,
-    /// The constant gain `W` that was evaluated (`nu` rows of `nx`).
+    /// The constant gain `W` that was evaluated (`nu` rows of `nx`; with a policy class, its
+    /// linearisation at the first stage).
     pub gain: Vec<Vec<f64>>,
+    /// The policy class evaluated as `closed_loop` and its parameters (omitted for the
+    /// constant gain `W`).
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub policy: Option<PolicyParameters>,
     /// The TVLQR gains `K_k`, one `nu x nx` matrix (rows) per stage.
     pub tvlqr_gains: Vec<Vec<Vec<f64>>>,
-    /// `u_hat = u_k + W dx`.
+    /// `u_hat = u_k + W dx` (or `u_k + pi(dx)` with a policy class).
     pub closed_loop: PolicyReport,
     /// `u_hat = u_k`.
     pub open_loop: PolicyReport,
