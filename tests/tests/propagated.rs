@@ -172,12 +172,14 @@ fn planar_quadrotor_derivatives_match_differences() {
     check_model(PlanarQuadrotor::default(), 3);
 }
 
-/// The propagated form's variables: `E_k` after `u_{k-1}`, `N` of them; the start satisfies the
-/// propagation rows exactly.
+/// The propagated form's variables: `E_k` after `u_{k-1}`, `N` of them; each starts at
+/// `Sigma_w` (positive definite), and the diagonal entries of every `E_k` are bounded below by
+/// zero, the off-diagonal ones are free.
 #[test]
-fn layout_and_feasible_start() {
+fn layout_start_and_bounds() {
     let sc = small_scenario(4, 1, RobustForm::Propagated, 0.0);
     let res = sc.resolve::<4, 1>(CartPole::info()).expect("valid");
+    let sigma_w = res.sigma_w;
     let mut nlp = TrajectoryProblem::new(CartPole::default(), res);
     // 3 stages of (4 + 1 + 10), x_N, W.
     assert_eq!(nlp.num_variables(), 3 * 15 + 4 + 4);
@@ -186,17 +188,21 @@ fn layout_and_feasible_start() {
     assert_eq!(nlp.ellipsoid_index(0), None);
     let mut x = vec![0.0; nlp.num_variables()];
     nlp.initial_point(&mut x);
-    let mut c = vec![0.0; nlp.num_constraints()];
-    nlp.constraints(&x, &mut c).expect("constraints");
-    // Rows per stage: 4 defects then 10 propagation rows.
-    for k in 0..3 {
-        let r0 = 4 + k * 14 + 4;
-        for r in r0..r0 + 10 {
-            assert!(c[r].abs() < 1e-14, "stage {k} row {r}: {}", c[r]);
+    let n = nlp.num_variables();
+    let (mut lower, mut upper) = (vec![0.0; n], vec![0.0; n]);
+    nlp.variable_bounds(&mut lower, &mut upper);
+    let pairs = propagated::packed_pairs(4);
+    for k in 1..=3 {
+        let e = nlp.ellipsoid(&x, k).expect("an ellipsoid variable");
+        assert_eq!(e, sigma_w, "E_{k} starts at Sigma_w");
+        let i = nlp.ellipsoid_index(k).expect("index");
+        for (p, &(a, b)) in pairs.iter().enumerate() {
+            let want = if a == b { 0.0 } else { f64::NEG_INFINITY };
+            assert_eq!(lower[i + p], want, "E_{k} entry ({a}, {b})");
+            assert_eq!(upper[i + p], f64::INFINITY);
         }
     }
-    let e1 = nlp.ellipsoid(&x, 1).expect("propagated");
-    assert!(e1.symmetric_eigen().eigenvalues.min() > 0.0);
+    assert!(sigma_w.symmetric_eigen().eigenvalues.min() > 0.0);
 }
 
 /// A margin with the form off is refused, and so is a negative one.

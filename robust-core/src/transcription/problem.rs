@@ -1174,18 +1174,12 @@ where
         }
         // Slacks bound d_max >= 0 from above, so they are non-negative too.
         lower[self.lay.slack0..self.lay.w0].fill(0.0);
-        if std::env::var_os("E_DIAG_LB").is_some() {
-            for k in 1..=r.horizon {
-                if let Some(e) = self.ellipsoid_index(k) {
-                    for (p, (i, j)) in super::propagated::packed_pairs(NX).into_iter().enumerate() {
-                        if i == j {
-                            lower[e + p] = if std::env::var_os("E_DIAG_SIG").is_some() {
-                                r.sigma_w[(i, i)]
-                            } else {
-                                0.0
-                            };
-                        }
-                    }
+        // The diagonal of every E_k is non-negative (E_k is positive semidefinite): without this
+        // bound the linear trace cost is unbounded below along the linearised propagation.
+        for k in 1..=r.horizon {
+            if let Some(e) = self.ellipsoid_index(k) {
+                for p in super::propagated::packed_diagonal(NX) {
+                    lower[e + p] = 0.0;
                 }
             }
         }
@@ -1240,25 +1234,13 @@ where
                 }
             }
         }
-        // The ellipsoids propagated along the starting trajectory, so that the start satisfies
-        // the propagation constraints; a non-finite step leaves the rest at zero.
-        let mut e = r.e0;
-        for k in 0..r.horizon {
-            let Some(i) = self.ellipsoid_index(k + 1) else {
-                break;
-            };
-            let j = derivatives::jacobians(&self.model, &r.disc, &r.x_init[k], &r.u_init[k]);
-            e = super::propagated::propagate(&(j.a + j.b * r.w_init), &e, &r.sigma_w);
-            match std::env::var("E_INIT").as_deref() {
-                Ok("e0") => e = r.e0,
-                Ok("sig") => e = r.sigma_w,
-                Ok("mix") => e = r.e0 + r.sigma_w,
-                _ => {}
+        // Every ellipsoid starts at Sigma_w, the least any E_k can be (E_k >= Sigma_w for k >= 1).
+        // Propagating E_0 along the starting trajectory instead satisfies the propagation rows
+        // but grows along an open-loop (W = 0) start, to traces ~100 times the optimal ones.
+        for k in 1..=r.horizon {
+            if let Some(i) = self.ellipsoid_index(k) {
+                super::propagated::pack(&r.sigma_w, &mut x[i..i + self.lay.ne]);
             }
-            if !all_finite(e.iter()) {
-                break;
-            }
-            super::propagated::pack(&e, &mut x[i..i + self.lay.ne]);
         }
     }
 

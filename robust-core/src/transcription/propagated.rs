@@ -31,6 +31,12 @@ pub fn packed_pairs(n: usize) -> Vec<(usize, usize)> {
     v
 }
 
+/// The packed indices of the diagonal entries `(i, i)`.
+pub fn packed_diagonal(n: usize) -> impl Iterator<Item = usize> {
+    // Row i starts after the rows 0..i, of n, n-1, ..., n-i+1 entries.
+    (0..n).map(move |i| i * n - i * (i.saturating_sub(1)) / 2)
+}
+
 /// The symmetric matrix of a packed upper triangle.
 pub fn unpack<const NX: usize>(packed: &[f64]) -> SMatrix<f64, NX, NX> {
     let mut m = SMatrix::zeros();
