@@ -5,8 +5,8 @@
 //! Out: [`Comparison`], the mean `|dtheta_k|` over `k` of open loop, the paper's `W`, the
 //! propagated `W`, the tightened `W`, TVLQR along the paper's trajectory and TVLQR along the
 //! tightened trajectory; and two figures drawn from it with [`robust_core::plot`]:
-//! `propagated-errors` (the means over time, one panel per saturation setting) and
-//! `propagated-final` (the final means as grouped bars).
+//! `propagated-errors.png` (the means over time, one panel per saturation setting) and
+//! `propagated-final.png` (the final means as grouped bars).
 
 use crate::{ExampleError, create_dir};
 use robust_core::plot::{self, BarFigure, CurveFigure};
@@ -123,7 +123,7 @@ impl Comparison {
         (last(&self.free), last(&self.saturated))
     }
 
-    /// Writes `propagated-errors` and `propagated-final` (PNG and SVG) into `dir`.
+    /// Writes `propagated-errors.png` and `propagated-final.png` into `dir`.
     pub fn write_figures(&self, dir: &Path) -> Result<Vec<PathBuf>, ExampleError> {
         create_dir(dir)?;
         let curves = CurveFigure {
@@ -155,15 +155,10 @@ impl Comparison {
                 ("with saturation".into(), saturated),
             ],
         };
-        let mut files = Vec::new();
-        for ext in ["png", "svg"] {
-            let path = dir.join(format!("propagated-errors.{ext}"));
-            plot::curves(&curves, &path)?;
-            files.push(path);
-            let path = dir.join(format!("propagated-final.{ext}"));
-            plot::bars(&bars, &path)?;
-            files.push(path);
-        }
-        Ok(files)
+        let errors = dir.join("propagated-errors.png");
+        plot::curves(&curves, &errors)?;
+        let last = dir.join("propagated-final.png");
+        plot::bars(&bars, &last)?;
+        Ok(vec![errors, last])
     }
 }

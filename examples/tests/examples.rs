@@ -91,7 +91,7 @@ fn propagated_figures_pick_each_policy_from_its_report() {
     let (free, _) = comparison.final_errors();
     assert_eq!(free[1], *theta(&report.closed_loop).last().expect("N"));
     let files = comparison.write_figures(&dir).expect("figures");
-    assert_eq!(files.len(), 4);
+    assert_eq!(files.len(), 2);
     for file in &files {
         assert!(std::fs::metadata(file).map(|m| m.len()).unwrap_or(0) > 1000);
     }
