@@ -14,6 +14,7 @@ use num_dual::{Derivative, Dual2SVec64, DualSVec64, HyperDualSVec64};
 use robust_core::derivatives::{
     Discretization, Integrator, Jacobians, jacobians, second_derivatives, third_derivatives,
 };
+use robust_core::robust;
 use robust_core::{Model, ModelError, ModelInfo, Scalar};
 use robust_models::{Pendulum, PlanarQuadrotor};
 use std::array;
@@ -282,6 +283,63 @@ fn bench_model<M: Model<NX, NU> + Default, const NX: usize, const NU: usize>(nam
     }
 }
 
+/// The robust term's pieces at one stage, in the order a solver iteration calls them: values
+/// (`F`, `A`, `B`, the spectrum), derivatives (second derivatives of `F`, Danskin gradient and
+/// Gauss-Newton Hessian), and the two Hessians of the term.
+fn bench_robust_stage<M: Model<NX, NU> + Default, const NX: usize, const NU: usize>(name: &str) {
+    let m = M::default();
+    let d = Discretization::new(Integrator::Euler, 1.0 / 30.0).expect("valid step");
+    let s = SMatrix::<f64, NX, NX>::from_fn(|i, j| if i == j { 1.0 + i as f64 } else { 0.0 });
+    let weights = robust::StageWeights::new(&s, &SMatrix::identity()).expect("weights");
+    let gain = SMatrix::<f64, NU, NX>::from_fn(|a, b| 0.5 - 0.3 * (a + b) as f64);
+    let tol = robust::DEFAULT_EIGENGAP_TOL;
+    let points: Vec<([f64; NX], [f64; NU])> = (0..POINTS)
+        .map(|k| {
+            let v =
+                |j: usize| ((k * 7 + j * 13) as f64 * 0.618_033_988_749_895).fract() * 2.0 - 1.0;
+            (array::from_fn(v), array::from_fn(|j| v(NX + j)))
+        })
+        .collect();
+    let stages: Vec<_> = points
+        .iter()
+        .map(|(x, u)| {
+            let sd = second_derivatives(&m, &d, x, u);
+            let rd = robust::derivatives(&sd, &gain, &weights, tol).expect("robust derivatives");
+            (*x, *u, sd, rd)
+        })
+        .collect();
+    let label = format!("{name} ({NX}x{NU}) Euler");
+    let rows = [
+        (
+            "spectrum",
+            time(&stages, |(_, _, sd, _)| {
+                robust::spectrum(&sd.first.a, &sd.first.b, &gain, &weights, tol)
+            }),
+        ),
+        (
+            "robust::derivatives",
+            time(&stages, |(_, _, sd, _)| {
+                robust::derivatives(sd, &gain, &weights, tol)
+            }),
+        ),
+        (
+            "spectral_gauss_newton",
+            time(&stages, |(_, _, sd, rd)| {
+                robust::spectral_gauss_newton(sd, &gain, &weights, rd)
+            }),
+        ),
+        (
+            "exact_hessian",
+            time(&stages, |(x, u, sd, rd)| {
+                robust::exact_hessian(&m, &d, x, u, sd, &gain, &weights, rd)
+            }),
+        ),
+    ];
+    for (what, ns) in rows {
+        println!("{label:<28} {what:<36} {ns:>10.1} ns");
+    }
+}
+
 fn main() {
     // `cargo bench` passes `--bench`; any other argument is a filter on the model name.
     if !std::env::args().any(|a| a == "--bench") {
@@ -299,6 +357,7 @@ fn main() {
     );
     if wanted("pendulum") {
         bench_model::<Pendulum, { Pendulum::NX }, { Pendulum::NU }>("pendulum");
+        bench_robust_stage::<Pendulum, { Pendulum::NX }, { Pendulum::NU }>("pendulum");
     }
     if wanted("hand-pendulum") {
         // Same equations as the macro's pendulum: check before timing.
@@ -311,6 +370,7 @@ fn main() {
         );
         assert!((jh.a - jg.a).abs().max() < 1e-14 && (jh.f - jg.f).abs().max() < 1e-15);
         bench_model::<HandPendulum, 2, 1>("hand-pendulum");
+        bench_robust_stage::<HandPendulum, 2, 1>("hand-pendulum");
     }
     if wanted("planar-quadrotor") {
         bench_model::<PlanarQuadrotor, { PlanarQuadrotor::NX }, { PlanarQuadrotor::NU }>(

@@ -131,7 +131,7 @@ fn dual<const N: usize>(re: f64, dir: Option<usize>) -> DualSVec64<N> {
 }
 
 /// A second-order dual with `N` directions, seeded along `dir` (none: a constant).
-fn dual2<const N: usize>(re: f64, dir: Option<usize>) -> Dual2SVec64<N> {
+pub(crate) fn dual2<const N: usize>(re: f64, dir: Option<usize>) -> Dual2SVec64<N> {
     let mut v1 = SMatrix::<f64, 1, N>::zeros();
     if let Some(i) = dir {
         v1[i] = 1.0;
@@ -140,7 +140,7 @@ fn dual2<const N: usize>(re: f64, dir: Option<usize>) -> Dual2SVec64<N> {
 }
 
 /// A hyper-dual with `M` first and `N` second directions, seeded along `d1` and `d2`.
-fn hyper<const M: usize, const N: usize>(
+pub(crate) fn hyper<const M: usize, const N: usize>(
     re: f64,
     d1: Option<usize>,
     d2: Option<usize>,

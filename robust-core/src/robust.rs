@@ -16,7 +16,7 @@
 //! the gap and the cluster size. The value stays `lambda_1`. Nothing here returns NaN: non-finite
 //! input is an error.
 
-use crate::derivatives::{Discretization, SecondDerivatives};
+use crate::derivatives::{Discretization, SecondDerivatives, dual2, hyper};
 use crate::model::Model;
 use nalgebra::{Const, DMatrix, SMatrix, SVector, SymmetricEigen};
 use num_dual::{Dual, Dual2SVec64, HyperDualSVec64};
@@ -519,34 +519,30 @@ fn contracted_third<M: Model<NX, NU>, const NX: usize, const NU: usize>(
     SMatrix<f64, NX, NU>,
     SMatrix<f64, NU, NU>,
 ) {
-    type D2<const N: usize> = Dual2SVec64<N>;
-    let xs: [Dual<D2<NX>>; NX] = std::array::from_fn(|i| {
-        Dual::new(D2::<NX>::from_re(x[i]).derivative(i), D2::from_re(dx[i]))
-    });
-    let us: [Dual<D2<NX>>; NU] =
-        std::array::from_fn(|a| Dual::new(D2::<NX>::from_re(u[a]), D2::from_re(du[a])));
+    // Every part stored, zeros included: absent parts make num-dual branch on each operation
+    // (see `derivatives`).
+    let xs: [Dual<Dual2SVec64<NX>>; NX] =
+        std::array::from_fn(|i| Dual::new(dual2(x[i], Some(i)), dual2(dx[i], None)));
+    let us: [Dual<Dual2SVec64<NX>>; NU] =
+        std::array::from_fn(|a| Dual::new(dual2(u[a], None), dual2(du[a], None)));
     let fx = disc.step(model, &xs, &us);
     let mut hxx = SMatrix::<f64, NX, NX>::zeros();
     for i in 0..NX {
         hxx += fx[i].eps.v2.unwrap_generic(Const::<NX>, Const::<NX>) * c[i];
     }
-    let xs: [Dual<D2<NU>>; NX] =
-        std::array::from_fn(|i| Dual::new(D2::<NU>::from_re(x[i]), D2::from_re(dx[i])));
-    let us: [Dual<D2<NU>>; NU] = std::array::from_fn(|a| {
-        Dual::new(D2::<NU>::from_re(u[a]).derivative(a), D2::from_re(du[a]))
-    });
+    let xs: [Dual<Dual2SVec64<NU>>; NX] =
+        std::array::from_fn(|i| Dual::new(dual2(x[i], None), dual2(dx[i], None)));
+    let us: [Dual<Dual2SVec64<NU>>; NU] =
+        std::array::from_fn(|a| Dual::new(dual2(u[a], Some(a)), dual2(du[a], None)));
     let fu = disc.step(model, &xs, &us);
     let mut huu = SMatrix::<f64, NU, NU>::zeros();
     for i in 0..NX {
         huu += fu[i].eps.v2.unwrap_generic(Const::<NU>, Const::<NU>) * c[i];
     }
-    type H<const A: usize, const B: usize> = HyperDualSVec64<A, B>;
-    let xs: [Dual<H<NX, NU>>; NX] = std::array::from_fn(|i| {
-        Dual::new(H::<NX, NU>::from_re(x[i]).derivative1(i), H::from_re(dx[i]))
-    });
-    let us: [Dual<H<NX, NU>>; NU] = std::array::from_fn(|a| {
-        Dual::new(H::<NX, NU>::from_re(u[a]).derivative2(a), H::from_re(du[a]))
-    });
+    let xs: [Dual<HyperDualSVec64<NX, NU>>; NX] =
+        std::array::from_fn(|i| Dual::new(hyper(x[i], Some(i), None), hyper(dx[i], None, None)));
+    let us: [Dual<HyperDualSVec64<NX, NU>>; NU] =
+        std::array::from_fn(|a| Dual::new(hyper(u[a], None, Some(a)), hyper(du[a], None, None)));
     let fxu = disc.step(model, &xs, &us);
     let mut hxu = SMatrix::<f64, NX, NU>::zeros();
     for i in 0..NX {
