@@ -180,7 +180,7 @@ fn layout_start_and_bounds() {
     let sc = small_scenario(4, 1, RobustForm::Propagated, 0.0);
     let res = sc.resolve::<4, 1>(CartPole::info()).expect("valid");
     let sigma_w = res.sigma_w;
-    let mut nlp = TrajectoryProblem::new(CartPole::default(), res);
+    let nlp = TrajectoryProblem::new(CartPole::default(), res);
     // 3 stages of (4 + 1 + 10), x_N, W.
     assert_eq!(nlp.num_variables(), 3 * 15 + 4 + 4);
     assert_eq!(nlp.ellipsoid_index(1), Some(5));
@@ -224,10 +224,17 @@ fn paper_pendulum(kappa: f64) -> Scenario {
     sc
 }
 
-fn assert_optimum(sc: &Scenario, objective: f64, w: [f64; 2]) {
+/// Solves `sc` and checks the optimum, the traces, the margins, and that the solve took at
+/// most `max_iterations` iterations.
+fn assert_optimum(sc: &Scenario, objective: f64, w: [f64; 2], max_iterations: usize) {
     let sol = solve_trajectory(&Pendulum::default(), sc, &Settings::default(), &mut Silent)
         .expect("valid scenario");
     assert_eq!(sol.status, Status::Optimal, "{}", sol.ipm.message);
+    assert!(
+        sol.ipm.iterations <= max_iterations,
+        "{} iterations, more than {max_iterations}",
+        sol.ipm.iterations
+    );
     let rel = (sol.objective - objective).abs() / objective;
     assert!(
         rel <= 1e-6,
@@ -267,15 +274,31 @@ fn assert_optimum(sc: &Scenario, objective: f64, w: [f64; 2]) {
 }
 
 /// The paper's pendulum with the propagated term: IPOPT 3.14 (exact Hessian) reaches
-/// 1451.992158 with W = [-9.50512, -11.42843].
+/// 1451.992158 with W = [-9.50512, -11.42843]. 111 iterations (1329 before the diagonal of E_k
+/// was bounded and the ellipsoids started at Sigma_w): at most 150.
 #[test]
 fn paper_pendulum_propagated_optimum() {
-    assert_optimum(&paper_pendulum(0.0), 1451.992158, [-9.50512, -11.42843]);
+    assert_optimum(
+        &paper_pendulum(0.0),
+        1451.992158,
+        [-9.50512, -11.42843],
+        150,
+    );
 }
 
 /// With the input margin kappa = 0.5: IPOPT 3.14 reaches 3883.658091 with
-/// W = [-0.26011, -0.91932].
+/// W = [-0.26011, -0.91932]. 136 iterations: at most 180.
 #[test]
 fn paper_pendulum_margin_optimum() {
-    assert_optimum(&paper_pendulum(0.5), 3883.658091, [-0.26011, -0.91932]);
+    assert_optimum(&paper_pendulum(0.5), 3883.658091, [-0.26011, -0.91932], 180);
+}
+
+/// The Gauss-Newton Hessian of the propagation (no third derivatives of the dynamics) reaches
+/// the same optimum: 126 iterations (it ended restoration_failed at objective -1e7 while the
+/// diagonal of E_k was free to go negative): at most 170.
+#[test]
+fn paper_pendulum_propagated_gauss_newton_optimum() {
+    let mut sc = paper_pendulum(0.0);
+    sc.hessian = HessianMode::GaussNewton;
+    assert_optimum(&sc, 1451.992158, [-9.50512, -11.42843], 170);
 }

@@ -812,3 +812,63 @@ fn derivative_test_accepts_exact_derivatives_and_flags_a_wrong_one() {
         "{report:?}"
     );
 }
+
+/// The paper's pendulum without the robust term over `horizon` stages, started from the states
+/// on the line from `x0` to the goal over the first 120 stages (the paper's swing-up time) and
+/// at the goal afterwards, controls zero.
+fn plain_pendulum_reaching_start(horizon: usize) -> robust_core::transcription::Scenario {
+    use robust_core::transcription::{RobustForm, TrajectoryGuess};
+    let mut sc = robust_models::scenarios::default_scenario("pendulum").expect("pendulum");
+    sc.horizon = horizon;
+    sc.robust.form = RobustForm::Off;
+    let states = (0..=horizon)
+        .map(|k| {
+            let t = (k as f64 / 120.0).min(1.0);
+            vec![
+                t * sc.goal[0] + (1.0 - t) * sc.x0[0],
+                t * sc.goal[1] + (1.0 - t) * sc.x0[1],
+            ]
+        })
+        .collect();
+    sc.initial_guess.trajectory = TrajectoryGuess::Given {
+        states,
+        controls: vec![vec![0.0]; horizon],
+    };
+    sc
+}
+
+/// The plain swing-up at 1000 stages (2 s of swing-up, then 31 s holding the top). From the
+/// all-zero start it takes 1105 iterations: the swing-up first appears at the end of the horizon
+/// and each Newton step moves it about one stage earlier, its controls pinned at the torque
+/// limit by the fraction-to-the-boundary rule, so the count grows with N (114 at N = 120, more
+/// than 3000 at N = 10,000). From a start that reaches the goal over the first 120 stages and
+/// holds it, the same optimum takes 17 iterations at N = 120, 1000 and 10,000 alike. The bound
+/// 30 leaves room for rounding differences between platforms and stays far below the
+/// stage-by-stage regime (which needs at least one iteration per stage moved, hundreds here).
+#[test]
+fn plain_pendulum_at_1000_stages_converges_in_few_iterations() {
+    use robust_core::transcription::solve_trajectory;
+    let sc = plain_pendulum_reaching_start(1000);
+    let sol = solve_trajectory(
+        &robust_models::Pendulum::default(),
+        &sc,
+        &Settings::default(),
+        &mut ipm::Silent,
+    )
+    .expect("valid scenario");
+    assert_eq!(sol.status, Status::Optimal, "{}", sol.ipm.message);
+    assert!(
+        sol.ipm.iterations <= 30,
+        "{} iterations, more than 30",
+        sol.ipm.iterations
+    );
+    // The optimum the all-zero start reaches after 1105 iterations: 676.3254318.
+    let rel = (sol.objective - 676.3254318).abs() / 676.3254318;
+    assert!(
+        rel <= 1e-8,
+        "objective {} (relative {rel:e})",
+        sol.objective
+    );
+    let last = sol.states[1000];
+    assert!((last[0] - std::f64::consts::PI).abs() < 1e-6 && last[1].abs() < 1e-6);
+}
