@@ -79,5 +79,6 @@ pub mod sim;
 pub mod transcription;
 
 pub use model::{Model, ModelError, ModelInfo, ModelVisitor, ParamInfo, Scalar, VarInfo};
+pub use nalgebra;
 pub use num_dual;
 pub use robust_macros::model;

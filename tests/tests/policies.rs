@@ -3,16 +3,20 @@
 
 use nalgebra::{DMatrix, SMatrix};
 use robust_core::Model;
+use robust_core::derivatives::Discretization;
+use robust_core::ipm::{Settings, Silent, Status};
 use robust_core::nlp::NlpProblem;
 use robust_core::policy::{
     Builtin, ConstantGain, Mlp, ParametricPolicy, PolicyClass, PolicyError, PolicyProblem,
     ScheduleFeatures, Scheduled, TimeVaryingGain, check_origin, gain, gain_hessian, gain_jacobian,
 };
-use robust_core::sim::NoiseModel;
+use robust_core::sim::{MonteCarloSettings, NoiseModel, Policy as SimPolicy, monte_carlo};
 use robust_core::transcription::{
-    HessianMode, NoConstraints, NoCost, RobustForm, Scenario, TrajectoryProblem, Weight,
+    HessianMode, NoConstraints, NoCost, RobustForm, Scenario, ScenarioError, TrajectoryError,
+    TrajectoryProblem, Weight, solve_policy_with, solve_trajectory,
 };
 use robust_models::Pendulum;
+use robust_models::scenarios::default_scenario;
 use robust_tests::hs::check_derivatives;
 
 /// Deterministic "random" numbers in [-1, 1].
@@ -341,8 +345,13 @@ fn per_stage_gains_equal_to_w_reproduce_the_border_program() {
             ),
             ConstantGain,
         );
-        // The same point in the three layouts.
-        let xb = moved_start(&border, 21);
+        // The same point in the three layouts, with positive definite ellipsoids.
+        let mut xb = moved_start(&border, 21);
+        for k in 1..=4 {
+            if let Some(e) = border.ellipsoid_index(k) {
+                xb[e..e + 3].copy_from_slice(&[0.8, 0.1, 0.6]);
+            }
+        }
         let w = border.gain(&xb);
         let mut xs = vec![0.0; staged.num_variables()];
         let mut xp = vec![0.0; policy.num_variables()];
@@ -396,5 +405,158 @@ fn per_stage_gains_equal_to_w_reproduce_the_border_program() {
         for q in 0..2 {
             assert!((gb[w0 + q] - gp[o + q]).abs() <= 1e-12 * (1.0 + gb[w0 + q].abs()));
         }
+    }
+}
+
+#[test]
+fn the_constant_class_by_name_is_the_papers_program() {
+    let settings = Settings {
+        tol: 1e-8,
+        ..Settings::default()
+    };
+    let scenario = default_scenario("pendulum").expect("pendulum scenario");
+    let constant =
+        solve_trajectory(&Pendulum::default(), &scenario, &settings, &mut Silent).expect("solve");
+    assert_eq!(constant.status, Status::Optimal);
+    assert!(constant.policy.is_none());
+    let mut named = scenario.clone();
+    named.policy = Some(Builtin::Constant);
+    let again =
+        solve_trajectory(&Pendulum::default(), &named, &settings, &mut Silent).expect("solve");
+    assert_eq!(again.objective, constant.objective);
+    assert_eq!(again.gain, constant.gain);
+    assert!((constant.objective - 2468.1723158).abs() < 1e-6);
+}
+
+#[test]
+fn every_class_solves_the_propagated_pendulum_and_simulates() {
+    let settings = Settings::default();
+    let mut scenario = default_scenario("pendulum").expect("pendulum scenario");
+    scenario.robust.form = RobustForm::Propagated;
+    let constant =
+        solve_trajectory(&Pendulum::default(), &scenario, &settings, &mut Silent).expect("solve");
+    assert_eq!(constant.status, Status::Optimal);
+    let mc = MonteCarloSettings {
+        samples: 20,
+        noise: scenario.noise.clone(),
+        ..MonteCarloSettings::default()
+    };
+    let disc = Discretization::new(scenario.integrator, scenario.dt).expect("dt");
+    for class in [
+        Builtin::TimeVarying,
+        Builtin::Scheduled(Scheduled {
+            features: ScheduleFeatures::Affine,
+        }),
+        Builtin::Scheduled(Scheduled {
+            features: ScheduleFeatures::Trig,
+        }),
+    ] {
+        let mut sc = scenario.clone();
+        sc.policy = Some(class);
+        let sol =
+            solve_trajectory(&Pendulum::default(), &sc, &settings, &mut Silent).expect("solve");
+        let name = PolicyClass::<2, 1>::name(&class);
+        assert!(sol.status.is_success(), "{name}: {:?}", sol.status);
+        let policy = sol.policy.clone().expect("policy");
+        assert_eq!(policy.name(), name);
+        assert!(sol.traces.as_ref().is_some_and(|t| t.len() == 120));
+        // Time-varying gains contain the constant one: their optimum is no worse.
+        if class == Builtin::TimeVarying {
+            assert_eq!(policy.theta_stages().len(), 120);
+            assert!(
+                sol.objective <= constant.objective + 1e-6,
+                "time-varying {} vs constant {}",
+                sol.objective,
+                constant.objective
+            );
+        }
+        assert_eq!(policy.gain(0), Some(sol.gain));
+        // The closed loop with the class against the same draws with its own linearisations
+        // as time-varying gains: they agree to first order, so the errors are close.
+        let runs = monte_carlo(
+            &Pendulum::default(),
+            &disc,
+            &sol.states,
+            &sol.controls,
+            &[
+                SimPolicy::Parametric(policy.clone()),
+                SimPolicy::TimeVarying(policy.gains()),
+                SimPolicy::OpenLoop,
+            ],
+            &mc,
+        )
+        .expect("monte carlo");
+        let last = |i: usize| runs[i].statistics.norm.mean[120];
+        assert!(last(0).is_finite() && runs[0].diverged == 0, "{name}");
+        assert!(
+            last(0) < 0.5 * last(2),
+            "{name}: {} vs open loop {}",
+            last(0),
+            last(2)
+        );
+        // Linear classes are their linearisation exactly.
+        if !matches!(class, Builtin::Mlp(_)) {
+            assert!((last(0) - last(1)).abs() < 1e-9, "{name}");
+        }
+    }
+}
+
+#[test]
+fn a_policy_class_without_a_robust_form_is_refused() {
+    let mut sc = default_scenario("pendulum").expect("pendulum scenario");
+    sc.robust.form = RobustForm::Off;
+    sc.policy = Some(Builtin::Mlp(Mlp::new(2).expect("mlp")));
+    let e = solve_trajectory(&Pendulum::default(), &sc, &Settings::default(), &mut Silent);
+    assert!(matches!(
+        e,
+        Err(TrajectoryError::Scenario(ScenarioError::InvalidPolicy(_)))
+    ));
+    // Time-varying gains on part of the horizon only.
+    let mut sc = default_scenario("pendulum").expect("pendulum scenario");
+    sc.robust.stages = Some([10, 50]);
+    sc.policy = Some(Builtin::TimeVarying);
+    assert!(matches!(
+        sc.validate(2, 1),
+        Err(ScenarioError::InvalidPolicy(_))
+    ));
+    // A user class breaking the contract is refused before the solve.
+    let sc = default_scenario("pendulum").expect("pendulum scenario");
+    let e = solve_policy_with(
+        &Pendulum::default(),
+        &sc,
+        BrokenStart,
+        NoCost,
+        NoConstraints,
+        &Settings::default(),
+        &mut Silent,
+    );
+    assert!(matches!(
+        e,
+        Err(TrajectoryError::Policy(PolicyError::NonZeroAtOrigin { .. }))
+    ));
+}
+
+/// `Offset`'s feedback with a starting offset that breaks the contract.
+#[derive(Clone)]
+struct BrokenStart;
+
+impl PolicyClass<2, 1> for BrokenStart {
+    fn name(&self) -> String {
+        "broken".into()
+    }
+    fn shared_params(&self) -> usize {
+        3
+    }
+    fn feedback<D: robust_core::Scalar>(
+        &self,
+        theta: &[D],
+        theta_k: &[D],
+        nominal: &[D; 2],
+        dx: &[D; 2],
+    ) -> [D; 1] {
+        Offset.feedback(theta, theta_k, nominal, dx)
+    }
+    fn initial_params(&self, w: &SMatrix<f64, 1, 2>) -> (Vec<f64>, Vec<f64>) {
+        (vec![0.1, w[0], w[1]], Vec::new())
     }
 }
