@@ -201,9 +201,9 @@ fn fxx_dual2<M: Model<NX, NU>, const NX: usize, const NU: usize>(
         .map(|v| v.v2.0.unwrap_or_else(SMatrix::zeros))
 }
 
-/// The pendulum of `robust-models` written by hand, with its parameters kept as `f64` (the
-/// `model!` macro binds each parameter as a scalar `D`, so with dual numbers every product with
-/// a parameter is a dual-by-dual product on a constant whose derivative parts are absent).
+/// The pendulum of `robust-models` written by hand, with its parameters kept as `f64`: the
+/// reference for the `model!` expansion, which binds parameters as `f64` too (it once bound
+/// them as scalars `D`, making every product with a parameter a dual-by-dual product).
 #[derive(Clone, Default)]
 struct HandPendulum(Pendulum);
 

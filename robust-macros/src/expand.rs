@@ -4,12 +4,16 @@
 use proc_macro2::{Literal, Span, TokenStream};
 use quote::{format_ident, quote, quote_spanned};
 
+use syn::spanned::Spanned;
+use syn::{Expr, Ident, Stmt};
+
 use crate::check::{ModelDef, Var};
 use crate::rewrite::rewrite;
 
 /// Generate the code of a model.
 pub fn expand(mut def: ModelDef) -> TokenStream {
-    rewrite(&mut def.body);
+    let param_names: Vec<String> = def.params.iter().map(|p| p.ident.to_string()).collect();
+    rewrite(&mut def.body, &param_names);
     let ModelDef {
         attrs,
         doc_attrs,
@@ -94,7 +98,6 @@ pub fn expand(mut def: ModelDef) -> TokenStream {
     });
 
     let param_fields: Vec<_> = params.iter().map(|p| &p.ident).collect();
-    let param_names: Vec<String> = params.iter().map(|p| p.ident.to_string()).collect();
     let set_param = if params.is_empty() {
         quote! {
             let _ = value;
@@ -127,15 +130,19 @@ pub fn expand(mut def: ModelDef) -> TokenStream {
         }
     };
 
-    // Bindings of the dynamics: states and controls by name, parameters as scalars.
+    // Bindings of the dynamics: states and controls by name, parameters as `f64` (the rewriting
+    // puts them on the right of every operation with a dual number).
     let x = format_ident!("__x", span = Span::mixed_site());
     let u = format_ident!("__u", span = Span::mixed_site());
+    let lift = format_ident!("__lift", span = Span::mixed_site());
     let state_names = states.iter().map(|s| &s.ident);
     let control_names = controls.iter().map(|c| &c.ident);
     let param_bindings = params.iter().map(|p| {
         let field = &p.ident;
-        quote_spanned!(field.span()=> let #field: D = <D as ::core::convert::From<f64>>::from(self.#field);)
+        quote_spanned!(field.span()=> let #field: f64 = self.#field;)
     });
+    let mut body = body;
+    lift_tail(&mut body, &lift);
 
     quote! {
         #(#doc_attrs)*
@@ -186,11 +193,27 @@ pub fn expand(mut def: ModelDef) -> TokenStream {
 
             #[allow(unused_variables, unused_parens, non_snake_case)]
             fn dynamics<D: ::robust_core::Scalar>(&self, #x: &[D; #nx], #u: &[D; #nu]) -> [D; #nx] {
+                /// A derivative written as an `f64` expression of parameters, or as a `D`.
+                #[inline(always)]
+                fn #lift<D, T: ::core::convert::Into<D>>(v: T) -> D {
+                    v.into()
+                }
                 let [#(#state_names),*]: [D; #nx] = *#x;
                 let [#(#control_names),*]: [D; #nu] = *#u;
                 #(#param_bindings)*
                 #(#body)*
             }
+        }
+    }
+}
+
+/// Wrap each element of a final array literal in `lift(..)`, so that an element that is an `f64`
+/// expression of parameters alone (`[v, -g]`) still makes a `[D; NX]`.
+fn lift_tail(body: &mut [Stmt], lift: &Ident) {
+    if let Some(Stmt::Expr(Expr::Array(array), None)) = body.last_mut() {
+        for elem in array.elems.iter_mut() {
+            let span = elem.span();
+            *elem = syn::parse_quote_spanned!(span=> #lift(#elem));
         }
     }
 }

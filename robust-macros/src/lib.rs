@@ -52,14 +52,19 @@ mod rewrite;
 ///   becomes a `pub f64` field with that doc comment.
 ///
 /// Inside `dynamics { ... }` (generic over the scalar `D: robust_core::Scalar`) every state and
-/// control is a local `D` of its name and every parameter a `D` of its current value; `self` is
-/// the model. The body ends with one expression per state derivative, usually an array literal
-/// `[..]`. Plain Rust works: `let`, `if`, `match`, loops, calls to helpers generic over
+/// control is a local `D` of its name and every parameter a local `f64` of its current value;
+/// `self` is the model. The body ends with one expression per state derivative, usually an
+/// array literal `[..]` (whose elements may also be `f64` expressions of parameters alone, such
+/// as `-g`). Plain Rust works: `let`, `if`, `match`, loops, calls to helpers generic over
 /// `D: Scalar`. Since `f64 op D` cannot compile for a generic `D`, a binary expression whose
 /// left operand is an `f64` constant is turned around (`2.0 * x` -> `x * 2.0`,
-/// `1.0 - x` -> `-(x) + 1.0`, `1.0 / x` -> `recip(x) * 1.0`, `0.0 < x` -> `x > 0.0`), where a
-/// constant is a float literal, a standard constant such as `PI`, or arithmetic of those.
-/// Anything else of type `f64` (a local `let k = 2.0;`) goes on the right: `x * k`.
+/// `m * g * x` -> `x * (m * g)`, `1.0 - x` -> `-(x) + 1.0`, `1.0 / x` -> `recip(x) * 1.0`,
+/// `0.0 < x` -> `x > 0.0`), where a constant is a float literal, a standard constant such as
+/// `PI`, a parameter, a field of `self`, a local bound by `let` to a constant
+/// (`let inertia = m * l * l;`), a cast `as f64`, a method call on a constant (`l.powi(2)`),
+/// or arithmetic of those. Products of parameters are so computed once in `f64`, and each
+/// product of a parameter with a dual number scales its parts by an `f64`. Where a `D` is
+/// required of a parameter (an argument of a helper taking `D`), write `D::from(m)`.
 ///
 /// Mistakes are compile errors at their span: an unknown item kind, a name that is not an
 /// identifier, duplicate names, a parameter that is not `f64` or whose default is not a numeric

@@ -36,9 +36,26 @@ robust_core::model! {
     }
 }
 
+robust_core::model! {
+    /// Free fall: a derivative that is a parameter alone.
+    #[allow(missing_docs)]
+    pub(crate) struct Falling {
+        state h "m",
+        state v "m/s",
+        param g = 9.81 "m/s^2",
+    }
+    dynamics {
+        let half = g / 2.0;
+        let (scale, drag) = (half * 0.0, v * 1e-3);
+        [v + scale * h + drag, -g]
+    }
+}
+
 fn main() {
     let model = Everything::default();
     let f = model.dynamics(&[0.0, 1.0], &[0.5]);
     assert_eq!(f[0], 1.0);
     assert_eq!(Everything::info().params.len(), 2);
+    let f = Falling::default().dynamics(&[1.0, 0.0], &[]);
+    assert_eq!(f, [0.0, -9.81]);
 }
