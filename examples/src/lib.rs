@@ -12,7 +12,8 @@
 //!   open loop and time-varying LQR in a seeded Monte Carlo, with the figures and the JSON reports;
 //! * [`propagated_figures`]: the figures of `docs/propagated.md`, drawn from the JSON reports of
 //!   `robust simulate`;
-//! * [`tutorial`]: `docs/tutorial.md`, whose code blocks run as doctests.
+//! * [`tutorial`]: `docs/tutorial.md`, whose code blocks run as doctests (as does the
+//!   [`readme`]'s).
 
 pub mod define_robot;
 pub mod propagated_figures;
@@ -20,6 +21,10 @@ pub mod simulate_and_plot;
 
 #[doc = include_str!("../../docs/tutorial.md")]
 pub mod tutorial {}
+
+/// The repository's README, whose `model!` example runs as a doctest.
+#[doc = include_str!("../../README.md")]
+pub mod readme {}
 
 use std::path::PathBuf;
 use thiserror::Error;
