@@ -52,6 +52,34 @@ pub enum HessianArg {
     Exact,
 }
 
+/// The KKT factorisation (the solver's `linear_solver`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum LinearSolverArg {
+    /// faer's general sparse `L D L^T`.
+    Faer,
+    /// The band `L D L^T` with the dense rows of the gain last (falls back to faer when the
+    /// pattern has no band).
+    Banded,
+}
+
+impl LinearSolverArg {
+    /// The solver setting.
+    pub fn setting(self) -> robust_core::linsolve::LinearSolver {
+        match self {
+            LinearSolverArg::Faer => robust_core::linsolve::LinearSolver::Faer,
+            LinearSolverArg::Banded => robust_core::linsolve::LinearSolver::Banded,
+        }
+    }
+
+    /// The command-line spelling.
+    pub fn name(self) -> &'static str {
+        match self {
+            LinearSolverArg::Faer => "faer",
+            LinearSolverArg::Banded => "banded",
+        }
+    }
+}
+
 /// The integration rule.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum IntegratorArg {
@@ -104,6 +132,9 @@ pub struct ProblemArgs {
     /// Convergence tolerance of the solver.
     #[arg(long, value_name = "TOL")]
     pub tol: Option<f64>,
+    /// KKT factorisation of the solver (default: faer).
+    #[arg(long, value_enum)]
+    pub linear_solver: Option<LinearSolverArg>,
     /// Write the JSON report here.
     #[arg(long, value_name = "PATH")]
     pub json: Option<PathBuf>,
@@ -168,6 +199,9 @@ pub struct BenchArgs {
     /// Maximum number of interior-point iterations.
     #[arg(long, value_name = "N")]
     pub max_iter: Option<usize>,
+    /// KKT factorisation of the solver (default: faer).
+    #[arg(long, value_enum)]
+    pub linear_solver: Option<LinearSolverArg>,
     /// Write the rows as JSON here.
     #[arg(long, value_name = "PATH")]
     pub json: Option<PathBuf>,

@@ -9,7 +9,7 @@
 //! Every run executes in a child process of the same binary, so the peak resident memory read
 //! from `/proc/self/status` (VmHWM) belongs to that run alone.
 
-use crate::args::{BenchArgs, HessianArg, RobustChoice};
+use crate::args::{BenchArgs, HessianArg, LinearSolverArg, RobustChoice};
 use crate::error::CliError;
 use robust_core::ipm::{self, Settings};
 use robust_core::report::snake_case_name;
@@ -29,6 +29,9 @@ pub struct BenchRow {
     pub robust: bool,
     /// The Hessian of the robust term, snake case.
     pub hessian: String,
+    /// The KKT factorisation asked for (`faer` or `banded`).
+    #[serde(default)]
+    pub linear_solver: String,
     /// The solver's status, snake case.
     pub status: String,
     /// Interior-point iterations.
@@ -64,7 +67,8 @@ pub fn run(args: &BenchArgs) -> Result<(), CliError> {
     };
     if args.single {
         // The child: the first horizon and setting only, its row as one JSON line.
-        let row = run_one(horizons[0], robust[0], args.hessian, args.max_iter)?;
+        let solver = args.linear_solver.unwrap_or(LinearSolverArg::Faer);
+        let row = run_one(horizons[0], robust[0], args.hessian, args.max_iter, solver)?;
         let line = serde_json::to_string(&row).map_err(std::io::Error::other)?;
         println!("{line}");
         return Ok(());
@@ -85,6 +89,9 @@ pub fn run(args: &BenchArgs) -> Result<(), CliError> {
                 .arg(if on { "on" } else { "off" });
             if let Some(max_iter) = args.max_iter {
                 command.arg("--max-iter").arg(max_iter.to_string());
+            }
+            if let Some(solver) = args.linear_solver {
+                command.arg("--linear-solver").arg(solver.name());
             }
             if let Some(hessian) = args.hessian {
                 command.arg("--hessian").arg(match hessian {
@@ -121,6 +128,7 @@ pub fn run_one(
     robust: bool,
     hessian: Option<HessianArg>,
     max_iter: Option<usize>,
+    linear_solver: LinearSolverArg,
 ) -> Result<BenchRow, CliError> {
     let mut scenario = robust_models::scenarios::default_scenario("pendulum")
         .ok_or_else(|| CliError::NoDefaultScenario("pendulum".to_string()))?;
@@ -138,7 +146,10 @@ pub fn run_one(
         }
         None => {}
     }
-    let mut settings = Settings::default();
+    let mut settings = Settings {
+        linear_solver: linear_solver.setting(),
+        ..Settings::default()
+    };
     if let Some(max_iter) = max_iter {
         settings.max_iter = max_iter;
     }
@@ -155,6 +166,7 @@ pub fn run_one(
         robust,
         hessian: snake_case_name(&scenario.hessian)
             .unwrap_or_else(|| format!("{:?}", scenario.hessian)),
+        linear_solver: linear_solver.name().to_string(),
         status: snake_case_name(&solution.status)
             .unwrap_or_else(|| format!("{:?}", solution.status)),
         iterations: solution.iterations,
@@ -260,10 +272,17 @@ mod tests {
 
     #[test]
     fn a_short_run_reports_its_measurements() {
-        let row = run_one(30, true, Some(HessianArg::GaussNewton), None)
-            .expect("the short pendulum solves");
+        let row = run_one(
+            30,
+            true,
+            Some(HessianArg::GaussNewton),
+            None,
+            LinearSolverArg::Banded,
+        )
+        .expect("the short pendulum solves");
         assert_eq!(row.horizon, 30);
         assert_eq!(row.hessian, "gauss_newton");
+        assert_eq!(row.linear_solver, "banded");
         assert!(row.iterations > 0);
         assert!(row.function_seconds + row.linear_algebra_seconds <= row.solver_seconds * 1.01);
         assert!(row.total_seconds >= row.solver_seconds * 0.99);

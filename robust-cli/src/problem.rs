@@ -97,6 +97,9 @@ pub fn settings(args: &ProblemArgs) -> Result<Settings, CliError> {
     if let Some(tol) = args.tol {
         settings.tol = tol;
     }
+    if let Some(solver) = args.linear_solver {
+        settings.linear_solver = solver.setting();
+    }
     settings.validate()?;
     Ok(settings)
 }

@@ -110,6 +110,36 @@ impl BandLdlt {
     }
 }
 
+/// `y -= a x` over the common length (index loops: no iterator adaptors left to inline).
+#[inline(always)]
+fn sub_scaled(y: &mut [f64], a: f64, x: &[f64]) {
+    let n = y.len().min(x.len());
+    let (y, x) = (&mut y[..n], &x[..n]);
+    for i in 0..n {
+        y[i] -= a * x[i];
+    }
+}
+
+/// `x *= a`.
+#[inline(always)]
+fn scale(x: &mut [f64], a: f64) {
+    for v in x.iter_mut() {
+        *v *= a;
+    }
+}
+
+/// `x . y` over the common length.
+#[inline(always)]
+fn dot(x: &[f64], y: &[f64]) -> f64 {
+    let n = x.len().min(y.len());
+    let (x, y) = (&x[..n], &y[..n]);
+    let mut s = 0.0;
+    for i in 0..n {
+        s += x[i] * y[i];
+    }
+    s
+}
+
 fn count(inertia: &mut Inertia, d: f64) {
     if d > 0.0 {
         inertia.positive += 1;
@@ -275,21 +305,15 @@ impl SymmetricFactorization for BandLdlt {
                 let lj = cj * inv;
                 // Rows k+j..=k+w of column k+j: the first w-j+1 entries of that column.
                 let t = self.start[k + j] - e;
-                for (x, &a) in rest[t..t + (w - j + 1)].iter_mut().zip(&col[j..]) {
-                    *x -= lj * a;
-                }
-                for (x, &b) in brest[(j - 1) * nd..j * nd].iter_mut().zip(bk.iter()) {
-                    *x -= lj * b;
-                }
+                sub_scaled(&mut rest[t..t + (w - j + 1)], lj, &col[j..]);
+                sub_scaled(&mut brest[(j - 1) * nd..j * nd], lj, bk);
             }
             for r in 0..nd {
                 let lr = bk[r] * inv;
-                for (x, &b) in self.dense[r * nd..r * nd + r + 1].iter_mut().zip(bk.iter()) {
-                    *x -= lr * b;
-                }
+                sub_scaled(&mut self.dense[r * nd..r * nd + r + 1], lr, bk);
             }
-            col[1..].iter_mut().for_each(|x| *x *= inv);
-            bk.iter_mut().for_each(|x| *x *= inv);
+            scale(&mut col[1..], inv);
+            scale(bk, inv);
         }
         if !self.factor_dense(&mut inertia) {
             return Ok(ZERO_PIVOT);
@@ -321,12 +345,8 @@ impl SymmetricFactorization for BandLdlt {
             if yk == 0.0 {
                 continue;
             }
-            for (v, &l) in yb[k + 1..k + (e - s)].iter_mut().zip(&self.band[s + 1..e]) {
-                *v -= l * yk;
-            }
-            for (v, &l) in yd.iter_mut().zip(&self.border[k * nd..(k + 1) * nd]) {
-                *v -= l * yk;
-            }
+            sub_scaled(&mut yb[k + 1..k + (e - s)], yk, &self.band[s + 1..e]);
+            sub_scaled(yd, yk, &self.border[k * nd..(k + 1) * nd]);
         }
         for j in 0..nd {
             let yj = yd[j];
@@ -351,16 +371,8 @@ impl SymmetricFactorization for BandLdlt {
         }
         for k in (0..nb).rev() {
             let (s, e) = (self.start[k], self.start[k + 1]);
-            let below: f64 = yb[k + 1..k + (e - s)]
-                .iter()
-                .zip(&self.band[s + 1..e])
-                .map(|(v, l)| v * l)
-                .sum();
-            let border: f64 = yd
-                .iter()
-                .zip(&self.border[k * nd..(k + 1) * nd])
-                .map(|(v, l)| v * l)
-                .sum();
+            let below = dot(&yb[k + 1..k + (e - s)], &self.band[s + 1..e]);
+            let border = dot(yd, &self.border[k * nd..(k + 1) * nd]);
             yb[k] -= below + border;
         }
         for (k, &p) in self.perm.iter().enumerate() {

@@ -275,6 +275,14 @@ impl KktSystem {
         self.fallback.as_deref()
     }
 
+    /// Half-bandwidth and border size of the band factorisation (`None` on the faer path).
+    pub fn band_shape(&self) -> Option<(usize, usize)> {
+        match &self.solver {
+            Backend::Banded(b) => Some((b.bandwidth(), b.border())),
+            Backend::Faer(_) => None,
+        }
+    }
+
     /// The assembled matrix: its pattern (upper triangle) and values.
     pub fn matrix(&self) -> (&SymmetricPattern, &[f64]) {
         (&self.pattern, &self.values)
