@@ -7,14 +7,20 @@
 //! against: one hyper-dual pass for A and B, hyper-duals instead of second-order duals for `fxx`,
 //! and `num-dual`'s absent derivative parts for constants instead of stored zeros.
 //!
-//! Run with `cargo bench -p robust-core --bench derivatives` (bench profile: fat LTO).
+//! The `callbacks` rows time one iteration's worth of the transcription's callbacks on the
+//! pendulum at 10,000 and 100,000 stages, one and two threads, in ns per stage.
+//!
+//! Run with `cargo bench -p robust-core --bench derivatives [-- FILTER]` (bench profile: fat
+//! LTO); FILTER picks `pendulum`, `hand-pendulum`, `planar-quadrotor` or `callbacks`.
 
 use nalgebra::{SMatrix, SVector};
 use num_dual::{Derivative, Dual2SVec64, DualSVec64, HyperDualSVec64};
 use robust_core::derivatives::{
     Discretization, Integrator, Jacobians, jacobians, second_derivatives, third_derivatives,
 };
+use robust_core::nlp::NlpProblem;
 use robust_core::robust;
+use robust_core::transcription::{HessianMode, TrajectoryProblem};
 use robust_core::{Model, ModelError, ModelInfo, Scalar};
 use robust_models::{Pendulum, PlanarQuadrotor};
 use std::array;
@@ -340,6 +346,68 @@ fn bench_robust_stage<M: Model<NX, NU> + Default, const NX: usize, const NU: usi
     }
 }
 
+/// One iteration's callbacks of the transcribed pendulum (default scenario, robust term in the
+/// objective) at `horizon` stages on a pool of `threads`, in ns per stage: the values at a new
+/// point (objective and constraints), the first derivatives (gradient and Jacobian) and the
+/// Lagrangian Hessian. The point alternates between two, so that every call recomputes; the
+/// fastest of a few repetitions is reported.
+fn bench_callbacks(horizon: usize, hessian: HessianMode, threads: usize) {
+    let mut sc = robust_models::scenarios::default_scenario("pendulum").expect("registered");
+    sc.horizon = horizon;
+    sc.hessian = hessian;
+    let res = sc.resolve::<2, 1>(Pendulum::info()).expect("valid scenario");
+    let mut nlp = TrajectoryProblem::new(Pendulum::default(), res);
+    let (n, m) = (nlp.num_variables(), nlp.num_constraints());
+    let mut x0 = vec![0.0; n];
+    nlp.initial_point(&mut x0);
+    let points: Vec<Vec<f64>> = (0..2)
+        .map(|p| {
+            x0.iter()
+                .enumerate()
+                .map(|(i, v)| v + 0.3 * ((i * 7 + p * 13) as f64 * 0.618_033_988_749_895).fract())
+                .collect()
+        })
+        .collect();
+    let lambda: Vec<f64> = (0..m).map(|i| (i as f64 * 0.37).sin()).collect();
+    let mut c = vec![0.0; m];
+    let mut g = vec![0.0; n];
+    let mut jac = vec![0.0; nlp.jacobian_structure().len()];
+    let mut hess = vec![0.0; nlp.hessian_structure().len()];
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .expect("thread pool");
+    let repeats = if SMOKE.load(Ordering::Relaxed) { 1 } else { 9 };
+    let mut best = [f64::INFINITY; 3];
+    pool.install(|| {
+        for r in 0..repeats {
+            let x = &points[r % 2];
+            let t = Instant::now();
+            black_box(nlp.objective(x).expect("objective"));
+            nlp.constraints(x, &mut c).expect("constraints");
+            let t1 = t.elapsed();
+            nlp.gradient(x, &mut g).expect("gradient");
+            nlp.jacobian_values(x, &mut jac).expect("jacobian");
+            let t2 = t.elapsed();
+            nlp.hessian_values(x, 1.0, &lambda, &mut hess)
+                .expect("hessian");
+            let t3 = t.elapsed();
+            let times = [t1, t2 - t1, t3 - t2];
+            for (b, t) in best.iter_mut().zip(times) {
+                *b = b.min(t.as_nanos() as f64 / horizon as f64);
+            }
+        }
+    });
+    let label = format!("pendulum N={horizon} {hessian:?} {threads} thr");
+    println!(
+        "{label:<40} values {:>7.1}  first {:>7.1}  hessian {:>7.1}  total {:>7.1} ns/stage",
+        best[0],
+        best[1],
+        best[2],
+        best.iter().sum::<f64>()
+    );
+}
+
 fn main() {
     // `cargo bench` passes `--bench`; any other argument is a filter on the model name.
     if !std::env::args().any(|a| a == "--bench") {
@@ -371,6 +439,15 @@ fn main() {
         assert!((jh.a - jg.a).abs().max() < 1e-14 && (jh.f - jg.f).abs().max() < 1e-15);
         bench_model::<HandPendulum, 2, 1>("hand-pendulum");
         bench_robust_stage::<HandPendulum, 2, 1>("hand-pendulum");
+    }
+    if wanted("callbacks") {
+        for horizon in [10_000, 100_000] {
+            for hessian in [HessianMode::Exact, HessianMode::GaussNewton] {
+                for threads in [1, 2] {
+                    bench_callbacks(horizon, hessian, threads);
+                }
+            }
+        }
     }
     if wanted("planar-quadrotor") {
         bench_model::<PlanarQuadrotor, { PlanarQuadrotor::NX }, { PlanarQuadrotor::NU }>(

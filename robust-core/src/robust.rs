@@ -358,8 +358,21 @@ pub fn derivatives<const NX: usize, const NU: usize>(
     if !second_finite {
         return Err(RobustError::NonFinite("second derivatives of F"));
     }
+    let spectrum = spectrum(&sd.first.a, &sd.first.b, gain, weights, eigengap_tol)?;
+    Ok(derivatives_with_spectrum(sd, gain, weights, spectrum))
+}
+
+/// [`derivatives`] from a spectrum already computed at the same point (by [`spectrum`] from
+/// `A`, `B` of the same `(x_k, u_k)` and the same `W`), saving its eigendecomposition.
+///
+/// The second derivatives in `sd` are taken as finite (as [`derivatives`] checks).
+pub fn derivatives_with_spectrum<const NX: usize, const NU: usize>(
+    sd: &SecondDerivatives<NX, NU>,
+    gain: &SMatrix<f64, NU, NX>,
+    weights: &StageWeights<NX>,
+    spectrum: Spectrum<NX>,
+) -> RobustDerivatives<NX, NU> {
     let (a, b) = (&sd.first.a, &sd.first.b);
-    let spectrum = spectrum(a, b, gain, weights, eigengap_tol)?;
     let m = closed_loop(a, b, gain);
     let p = &weights.p;
     let btp = b.transpose() * p;
@@ -395,7 +408,7 @@ pub fn derivatives<const NX: usize, const NU: usize>(
             btp_gu: btp * gu,
         };
     }
-    Ok(RobustDerivatives {
+    RobustDerivatives {
         spectrum,
         grad_x,
         grad_u,
@@ -408,7 +421,7 @@ pub fn derivatives<const NX: usize, const NU: usize>(
             count,
             btpb: btp * b,
         },
-    })
+    }
 }
 
 /// One eigenvector-sensitivity term `coef * e e^T` of the exact Hessian, `e_z = v_1^T dH/dz v_j`.

@@ -731,11 +731,12 @@ where
             *slot = s;
             Ok(())
         })?;
-        let (second, start) = (&self.second, res.robust_stages.start);
+        let (second, spec, start) = (&self.second, &self.spec, res.robust_stages.start);
         for_each_stage(&mut self.rob, |i, slot| {
             let w = gains.at(x, start + i);
-            *slot = robust::derivatives(&second[start + i], &w, &res.weights[i], res.eigengap_tol)
-                .map_err(|e| EvalError::new(format!("robust term at stage {}: {e}", start + i)))?;
+            // The values pass's spectrum is at the same point and gain: no second eigensolve.
+            *slot =
+                robust::derivatives_with_spectrum(&second[start + i], &w, &res.weights[i], spec[i]);
             Ok(())
         })?;
         self.derivs_ok = true;
