@@ -84,6 +84,11 @@ fn pendulum_problem(
     if form != robust_core::transcription::RobustForm::Off {
         sc.robust.margin = 1.0;
     }
+    // The ellipsoids start at Sigma_w: unit noise keeps them positive definite under the random
+    // perturbation of real_kkt, where the margins' square roots are defined.
+    sc.noise = robust_core::sim::NoiseModel::Gaussian {
+        variance: vec![1.0, 1.0],
+    };
     let res = sc
         .resolve::<2, 1>(robust_models::Pendulum::info())
         .expect("valid scenario");

@@ -4,8 +4,8 @@
 //! ellipsoid matrix `E_k` (a decision variable for `k >= 1`, `E_0 = S^-1` fixed) and the noise
 //! covariance `Sigma_w`. Out: the propagation residual `E_{k+1} - M_k E_k M_k^T - Sigma_w`
 //! (`M_k = A_k + B_k W`) on the upper triangle, its Jacobian blocks in `E_k`, `(x_k, u_k)` and
-//! `W`, and its Lagrangian Hessian blocks; likewise for the smooth input-margin rows
-//! `(u_max - u_a)^2 - kappa^2 w_a^T E_k w_a >= 0` (and the mirrored lower side).
+//! `W`, and its Lagrangian Hessian blocks; likewise for the input-margin rows
+//! `u_max - u_a - kappa sqrt(w_a^T E_k w_a + delta^2) >= 0` (and the mirrored lower side).
 //!
 //! Symmetric matrices are packed as their upper triangle, row by row: `(0,0), (0,1), ...,
 //! (0,n-1), (1,1), ...`. The Hessian leaves out the terms with third derivatives of `F`
