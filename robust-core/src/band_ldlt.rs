@@ -49,12 +49,15 @@ pub struct BandLdlt {
     start: Vec<usize>,
     /// For each slot of the pattern, its index in the concatenation `band | border | dense`.
     place: Vec<usize>,
-    /// Band columns: pivot `d_k`, then `L_{k+i,k}` for `i = 1..=last[k] - k`.
-    band: Vec<f64>,
-    /// Border values: `border[k * nbord + r]` is `L_{nb+r,k}`.
-    border: Vec<f64>,
-    /// The border block, row-major lower triangle in full storage: pivots on the diagonal.
-    dense: Vec<f64>,
+    /// The factor, in three consecutive pieces (one array, so the values scatter without
+    /// branches): the band columns (pivot `d_k`, then `L_{k+i,k}` for `i = 1..=last[k] - k`),
+    /// the border (`L_{nb+r,k}` at `band_len + k * nbord + r`) and the border block (row-major
+    /// lower triangle in full storage, pivots on the diagonal).
+    store: Vec<f64>,
+    /// Entries of the band piece.
+    band_len: usize,
+    /// Entries of the border piece.
+    border_len: usize,
     /// The right-hand side in elimination order.
     work: Vec<f64>,
     factored: bool,
@@ -84,30 +87,29 @@ impl BandLdlt {
             .max()
             .unwrap_or(0)
     }
+}
 
-    /// Factors the border block (the Schur complement left by the band) in place.
-    fn factor_dense(&mut self, inertia: &mut Inertia) -> bool {
-        let nd = self.nbord;
-        let s = &mut self.dense;
-        for j in 0..nd {
-            let d = s[j * nd + j];
-            if d == 0.0 || !d.is_finite() {
-                return false;
-            }
-            count(inertia, d);
-            let inv = 1.0 / d;
-            for i in j + 1..nd {
-                let lij = s[i * nd + j] * inv;
-                for q in j + 1..=i {
-                    s[i * nd + q] -= lij * s[q * nd + j];
-                }
-            }
-            for i in j + 1..nd {
-                s[i * nd + j] *= inv;
+/// Factors the border block `s` (`nd x nd`, the Schur complement left by the band) in place;
+/// false at a zero pivot.
+fn factor_dense(s: &mut [f64], nd: usize, inertia: &mut Inertia) -> bool {
+    for j in 0..nd {
+        let d = s[j * nd + j];
+        if d == 0.0 || !d.is_finite() {
+            return false;
+        }
+        count(inertia, d);
+        let inv = 1.0 / d;
+        for i in j + 1..nd {
+            let lij = s[i * nd + j] * inv;
+            for q in j + 1..=i {
+                s[i * nd + q] -= lij * s[q * nd + j];
             }
         }
-        true
+        for i in j + 1..nd {
+            s[i * nd + j] *= inv;
+        }
     }
+    true
 }
 
 /// `y -= a x` over the common length (index loops: no iterator adaptors left to inline).
@@ -241,9 +243,9 @@ impl SymmetricFactorization for BandLdlt {
         self.col_ptr = pattern.col_ptr.clone();
         self.start = start;
         self.place = place;
-        self.band = vec![0.0; band_len];
-        self.border = vec![0.0; border_len];
-        self.dense = vec![0.0; nbord * nbord];
+        self.store = vec![0.0; total];
+        self.band_len = band_len;
+        self.border_len = border_len;
         self.work = vec![0.0; n];
         Ok(())
     }
@@ -266,19 +268,12 @@ impl SymmetricFactorization for BandLdlt {
                 .saturating_sub(1);
             return Err(LinsolveError::NonFinite { index, col });
         }
-        self.band.fill(0.0);
-        self.border.fill(0.0);
-        self.dense.fill(0.0);
-        let (band_len, border_len) = (self.band.len(), self.border.len());
+        self.store.fill(0.0);
         for (&p, &v) in self.place.iter().zip(values) {
-            if p < band_len {
-                self.band[p] = v;
-            } else if p < band_len + border_len {
-                self.border[p - band_len] = v;
-            } else {
-                self.dense[p - band_len - border_len] = v;
-            }
+            self.store[p] = v;
         }
+        let (band, tail) = self.store.split_at_mut(self.band_len);
+        let (border, dense) = tail.split_at_mut(self.border_len);
         let nd = self.nbord;
         let mut inertia = Inertia::default();
         for k in 0..self.nb {
@@ -286,7 +281,7 @@ impl SymmetricFactorization for BandLdlt {
             let e = self.start[k + 1];
             let w = e - s - 1;
             // Column k and everything after it, so the updates borrow both at once.
-            let (head, rest) = self.band.split_at_mut(e);
+            let (head, rest) = band.split_at_mut(e);
             let col = &mut head[s..];
             let d = col[0];
             if d == 0.0 || !d.is_finite() {
@@ -295,10 +290,11 @@ impl SymmetricFactorization for BandLdlt {
             }
             count(&mut inertia, d);
             let inv = 1.0 / d;
-            let (bhead, brest) = self.border.split_at_mut((k + 1) * nd);
+            let (bhead, brest) = border.split_at_mut((k + 1) * nd);
             let bk = &mut bhead[k * nd..];
             for j in 1..=w {
                 let cj = col[j];
+                // Structural zeros inside the envelope are common in a KKT band.
                 if cj == 0.0 {
                     continue;
                 }
@@ -310,12 +306,12 @@ impl SymmetricFactorization for BandLdlt {
             }
             for r in 0..nd {
                 let lr = bk[r] * inv;
-                sub_scaled(&mut self.dense[r * nd..r * nd + r + 1], lr, bk);
+                sub_scaled(&mut dense[r * nd..r * nd + r + 1], lr, bk);
             }
             scale(&mut col[1..], inv);
             scale(bk, inv);
         }
-        if !self.factor_dense(&mut inertia) {
+        if !factor_dense(dense, nd, &mut inertia) {
             return Ok(ZERO_PIVOT);
         }
         self.factored = true;
@@ -333,6 +329,10 @@ impl SymmetricFactorization for BandLdlt {
             });
         }
         let (nb, nd) = (self.nb, self.nbord);
+        let (band_len, border_len) = (self.band_len, self.border_len);
+        let (band, tail) = self.store.split_at(band_len);
+        let (border, dense) = tail.split_at(border_len);
+        let start = &self.start;
         let y = &mut self.work;
         for (k, &p) in self.perm.iter().enumerate() {
             y[k] = rhs[p];
@@ -340,39 +340,39 @@ impl SymmetricFactorization for BandLdlt {
         let (yb, yd) = y.split_at_mut(nb);
         // Forward: L z = P b.
         for k in 0..nb {
-            let (s, e) = (self.start[k], self.start[k + 1]);
+            let (s, e) = (start[k], start[k + 1]);
             let yk = yb[k];
             if yk == 0.0 {
                 continue;
             }
-            sub_scaled(&mut yb[k + 1..k + (e - s)], yk, &self.band[s + 1..e]);
-            sub_scaled(yd, yk, &self.border[k * nd..(k + 1) * nd]);
+            sub_scaled(&mut yb[k + 1..k + (e - s)], yk, &band[s + 1..e]);
+            sub_scaled(yd, yk, &border[k * nd..(k + 1) * nd]);
         }
         for j in 0..nd {
             let yj = yd[j];
             for i in j + 1..nd {
-                yd[i] -= self.dense[i * nd + j] * yj;
+                yd[i] -= dense[i * nd + j] * yj;
             }
         }
         // D.
         for (k, v) in yb.iter_mut().enumerate() {
-            *v /= self.band[self.start[k]];
+            *v /= band[start[k]];
         }
         for (j, v) in yd.iter_mut().enumerate() {
-            *v /= self.dense[j * nd + j];
+            *v /= dense[j * nd + j];
         }
         // Backward: L^T x = z.
         for j in (0..nd).rev() {
             let mut v = yd[j];
             for i in j + 1..nd {
-                v -= self.dense[i * nd + j] * yd[i];
+                v -= dense[i * nd + j] * yd[i];
             }
             yd[j] = v;
         }
         for k in (0..nb).rev() {
-            let (s, e) = (self.start[k], self.start[k + 1]);
-            let below = dot(&yb[k + 1..k + (e - s)], &self.band[s + 1..e]);
-            let border = dot(yd, &self.border[k * nd..(k + 1) * nd]);
+            let (s, e) = (start[k], start[k + 1]);
+            let below = dot(&yb[k + 1..k + (e - s)], &band[s + 1..e]);
+            let border = dot(yd, &border[k * nd..(k + 1) * nd]);
             yb[k] -= below + border;
         }
         for (k, &p) in self.perm.iter().enumerate() {
@@ -382,7 +382,7 @@ impl SymmetricFactorization for BandLdlt {
     }
 
     fn factor_nnz(&self) -> usize {
-        self.band.len() + self.border.len() + self.nbord * (self.nbord + 1) / 2
+        self.band_len + self.border_len + self.nbord * (self.nbord + 1) / 2
     }
 }
 
