@@ -24,14 +24,14 @@ use crate::linsolve::{
 /// The factorisation behind a [`KktSystem`].
 #[derive(Debug)]
 enum Backend {
-    Faer(FaerLdlt),
+    Faer(Box<FaerLdlt>),
     Banded(BandLdlt),
 }
 
 impl Backend {
     fn get(&mut self) -> &mut dyn SymmetricFactorization {
         match self {
-            Backend::Faer(f) => f,
+            Backend::Faer(f) => f.as_mut(),
             Backend::Banded(b) => b,
         }
     }
@@ -224,7 +224,7 @@ impl KktSystem {
             None => {
                 let mut faer = FaerLdlt::with_variant(variant);
                 faer.analyze(&pattern, ordering)?;
-                Backend::Faer(faer)
+                Backend::Faer(Box::new(faer))
             }
         };
         let nnz = pattern.nnz();
