@@ -231,6 +231,10 @@ where
                 }
             }
         }
+        // The curvature of K, only with an exact Hessian (the structure is empty otherwise).
+        if !self.inner.has_exact_hessian() {
+            self.k_pairs.clear();
+        }
         for st in &self.stages {
             for &(i, j) in &self.k_pairs {
                 let (a, b) = (st.deps[i], st.deps[j]);
