@@ -560,3 +560,24 @@ impl PolicyClass<2, 1> for BrokenStart {
         (vec![0.1, w[0], w[1]], Vec::new())
     }
 }
+
+#[test]
+fn the_scenario_names_its_policy_class_in_toml() {
+    let mut sc = default_scenario("pendulum").expect("pendulum scenario");
+    sc.policy = Some(Builtin::Mlp(Mlp::new(4).expect("mlp")));
+    let text = toml::to_string(&sc).expect("serialise");
+    assert!(text.contains("policy = \"mlp:4\""), "{text}");
+    let back: Scenario = toml::from_str(&text).expect("parse");
+    assert_eq!(back, sc);
+    // Absent: the constant gain, and nothing written.
+    let plain = default_scenario("pendulum").expect("pendulum scenario");
+    assert!(
+        !toml::to_string(&plain)
+            .expect("serialise")
+            .contains("policy")
+    );
+    // A bad name is an error of the file, not a panic.
+    let bad = text.replace("\"mlp:4\"", "\"mlp:zero\"");
+    let e = toml::from_str::<Scenario>(&bad).expect_err("bad class");
+    assert!(e.to_string().contains("invalid policy class"), "{e}");
+}
