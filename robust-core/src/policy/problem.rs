@@ -16,6 +16,11 @@
 use super::{PolicyClass, gain_hessian, gain_jacobian};
 use crate::nlp::{EvalError, NlpProblem};
 use nalgebra::{DMatrix, SMatrix};
+use rayon::prelude::*;
+
+/// Stages per rayon task in the per-stage loops (a stage's gain derivatives take from a
+/// microsecond for a constant gain to hundreds for a network).
+const STAGES_PER_TASK: usize = 16;
 
 /// Where an inner program keeps the per-stage gains and the states they depend on.
 pub trait StageGainLayout<const NX: usize, const NU: usize>: NlpProblem {
@@ -300,17 +305,28 @@ where
         }
         let theta = self.theta(x);
         let ntk = self.class.stage_params();
-        for (s, st) in self.stages.iter().enumerate() {
-            let xk: [f64; NX] = std::array::from_fn(|i| v[st.state + i]);
-            let tk = &x[st.theta_k..st.theta_k + ntk];
-            let k: SMatrix<f64, NU, NX> = match jk.as_deref_mut() {
-                Some(jk) => {
-                    let (k, j) = gain_jacobian(&self.class, theta, tk, &xk);
-                    jk[s] = j;
-                    k
+        let with_jacobian = jk.is_some();
+        // Stages are independent: their gains (and Jacobians) in parallel, then written in order.
+        let (v_ro, class): (&[f64], &C) = (v, &self.class);
+        let per_stage: Vec<(SMatrix<f64, NU, NX>, Option<DMatrix<f64>>)> = self
+            .stages
+            .par_iter()
+            .with_min_len(STAGES_PER_TASK)
+            .map(|st| {
+                let xk: [f64; NX] = std::array::from_fn(|i| v_ro[st.state + i]);
+                let tk = &x[st.theta_k..st.theta_k + ntk];
+                if with_jacobian {
+                    let (k, j) = gain_jacobian(class, theta, tk, &xk);
+                    (k, Some(j))
+                } else {
+                    (super::gain(class, theta, tk, &xk), None)
                 }
-                None => super::gain(&self.class, theta, tk, &xk),
-            };
+            })
+            .collect();
+        for (s, (st, (k, j))) in self.stages.iter().zip(per_stage).enumerate() {
+            if let (Some(jk), Some(j)) = (jk.as_deref_mut(), j) {
+                jk[s] = j;
+            }
             for q in 0..NU * NX {
                 v[st.gain + q] = k[(q / NX, q % NX)];
             }
@@ -507,22 +523,27 @@ where
         for &(e, r, s, q) in &self.gain_columns {
             dl[s][(q / NX, q % NX)] += lambda[r] * self.inner_jac[e];
         }
-        let theta = self.theta(x).to_vec();
+        let theta = self.theta(x);
         let ntk = self.class.stage_params();
         let np = self.k_pairs.len();
-        for (s, st) in self.stages.iter().enumerate() {
-            let out = &mut values[nt + s * np..nt + (s + 1) * np];
-            if dl[s].iter().all(|v| *v == 0.0) {
-                out.fill(0.0);
-                continue;
-            }
-            let xk: [f64; NX] = std::array::from_fn(|i| self.v[st.state + i]);
-            let tk = &x[st.theta_k..st.theta_k + ntk];
-            let h = gain_hessian(&self.class, &theta, tk, &xk, &dl[s]);
-            for (o, &(i, j)) in out.iter_mut().zip(&self.k_pairs) {
-                *o = h[(i, j)];
-            }
-        }
+        let (v, class, k_pairs) = (&self.v, &self.class, &self.k_pairs);
+        // Each stage's block of the curvature of K is its own slice: filled in parallel.
+        values[nt..nt + self.stages.len() * np]
+            .par_chunks_mut(np.max(1))
+            .with_min_len(STAGES_PER_TASK)
+            .zip(self.stages.par_iter().zip(dl.par_iter()))
+            .for_each(|(out, (st, dl))| {
+                if dl.iter().all(|c| *c == 0.0) {
+                    out.fill(0.0);
+                    return;
+                }
+                let xk: [f64; NX] = std::array::from_fn(|i| v[st.state + i]);
+                let tk = &x[st.theta_k..st.theta_k + ntk];
+                let h = gain_hessian(class, theta, tk, &xk, dl);
+                for (o, &(i, j)) in out.iter_mut().zip(k_pairs) {
+                    *o = h[(i, j)];
+                }
+            });
         if values.iter().any(|v| !v.is_finite()) {
             return Err(EvalError::new("non-finite Hessian of the policy"));
         }
