@@ -5,6 +5,7 @@ use proc_macro2::{Literal, Span, TokenStream};
 use quote::{format_ident, quote, quote_spanned};
 
 use syn::spanned::Spanned;
+use syn::visit_mut::VisitMut;
 use syn::{Expr, Ident, Stmt};
 
 use crate::check::{ModelDef, Var};
@@ -207,15 +208,62 @@ pub fn expand(mut def: ModelDef) -> TokenStream {
     }
 }
 
-/// Wrap each element of a final array literal in `lift(..)`, so that an element that is an `f64`
-/// expression of parameters alone (`[v, -g]`) still makes a `[D; NX]`.
+/// Wrap each element of the array literals the body can return in `lift(..)`, so that an
+/// element that is an `f64` expression of parameters alone (`[v, -g]`) still makes a `[D; NX]`.
+/// The arrays are those `check` counts: the tail, through `if`, `match` and blocks, and every
+/// `return [..]` outside closures and nested items.
 fn lift_tail(body: &mut [Stmt], lift: &Ident) {
-    if let Some(Stmt::Expr(Expr::Array(array), None)) = body.last_mut() {
-        for elem in array.elems.iter_mut() {
-            let span = elem.span();
-            *elem = syn::parse_quote_spanned!(span=> #lift(#elem));
+    lift_block_tail(body, lift);
+    let mut returns = LiftReturns(lift);
+    for stmt in body {
+        returns.visit_stmt_mut(stmt);
+    }
+}
+
+fn lift_block_tail(body: &mut [Stmt], lift: &Ident) {
+    if let Some(Stmt::Expr(tail, None)) = body.last_mut() {
+        lift_arrays(tail, lift);
+    }
+}
+
+fn lift_arrays(expr: &mut Expr, lift: &Ident) {
+    match expr {
+        Expr::Array(array) => {
+            for elem in array.elems.iter_mut() {
+                let span = elem.span();
+                *elem = syn::parse_quote_spanned!(span=> #lift(#elem));
+            }
+        }
+        Expr::Block(b) => lift_block_tail(&mut b.block.stmts, lift),
+        Expr::Paren(p) => lift_arrays(&mut p.expr, lift),
+        Expr::If(i) => {
+            lift_block_tail(&mut i.then_branch.stmts, lift);
+            if let Some((_, else_branch)) = &mut i.else_branch {
+                lift_arrays(else_branch, lift);
+            }
+        }
+        Expr::Match(m) => {
+            for arm in &mut m.arms {
+                lift_arrays(&mut arm.body, lift);
+            }
+        }
+        _ => {}
+    }
+}
+
+/// The `return` expressions of the dynamics function itself.
+struct LiftReturns<'a>(&'a Ident);
+
+impl VisitMut for LiftReturns<'_> {
+    fn visit_expr_return_mut(&mut self, ret: &mut syn::ExprReturn) {
+        if let Some(value) = &mut ret.expr {
+            lift_arrays(value, self.0);
+            self.visit_expr_mut(value);
         }
     }
+    // A `return` inside a closure or a nested item returns from that, not from the dynamics.
+    fn visit_expr_closure_mut(&mut self, _: &mut syn::ExprClosure) {}
+    fn visit_item_mut(&mut self, _: &mut syn::Item) {}
 }
 
 /// "`theta` (rad), `omega` (rad/s, in [-20, 20])".

@@ -47,7 +47,13 @@ robust_core::model! {
     dynamics {
         let half = g / 2.0;
         let (scale, drag) = (half * 0.0, v * 1e-3);
-        [v + scale * h + drag, -g]
+        if h < 0.0 {
+            return [v, g * 0.0];
+        }
+        match h > 100.0 {
+            true => [v, -half],
+            false => [v + scale * h + drag, -g],
+        }
     }
 }
 
@@ -56,6 +62,8 @@ fn main() {
     let f = model.dynamics(&[0.0, 1.0], &[0.5]);
     assert_eq!(f[0], 1.0);
     assert_eq!(Everything::info().params.len(), 2);
-    let f = Falling::default().dynamics(&[1.0, 0.0], &[]);
-    assert_eq!(f, [0.0, -9.81]);
+    let falling = Falling::default();
+    assert_eq!(falling.dynamics(&[1.0, 0.0], &[]), [0.0, -9.81]);
+    assert_eq!(falling.dynamics(&[200.0, 0.0], &[]), [0.0, -4.905]);
+    assert_eq!(falling.dynamics(&[-1.0, 0.0], &[]), [0.0, 0.0]);
 }
