@@ -293,7 +293,11 @@ fn kkt_figures() {
                 solve = solve.min(t.elapsed().as_secs_f64());
             }
             let (nnz, lnnz) = k.fill();
-            let (bandwidth, border) = k.band_shape().unwrap_or((0, 0));
+            let (bandwidth, border) = k
+                .band_shape()
+                .map_or(("-".to_string(), "-".to_string()), |(b, d)| {
+                    (b.to_string(), d.to_string())
+                });
             println!(
                 "| {horizon} | {solver:?} | {} | {nnz} | {lnnz} | {bandwidth} | {border} | {:.1} | {:.2} | {:.2} | {:.1e} |",
                 k.dim(),
