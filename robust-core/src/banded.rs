@@ -11,6 +11,10 @@
 //! of each row (from its first nonzero to the diagonal) holds all of its fill, so the factor is
 //! stored row by row in one contiguous array and each entry is a dot product of two contiguous
 //! slices.
+//!
+//! The solver's band path is the blocked [`BandLdlt`](crate::band_ldlt::BandLdlt), which reuses
+//! [`band_ordering`] and is faster per entry; this row-by-row version stays as a second
+//! implementation to test against.
 
 use crate::linsolve::{Inertia, LinsolveError, Ordering, SymmetricFactorization, SymmetricPattern};
 

@@ -9,7 +9,8 @@
 //!   with [`model!`](macro@model));
 //! * [`derivatives`]: discretisation (Euler, RK4) and exact derivatives from dual numbers;
 //! * [`nlp`]: the interface every nonlinear program implements for the solver;
-//! * [`linsolve`], [`kkt`], [`ipm`]: the sparse primal-dual interior-point solver;
+//! * [`linsolve`], [`band_ldlt`], [`kkt`], [`ipm`]: the sparse primal-dual interior-point
+//!   solver (faer's or the band KKT factorisation);
 //! * [`transcription`], [`robust`]: a model and a scenario turned into an NLP, with the robust term;
 //! * [`policy`]: feedback policy classes beyond the constant gain, composed with the robust term;
 //! * [`sim`], [`lqr`], [`report`], [`plot`]: closed-loop evaluation, baselines, JSON and figures.
