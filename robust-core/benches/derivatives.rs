@@ -355,7 +355,9 @@ fn bench_callbacks(horizon: usize, hessian: HessianMode, threads: usize) {
     let mut sc = robust_models::scenarios::default_scenario("pendulum").expect("registered");
     sc.horizon = horizon;
     sc.hessian = hessian;
-    let res = sc.resolve::<2, 1>(Pendulum::info()).expect("valid scenario");
+    let res = sc
+        .resolve::<2, 1>(Pendulum::info())
+        .expect("valid scenario");
     let mut nlp = TrajectoryProblem::new(Pendulum::default(), res);
     let (n, m) = (nlp.num_variables(), nlp.num_constraints());
     let mut x0 = vec![0.0; n];
