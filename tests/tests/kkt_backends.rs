@@ -43,7 +43,10 @@ fn real_kkt<P: robust_core::nlp::NlpProblem>(nlp: &mut P, seed: u64) -> RealKkt 
     let (nv, m) = (nlp.num_variables(), nlp.num_constraints());
     let mut x = vec![0.0; nv];
     nlp.initial_point(&mut x);
-    x.iter_mut().for_each(|v| *v += rng.random_range(-0.3..0.3));
+    // Close to the start, where every term is defined (the propagated ellipsoids stay positive
+    // definite under the margins' square roots); the random multipliers make the Hessian rich.
+    x.iter_mut()
+        .for_each(|v| *v += rng.random_range(-0.05..0.05));
     let lam: Vec<f64> = (0..m).map(|_| rng.random_range(-1.0..1.0)).collect();
     let (mut lo, mut hi) = (vec![0.0; m], vec![0.0; m]);
     nlp.constraint_bounds(&mut lo, &mut hi);
