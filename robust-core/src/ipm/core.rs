@@ -16,7 +16,7 @@ use super::log::Observer;
 use super::problem::{EvalFail, Inner};
 use super::restoration;
 use super::settings::Settings;
-use super::solution::IterationRecord;
+use super::solution::{IterationRecord, StepTag as Tag};
 use super::status::Status;
 use crate::kkt::{KktSystem, KktValues, Refinement};
 use crate::linsolve::{Inertia, LinsolveError, Ordering};
@@ -94,7 +94,8 @@ fn norm_1(a: &[f64]) -> f64 {
     a.iter().map(|x| x.abs()).sum()
 }
 
-/// A trial point with its function values.
+/// A trial point with its function values (a buffer reused by every line-search trial).
+#[derive(Default)]
 struct Trial {
     w: Vec<f64>,
     f: f64,
@@ -111,12 +112,94 @@ enum StepFail {
     Linear(String),
 }
 
-/// Search direction.
+/// Search direction (a buffer reused by every iteration).
+#[derive(Default)]
 struct Direction {
     dx: Vec<f64>,
     dlam: Vec<f64>,
     dzl: Vec<f64>,
     dzu: Vec<f64>,
+}
+
+/// Scratch vectors reused by every iteration, so that the loop does not allocate. A buffer
+/// taken out (`std::mem::take`) and not put back is simply reallocated on its next use.
+#[derive(Default)]
+struct Work {
+    /// KKT diagonal `Sigma` (length `n`).
+    diag: Vec<f64>,
+    /// Barrier gradient (length `n`).
+    gp: Vec<f64>,
+    /// `J^T lambda` or the Lagrangian gradient (length `n`).
+    jtl: Vec<f64>,
+    /// Newton right-hand side, kept across inertia corrections.
+    rhs0: Vec<f64>,
+    /// Right-hand side overwritten by the solve.
+    rhs: Vec<f64>,
+    /// Derivatives and multipliers at an accepted point, swapped with the current ones.
+    grad_new: Vec<f64>,
+    jac_new: Vec<f64>,
+    lam_new: Vec<f64>,
+    /// Iterate saved before a soft-restoration step.
+    saved_w: Vec<f64>,
+    saved_lam: Vec<f64>,
+    saved_zl: Vec<f64>,
+    saved_zu: Vec<f64>,
+    saved_g: Vec<f64>,
+    saved_grad: Vec<f64>,
+    saved_jac: Vec<f64>,
+}
+
+impl Trial {
+    fn new(n: usize, m: usize) -> Self {
+        Self {
+            w: vec![0.0; n],
+            f: 0.0,
+            g: vec![0.0; m],
+            theta: 0.0,
+            phi: 0.0,
+        }
+    }
+}
+
+impl Direction {
+    fn new(n: usize, m: usize) -> Self {
+        Self {
+            dx: vec![0.0; n],
+            dlam: vec![0.0; m],
+            dzl: vec![0.0; n],
+            dzu: vec![0.0; n],
+        }
+    }
+}
+
+impl Work {
+    /// Buffers for `n` variables, `m` constraints, `nnz_j` Jacobian entries and right-hand
+    /// sides of length `k`.
+    fn new(n: usize, m: usize, nnz_j: usize, k: usize) -> Self {
+        Self {
+            diag: vec![0.0; n],
+            gp: vec![0.0; n],
+            jtl: vec![0.0; n],
+            rhs0: vec![0.0; k],
+            rhs: vec![0.0; k],
+            grad_new: vec![0.0; n],
+            jac_new: vec![0.0; nnz_j],
+            lam_new: vec![0.0; m],
+            saved_w: vec![0.0; n],
+            saved_lam: vec![0.0; m],
+            saved_zl: vec![0.0; n],
+            saved_zu: vec![0.0; n],
+            saved_g: vec![0.0; m],
+            saved_grad: vec![0.0; n],
+            saved_jac: vec![0.0; nnz_j],
+        }
+    }
+}
+
+/// Sets `v` to `len` zeros, reusing its allocation.
+fn zero(v: &mut Vec<f64>, len: usize) {
+    v.clear();
+    v.resize(len, 0.0);
 }
 
 pub(crate) struct Solver<'a, 's> {
@@ -154,9 +237,28 @@ pub(crate) struct Solver<'a, 's> {
     jac_t: Vec<(usize, usize)>,
     restoration: bool,
     unscale: Option<Unscale>,
+    work: Work,
 }
 
 impl<'a, 's> Solver<'a, 's> {
+    /// Slack to the lower bound of variable `i` (1 without one), as in [`Self::slacks`].
+    fn slack_lo(&self, w: &[f64], i: usize) -> f64 {
+        if self.has_lo[i] {
+            w[i] - self.lo[i]
+        } else {
+            1.0
+        }
+    }
+
+    /// Slack to the upper bound of variable `i` (1 without one), as in [`Self::slacks`].
+    fn slack_hi(&self, w: &[f64], i: usize) -> f64 {
+        if self.has_hi[i] {
+            self.hi[i] - w[i]
+        } else {
+            1.0
+        }
+    }
+
     pub fn slacks(&self, w: &[f64]) -> (Vec<f64>, Vec<f64>) {
         let sl = (0..self.n)
             .map(|i| {
@@ -202,9 +304,11 @@ impl<'a, 's> Solver<'a, 's> {
         phi
     }
 
-    fn grad_barrier(&self) -> Vec<f64> {
+    /// The barrier gradient into `gp`.
+    fn grad_barrier_into(&self, gp: &mut Vec<f64>) {
         let kd = self.st.kappa_d * self.mu;
-        let mut gp = self.grad.clone();
+        gp.clear();
+        gp.extend_from_slice(&self.grad);
         for i in 0..self.n {
             if self.has_lo[i] {
                 gp[i] -= self.mu / (self.w[i] - self.lo[i]);
@@ -219,44 +323,72 @@ impl<'a, 's> Solver<'a, 's> {
                 }
             }
         }
-        gp
+    }
+
+    /// `grad phi_mu^T d`, the barrier function's directional derivative.
+    fn barrier_slope(&mut self, d: &[f64]) -> f64 {
+        let mut gp = std::mem::take(&mut self.work.gp);
+        self.grad_barrier_into(&mut gp);
+        let v = dot(&gp, d);
+        self.work.gp = gp;
+        v
     }
 
     /// `J^T v`.
     pub fn jt_mul(&self, jac: &[f64], v: &[f64]) -> Vec<f64> {
-        let mut out = vec![0.0; self.n];
+        let mut out = Vec::new();
+        self.jt_mul_into(jac, v, &mut out);
+        out
+    }
+
+    /// `J^T v` into `out`.
+    fn jt_mul_into(&self, jac: &[f64], v: &[f64], out: &mut Vec<f64>) {
+        zero(out, self.n);
         for (k, &(r, c)) in self.jac_t.iter().enumerate() {
             out[c] += jac[k] * v[r];
         }
-        out
     }
 
     /// `grad f + J^T lambda - z_L + z_U`.
     pub fn grad_lag(&self) -> Vec<f64> {
-        let mut gl = self.jt_mul(&self.jac, &self.lam);
-        for i in 0..self.n {
-            gl[i] += self.grad[i] - self.zl[i] + self.zu[i];
-        }
+        let mut gl = Vec::new();
+        self.grad_lag_into(&mut gl);
         gl
     }
 
+    /// `grad f + J^T lambda - z_L + z_U` into `gl`.
+    fn grad_lag_into(&self, gl: &mut Vec<f64>) {
+        self.jt_mul_into(&self.jac, &self.lam, gl);
+        for i in 0..self.n {
+            gl[i] += self.grad[i] - self.zl[i] + self.zu[i];
+        }
+    }
+
+    /// Max norm of the Lagrangian gradient, through the scratch buffer.
+    fn dual_inf(&mut self) -> f64 {
+        let mut gl = std::mem::take(&mut self.work.jtl);
+        self.grad_lag_into(&mut gl);
+        let v = norm_inf(&gl);
+        self.work.jtl = gl;
+        v
+    }
+
     /// Scaled optimality error `E_mu` and its parts (dual, primal, complementarity).
-    fn errors(&self, mu: f64) -> (f64, f64, f64, f64) {
+    fn errors(&mut self, mu: f64) -> (f64, f64, f64, f64) {
         let s_max: f64 = 100.0;
         let zsum = norm_1(&self.zl) + norm_1(&self.zu);
         let s_d =
             (s_max.max((norm_1(&self.lam) + zsum) / ((self.m + self.n).max(1) as f64))) / s_max;
         let s_c = (s_max.max(zsum / (self.n.max(1) as f64))) / s_max;
-        let dual = norm_inf(&self.grad_lag());
+        let dual = self.dual_inf();
         let primal = norm_inf(&self.g);
-        let (sl, su) = self.slacks(&self.w);
         let mut compl = 0.0_f64;
         for i in 0..self.n {
             if self.has_lo[i] {
-                compl = compl.max((sl[i] * self.zl[i] - mu).abs());
+                compl = compl.max((self.slack_lo(&self.w, i) * self.zl[i] - mu).abs());
             }
             if self.has_hi[i] {
-                compl = compl.max((su[i] * self.zu[i] - mu).abs());
+                compl = compl.max((self.slack_hi(&self.w, i) * self.zu[i] - mu).abs());
             }
         }
         let e = (dual / s_d).max(primal).max(compl / s_c);
@@ -264,16 +396,23 @@ impl<'a, 's> Solver<'a, 's> {
     }
 
     /// Unscaled dual infeasibility, constraint violation and complementarity (max norms).
-    pub fn unscaled(&self) -> (f64, f64, f64) {
-        let gl = self.grad_lag();
-        let (sl, su) = self.slacks(&self.w);
+    pub fn unscaled(&mut self) -> (f64, f64, f64) {
+        let mut gl = std::mem::take(&mut self.work.jtl);
+        self.grad_lag_into(&mut gl);
+        let r = self.unscaled_with(&gl);
+        self.work.jtl = gl;
+        r
+    }
+
+    /// [`Self::unscaled`] given the Lagrangian gradient `gl`.
+    fn unscaled_with(&self, gl: &[f64]) -> (f64, f64, f64) {
         let mut compl = 0.0_f64;
         for i in 0..self.n {
             if self.has_lo[i] {
-                compl = compl.max((sl[i] * self.zl[i]).abs());
+                compl = compl.max((self.slack_lo(&self.w, i) * self.zl[i]).abs());
             }
             if self.has_hi[i] {
-                compl = compl.max((su[i] * self.zu[i]).abs());
+                compl = compl.max((self.slack_hi(&self.w, i) * self.zu[i]).abs());
             }
         }
         match &self.unscale {
@@ -283,7 +422,7 @@ impl<'a, 's> Solver<'a, 's> {
                 let primal = (0..self.m).fold(0.0_f64, |a, i| a.max((self.g[i] / u.con[i]).abs()));
                 (dual, primal, compl / u.obj)
             }
-            None => (norm_inf(&gl), norm_inf(&self.g), compl),
+            None => (norm_inf(gl), norm_inf(&self.g), compl),
         }
     }
 
@@ -392,25 +531,38 @@ impl<'a, 's> Solver<'a, 's> {
         }
     }
 
-    /// The Newton step with IPOPT's inertia correction. Returns the direction and `delta_w`.
-    fn direction(&mut self, sh: &mut Shared<'_>) -> Result<(Direction, f64), StepFail> {
-        let (sl, su) = self.slacks(&self.w);
-        let mut diag = vec![0.0; self.n];
+    /// The Newton step with IPOPT's inertia correction into `dir`. Returns `delta_w`.
+    fn direction(&mut self, sh: &mut Shared<'_>, dir: &mut Direction) -> Result<f64, StepFail> {
+        let mut wk = std::mem::take(&mut self.work);
+        let r = self.direction_with(sh, dir, &mut wk);
+        self.work = wk;
+        r
+    }
+
+    fn direction_with(
+        &mut self,
+        sh: &mut Shared<'_>,
+        dir: &mut Direction,
+        wk: &mut Work,
+    ) -> Result<f64, StepFail> {
+        let diag = &mut wk.diag;
+        zero(diag, self.n);
         for i in 0..self.n {
             if self.has_lo[i] {
-                diag[i] += self.zl[i] / sl[i];
+                diag[i] += self.zl[i] / self.slack_lo(&self.w, i);
             }
             if self.has_hi[i] {
-                diag[i] += self.zu[i] / su[i];
+                diag[i] += self.zu[i] / self.slack_hi(&self.w, i);
             }
         }
         if let Some(l) = &self.lbfgs {
             let s = l.sigma();
             diag.iter_mut().for_each(|d| *d += s);
         }
-        let gp = self.grad_barrier();
-        let jtl = self.jt_mul(&self.jac, &self.lam);
-        let mut rhs0 = vec![0.0; self.rhs_len()];
+        self.grad_barrier_into(&mut wk.gp);
+        self.jt_mul_into(&self.jac, &self.lam, &mut wk.jtl);
+        let (gp, jtl, rhs0) = (&wk.gp, &wk.jtl, &mut wk.rhs0);
+        zero(rhs0, self.rhs_len());
         for i in 0..self.n {
             rhs0[i] = -(gp[i] + jtl[i]);
         }
@@ -429,22 +581,18 @@ impl<'a, 's> Solver<'a, 's> {
         let dc_value =
             st.jacobian_regularization_value * self.mu.powf(st.jacobian_regularization_exponent);
         let mut dc = if self.jac_degenerate { dc_value } else { 0.0 };
-        let sol = loop {
+        loop {
             let inertia = self
-                .assemble_factor(sh, false, &diag, dw, dc)
+                .assemble_factor(sh, false, &wk.diag, dw, dc)
                 .map_err(|e| StepFail::Linear(e.to_string()))?;
             let mut singular = inertia.zero > 0;
-            let mut sol = None;
             if !singular && inertia == expected {
-                let mut rhs = rhs0.clone();
-                match self.kkt_solve(sh, &mut rhs) {
-                    Ok(ratio) if ratio <= st.residual_ratio_singular => sol = Some(rhs),
+                wk.rhs.clone_from(&wk.rhs0);
+                match self.kkt_solve(sh, &mut wk.rhs) {
+                    Ok(ratio) if ratio <= st.residual_ratio_singular => break,
                     Ok(_) => singular = true,
                     Err(e) => return Err(StepFail::Linear(e.to_string())),
                 }
-            }
-            if let Some(s) = sol {
-                break s;
             }
             if singular && dc == 0.0 && self.m > 0 && dc_value > 0.0 {
                 dc = dc_value;
@@ -465,7 +613,7 @@ impl<'a, 's> Solver<'a, 's> {
             if dw > st.max_hessian_perturbation {
                 return Err(StepFail::Perturbation);
             }
-        };
+        }
         if !self.jac_degenerate {
             self.dc_streak = if dc > 0.0 && dw == 0.0 {
                 self.dc_streak + 1
@@ -477,37 +625,43 @@ impl<'a, 's> Solver<'a, 's> {
         if dw > 0.0 {
             self.dw_last = dw;
         }
-        let dx = sol[..self.n].to_vec();
-        let dlam = sol[self.n..self.n + self.m].to_vec();
-        let (dzl, dzu) = self.bound_steps(&dx);
-        Ok((Direction { dx, dlam, dzl, dzu }, dw))
+        self.split_step(&wk.rhs, dir);
+        Ok(dw)
     }
 
-    fn bound_steps(&self, dx: &[f64]) -> (Vec<f64>, Vec<f64>) {
-        let (sl, su) = self.slacks(&self.w);
-        let mut dzl = vec![0.0; self.n];
-        let mut dzu = vec![0.0; self.n];
+    /// The direction from a KKT solution `sol`: `dx`, `dlam`, then the bound multipliers' steps.
+    fn split_step(&self, sol: &[f64], dir: &mut Direction) {
+        dir.dx.clear();
+        dir.dx.extend_from_slice(&sol[..self.n]);
+        dir.dlam.clear();
+        dir.dlam.extend_from_slice(&sol[self.n..self.n + self.m]);
+        self.bound_steps(&dir.dx, &mut dir.dzl, &mut dir.dzu);
+    }
+
+    fn bound_steps(&self, dx: &[f64], dzl: &mut Vec<f64>, dzu: &mut Vec<f64>) {
+        zero(dzl, self.n);
+        zero(dzu, self.n);
         for i in 0..self.n {
             if self.has_lo[i] {
-                dzl[i] = self.mu / sl[i] - self.zl[i] - self.zl[i] / sl[i] * dx[i];
+                let sl = self.slack_lo(&self.w, i);
+                dzl[i] = self.mu / sl - self.zl[i] - self.zl[i] / sl * dx[i];
             }
             if self.has_hi[i] {
-                dzu[i] = self.mu / su[i] - self.zu[i] + self.zu[i] / su[i] * dx[i];
+                let su = self.slack_hi(&self.w, i);
+                dzu[i] = self.mu / su - self.zu[i] + self.zu[i] / su * dx[i];
             }
         }
-        (dzl, dzu)
     }
 
     /// Largest `alpha <= 1` keeping the primal iterate a fraction `tau` inside the bounds.
     fn primal_ftb(&self, dx: &[f64]) -> f64 {
-        let (sl, su) = self.slacks(&self.w);
         let mut a = 1.0_f64;
         for i in 0..self.n {
             if self.has_lo[i] && dx[i] < 0.0 {
-                a = a.min(-self.tau * sl[i] / dx[i]);
+                a = a.min(-self.tau * self.slack_lo(&self.w, i) / dx[i]);
             }
             if self.has_hi[i] && dx[i] > 0.0 {
-                a = a.min(self.tau * su[i] / dx[i]);
+                a = a.min(self.tau * self.slack_hi(&self.w, i) / dx[i]);
             }
         }
         a
@@ -526,22 +680,24 @@ impl<'a, 's> Solver<'a, 's> {
         a
     }
 
-    fn trial(&mut self, w: Vec<f64>) -> Result<Trial, EvalFail> {
-        let f = self.inner.f(&w)?;
-        let mut g = vec![0.0; self.m];
-        self.inner.g(&w, &mut g)?;
-        let theta = norm_1(&g);
-        let phi = self.barrier(&w, f, self.mu);
-        if !phi.is_finite() {
+    /// Evaluates the trial point `w + alpha d` into `t`.
+    fn trial(&mut self, t: &mut Trial, alpha: f64, d: &[f64]) -> Result<(), EvalFail> {
+        t.w.clear();
+        t.w.extend((0..self.n).map(|i| self.w[i] + alpha * d[i]));
+        self.evaluate_trial(t)
+    }
+
+    /// Evaluates `f`, `g`, `theta` and `phi` at `t.w`.
+    fn evaluate_trial(&mut self, t: &mut Trial) -> Result<(), EvalFail> {
+        t.f = self.inner.f(&t.w)?;
+        zero(&mut t.g, self.m);
+        self.inner.g(&t.w, &mut t.g)?;
+        t.theta = norm_1(&t.g);
+        t.phi = self.barrier(&t.w, t.f, self.mu);
+        if !t.phi.is_finite() {
             return Err(EvalFail::Invalid("barrier function is not finite".into()));
         }
-        Ok(Trial {
-            w,
-            f,
-            g,
-            theta,
-            phi,
-        })
+        Ok(())
     }
 
     /// The filter acceptance test. Returns `Some((switching, augment))` when accepted:
@@ -577,8 +733,8 @@ impl<'a, 's> Solver<'a, 's> {
         Some((switching, !(switching && armijo)))
     }
 
-    fn record(&self, sh: &mut Shared<'_>, info: &StepInfo, inf_pr: f64) -> ControlFlow<()> {
-        let dual_raw = norm_inf(&self.grad_lag());
+    fn record(&mut self, sh: &mut Shared<'_>, info: &StepInfo, inf_pr: f64) -> ControlFlow<()> {
+        let dual_raw = self.dual_inf();
         let rec = IterationRecord {
             iter: sh.iter,
             objective: self.objective_unscaled(),
@@ -594,7 +750,7 @@ impl<'a, 's> Solver<'a, 's> {
             alpha_du: info.alpha_du,
             alpha_pr: info.alpha_pr,
             ls: info.ls,
-            tag: info.tag.clone(),
+            tag: info.tag,
             restoration: self.restoration,
         };
         let flow = sh.observer.iteration(&rec);
@@ -611,7 +767,7 @@ struct StepInfo {
     alpha_du: f64,
     alpha_pr: f64,
     ls: usize,
-    tag: String,
+    tag: Tag,
 }
 
 fn fail_status(e: &EvalFail) -> Status {
@@ -622,7 +778,7 @@ fn fail_status(e: &EvalFail) -> Status {
 }
 
 impl<'a, 's> Solver<'a, 's> {
-    pub fn outcome(&self, end: End, message: String) -> Outcome {
+    pub fn outcome(&mut self, end: End, message: String) -> Outcome {
         let (e, _, _, _) = self.errors(0.0);
         Outcome {
             end,
@@ -662,20 +818,29 @@ impl<'a, 's> Solver<'a, 's> {
     }
 
     /// Accepts a trial point: new derivatives, multipliers, safeguard, L-BFGS pair.
+    /// On success the iterate's buffers are swapped with `t`'s (which then holds the old point).
     fn accept(
         &mut self,
-        t: Trial,
+        t: &mut Trial,
         dir: &Direction,
         alpha: f64,
         alpha_z: f64,
     ) -> Result<(), EvalFail> {
-        let mut grad = vec![0.0; self.n];
-        let mut jac = vec![0.0; self.jac.len()];
-        self.inner.grad(&t.w, &mut grad)?;
-        self.inner.jac(&t.w, &mut jac)?;
-        let lam_new: Vec<f64> = (0..self.m)
-            .map(|i| self.lam[i] + alpha * dir.dlam[i])
-            .collect();
+        let mut grad = std::mem::take(&mut self.work.grad_new);
+        let mut jac = std::mem::take(&mut self.work.jac_new);
+        zero(&mut grad, self.n);
+        zero(&mut jac, self.jac.len());
+        let r = self
+            .inner
+            .grad(&t.w, &mut grad)
+            .and_then(|()| self.inner.jac(&t.w, &mut jac));
+        if let Err(e) = r {
+            (self.work.grad_new, self.work.jac_new) = (grad, jac);
+            return Err(e);
+        }
+        let mut lam_new = std::mem::take(&mut self.work.lam_new);
+        lam_new.clear();
+        lam_new.extend((0..self.m).map(|i| self.lam[i] + alpha * dir.dlam[i]));
         if self.lbfgs.is_some() {
             let old = self.jt_mul(&self.jac, &lam_new);
             let new = self.jt_mul(&jac, &lam_new);
@@ -691,12 +856,12 @@ impl<'a, 's> Solver<'a, 's> {
             self.zl[i] += alpha_z * dir.dzl[i];
             self.zu[i] += alpha_z * dir.dzu[i];
         }
-        self.w = t.w;
+        std::mem::swap(&mut self.w, &mut t.w);
         self.f = t.f;
-        self.g = t.g;
-        self.grad = grad;
-        self.jac = jac;
-        self.lam = lam_new;
+        std::mem::swap(&mut self.g, &mut t.g);
+        self.work.grad_new = std::mem::replace(&mut self.grad, grad);
+        self.work.jac_new = std::mem::replace(&mut self.jac, jac);
+        self.work.lam_new = std::mem::replace(&mut self.lam, lam_new);
         self.safeguard_z();
         Ok(())
     }
@@ -704,17 +869,14 @@ impl<'a, 's> Solver<'a, 's> {
     /// `z <- max(min(z, kappa_sigma mu / s), mu / (kappa_sigma s))`.
     pub fn safeguard_z(&mut self) {
         let k = self.st.kappa_sigma;
-        let (sl, su) = self.slacks(&self.w);
         for i in 0..self.n {
             if self.has_lo[i] {
-                self.zl[i] = self.zl[i]
-                    .min(k * self.mu / sl[i])
-                    .max(self.mu / (k * sl[i]));
+                let sl = self.slack_lo(&self.w, i);
+                self.zl[i] = self.zl[i].min(k * self.mu / sl).max(self.mu / (k * sl));
             }
             if self.has_hi[i] {
-                self.zu[i] = self.zu[i]
-                    .min(k * self.mu / su[i])
-                    .max(self.mu / (k * su[i]));
+                let su = self.slack_hi(&self.w, i);
+                self.zu[i] = self.zu[i].min(k * self.mu / su).max(self.mu / (k * su));
             }
         }
     }
@@ -786,6 +948,7 @@ pub(crate) fn run(
     let rank = lbfgs.as_ref().map_or(0, |l| l.rank());
     let jac_t = inner.jac_structure().to_vec();
     let hess_len = inner.hess_structure().len();
+    let jac_len = jac_t.len();
     let t = Instant::now();
     // A custom permutation is for the main KKT matrix; the restoration's larger one uses AMD.
     let ordering = match &st.ordering {
@@ -835,7 +998,23 @@ pub(crate) fn run(
         jac_t,
         restoration: start.restoration,
         unscale,
+        work: Work::new(n, m, jac_len, n + m + rank),
     };
+    // The loop's buffers, allocated once.
+    let mut dir = Direction::new(n, m);
+    let mut trial = Trial::new(n, m);
+    let mut soc = Soc {
+        trial: Trial::new(n, m),
+        dir: Direction::new(n, m),
+        gp: vec![0.0; n],
+        jtl: vec![0.0; n],
+        c_soc: vec![0.0; m],
+        rhs: vec![0.0; n + m + rank],
+    };
+    // Reserved so that logging an iteration and adding a filter entry do not allocate.
+    let expected_iters = st.max_iter.min(RESERVED_ITERATIONS) + 1;
+    sh.records.reserve(expected_iters);
+    s.filter.reserve(expected_iters);
     if let Some(l) = &s.lbfgs {
         l.block(&mut s.lr_v, &mut s.lr_k);
     }
@@ -976,8 +1155,8 @@ pub(crate) fn run(
         if let Err(e) = s.eval_hessian() {
             return s.outcome(End::Status(fail_status(&e)), e.message().to_string());
         }
-        let step = s.direction(sh);
-        let (dir, dw) = match step {
+        let step = s.direction(sh, &mut dir);
+        let dw = match step {
             Ok(d) => d,
             Err(fail) => {
                 let msg = match fail {
@@ -1002,31 +1181,28 @@ pub(crate) fn run(
         let alpha_z = s.dual_ftb(&dir.dzl, &dir.dzu);
         let theta = norm_1(&s.g);
         let phi = s.barrier(&s.w, s.f, s.mu);
-        let gd = dot(&s.grad_barrier(), &dir.dx);
+        let gd = s.barrier_slope(&dir.dx);
         let d_norm = norm_inf(&dir.dx);
 
         // A negligible step: take it whole and decrease mu.
         let tiny = (0..n).all(|i| dir.dx[i].abs() / (1.0 + s.w[i].abs()) < 10.0 * f64::EPSILON)
             && norm_inf(&s.g) < 1e-4;
-        let mut tag = String::new();
+        let mut tag = Tag::default();
         let mut ls = 0usize;
         let mut accepted = false;
         let mut alpha = alpha_max;
-        if tiny {
-            let w: Vec<f64> = (0..n).map(|i| s.w[i] + alpha * dir.dx[i]).collect();
-            if let Ok(t) = s.trial(w) {
-                match s.accept(t, &dir, alpha, alpha_z) {
-                    Ok(()) => {
-                        accepted = true;
-                        tiny_step = true;
-                        tag.push('h');
-                        ls = 1;
-                    }
-                    Err(EvalFail::Panic(msg)) => {
-                        return s.outcome(End::Status(Status::UnrecoverableException), msg);
-                    }
-                    Err(_) => {}
+        if tiny && s.trial(&mut trial, alpha, &dir.dx).is_ok() {
+            match s.accept(&mut trial, &dir, alpha, alpha_z) {
+                Ok(()) => {
+                    accepted = true;
+                    tiny_step = true;
+                    tag.push('h');
+                    ls = 1;
                 }
+                Err(EvalFail::Panic(msg)) => {
+                    return s.outcome(End::Status(Status::UnrecoverableException), msg);
+                }
+                Err(_) => {}
             }
         }
         let alpha_min = {
@@ -1046,15 +1222,14 @@ pub(crate) fn run(
         let mut eval_error = false;
         while !accepted {
             ls += 1;
-            let w: Vec<f64> = (0..n).map(|i| s.w[i] + alpha * dir.dx[i]).collect();
-            match s.trial(w) {
+            match s.trial(&mut trial, alpha, &dir.dx) {
                 Err(EvalFail::Panic(msg)) => {
                     return s.outcome(End::Status(Status::UnrecoverableException), msg);
                 }
                 Err(EvalFail::Invalid(_)) => eval_error = true,
-                Ok(t) => {
-                    if let Some((f_type, augment)) = s.acceptable(alpha, gd, theta, phi, &t) {
-                        match s.accept(t, &dir, alpha, alpha_z) {
+                Ok(()) => {
+                    if let Some((f_type, augment)) = s.acceptable(alpha, gd, theta, phi, &trial) {
+                        match s.accept(&mut trial, &dir, alpha, alpha_z) {
                             Ok(()) => {
                                 if augment {
                                     s.filter.add(
@@ -1062,7 +1237,7 @@ pub(crate) fn run(
                                         phi - st.gamma_phi * theta,
                                     );
                                 }
-                                tag.insert(0, if f_type { 'f' } else { 'h' });
+                                tag.push_front(if f_type { 'f' } else { 'h' });
                                 accepted = true;
                                 break;
                             }
@@ -1071,8 +1246,11 @@ pub(crate) fn run(
                             }
                             Err(_) => eval_error = true,
                         }
-                    } else if ls == 1 && t.theta >= theta && st.max_soc > 0 {
-                        match second_order_correction(&mut s, sh, &t, alpha, gd, theta, phi) {
+                    } else if ls == 1 && trial.theta >= theta && st.max_soc > 0 {
+                        let soc = &mut soc;
+                        match second_order_correction(
+                            &mut s, sh, &trial, soc, alpha, gd, theta, phi,
+                        ) {
                             Ok(Some((f_type, augment, alpha_soc, az))) => {
                                 if augment {
                                     s.filter.add(
@@ -1110,7 +1288,8 @@ pub(crate) fn run(
             };
             let count = soft.map_or(0, |(k, _, _)| k);
             if count < MAX_SOFT_RESTO_ITERS {
-                match soft_restoration_step(&mut s, &dir, alpha_max.min(alpha_z), reference) {
+                let step = alpha_max.min(alpha_z);
+                match soft_restoration_step(&mut s, &dir, &mut trial, step, reference) {
                     Ok(Some(back)) => {
                         soft = if back {
                             None
@@ -1119,7 +1298,7 @@ pub(crate) fn run(
                         };
                         accepted = true;
                         alpha = alpha_max.min(alpha_z);
-                        tag = "R".into();
+                        tag = Tag::from_str_lossy("R");
                     }
                     Ok(None) => {}
                     Err(out) => return *out,
@@ -1144,7 +1323,7 @@ pub(crate) fn run(
                 Err(out) => return *out,
             }
         }
-        let alpha_du = if tag == "R" {
+        let alpha_du = if tag.as_str() == "R" {
             alpha
         } else if tag.contains('s') {
             info.alpha_du
@@ -1162,6 +1341,10 @@ pub(crate) fn run(
         sh.iter += 1;
     }
 }
+
+/// At most this many iteration records and filter entries are reserved up front (more grow
+/// the vectors as usual).
+const RESERVED_ITERATIONS: usize = 10_000;
 
 /// Consecutive iterations needing `delta_c` after which the Jacobian is taken as degenerate
 /// (IPOPT's `degen_iters_max`).
@@ -1181,24 +1364,24 @@ const SOFT_RESTO_REDUCTION: f64 = 0.9999;
 fn soft_restoration_step(
     s: &mut Solver<'_, '_>,
     dir: &Direction,
+    t: &mut Trial,
     alpha: f64,
     reference: (f64, f64),
 ) -> Result<Option<bool>, Box<Outcome>> {
     let st = s.st;
     let (before, _, _, _) = s.errors(s.mu);
-    let saved = (
-        s.w.clone(),
-        s.lam.clone(),
-        s.zl.clone(),
-        s.zu.clone(),
-        s.f,
-        s.g.clone(),
-        s.grad.clone(),
-        s.jac.clone(),
-    );
-    let w: Vec<f64> = (0..s.n).map(|i| s.w[i] + alpha * dir.dx[i]).collect();
-    let t = match s.trial(w) {
-        Ok(t) => t,
+    // Saved into reused buffers: `clone_from` keeps their allocations.
+    let wk = &mut s.work;
+    wk.saved_w.clone_from(&s.w);
+    wk.saved_lam.clone_from(&s.lam);
+    wk.saved_zl.clone_from(&s.zl);
+    wk.saved_zu.clone_from(&s.zu);
+    wk.saved_g.clone_from(&s.g);
+    wk.saved_grad.clone_from(&s.grad);
+    wk.saved_jac.clone_from(&s.jac);
+    let saved_f = s.f;
+    match s.trial(t, alpha, &dir.dx) {
+        Ok(()) => {}
         Err(EvalFail::Panic(msg)) => {
             return Err(Box::new(
                 s.outcome(End::Status(Status::UnrecoverableException), msg),
@@ -1218,7 +1401,15 @@ fn soft_restoration_step(
     }
     let (after, _, _, _) = s.errors(s.mu);
     if after > SOFT_RESTO_REDUCTION * before {
-        (s.w, s.lam, s.zl, s.zu, s.f, s.g, s.grad, s.jac) = saved;
+        let wk = &mut s.work;
+        std::mem::swap(&mut s.w, &mut wk.saved_w);
+        std::mem::swap(&mut s.lam, &mut wk.saved_lam);
+        std::mem::swap(&mut s.zl, &mut wk.saved_zl);
+        std::mem::swap(&mut s.zu, &mut wk.saved_zu);
+        std::mem::swap(&mut s.g, &mut wk.saved_g);
+        std::mem::swap(&mut s.grad, &mut wk.saved_grad);
+        std::mem::swap(&mut s.jac, &mut wk.saved_jac);
+        s.f = saved_f;
         return Ok(None);
     }
     let (theta_r, phi_r) = reference;
@@ -1229,52 +1420,69 @@ fn soft_restoration_step(
     ))
 }
 
+/// Buffers of the second-order correction, reused by every line search.
+struct Soc {
+    trial: Trial,
+    dir: Direction,
+    gp: Vec<f64>,
+    jtl: Vec<f64>,
+    /// The accumulated constraint values of the corrections.
+    c_soc: Vec<f64>,
+    rhs: Vec<f64>,
+}
+
 /// Up to `max_soc` second-order corrections after a rejected full step. On acceptance the
 /// iterate is updated; returns `(f_type, augment_filter, alpha_soc, alpha_z)`.
-#[allow(clippy::type_complexity)]
+#[allow(clippy::type_complexity, clippy::too_many_arguments)]
 fn second_order_correction(
     s: &mut Solver<'_, '_>,
     sh: &mut Shared<'_>,
     first: &Trial,
+    soc: &mut Soc,
     alpha: f64,
     gd: f64,
     theta: f64,
     phi: f64,
 ) -> Result<Option<(bool, bool, f64, f64)>, Box<Outcome>> {
     let st = s.st;
-    let gp = s.grad_barrier();
-    let jtl = s.jt_mul(&s.jac, &s.lam);
-    let mut c_soc: Vec<f64> = (0..s.m).map(|i| alpha * s.g[i] + first.g[i]).collect();
+    let Soc {
+        trial: t,
+        dir: d,
+        gp,
+        jtl,
+        c_soc,
+        rhs,
+    } = soc;
+    s.grad_barrier_into(gp);
+    s.jt_mul_into(&s.jac, &s.lam, jtl);
+    c_soc.clear();
+    c_soc.extend((0..s.m).map(|i| alpha * s.g[i] + first.g[i]));
     let mut theta_old = first.theta;
     for _ in 0..st.max_soc {
-        let mut rhs = vec![0.0; s.rhs_len()];
+        zero(rhs, s.rhs_len());
         for i in 0..s.n {
             rhs[i] = -(gp[i] + jtl[i]);
         }
         for i in 0..s.m {
             rhs[s.n + i] = -c_soc[i];
         }
-        if s.kkt_solve(sh, &mut rhs).is_err() {
+        if s.kkt_solve(sh, rhs).is_err() {
             return Ok(None);
         }
-        let dx = rhs[..s.n].to_vec();
-        let dlam = rhs[s.n..s.n + s.m].to_vec();
-        let (dzl, dzu) = s.bound_steps(&dx);
-        let a_soc = s.primal_ftb(&dx);
-        let w: Vec<f64> = (0..s.n).map(|i| s.w[i] + a_soc * dx[i]).collect();
-        let t = match s.trial(w) {
-            Ok(t) => t,
+        s.split_step(rhs, d);
+        let a_soc = s.primal_ftb(&d.dx);
+        match s.trial(t, a_soc, &d.dx) {
+            Ok(()) => {}
             Err(EvalFail::Panic(msg)) => {
                 return Err(Box::new(
                     s.outcome(End::Status(Status::UnrecoverableException), msg),
                 ));
             }
             Err(_) => return Ok(None),
-        };
-        if let Some((f_type, augment)) = s.acceptable(alpha, gd, theta, phi, &t) {
-            let d = Direction { dx, dlam, dzl, dzu };
+        }
+        if let Some((f_type, augment)) = s.acceptable(alpha, gd, theta, phi, t) {
             let az = s.dual_ftb(&d.dzl, &d.dzu);
-            return match s.accept(t, &d, a_soc, az) {
+            return match s.accept(t, d, a_soc, az) {
                 Ok(()) => Ok(Some((f_type, augment, a_soc, az))),
                 Err(EvalFail::Panic(msg)) => Err(Box::new(
                     s.outcome(End::Status(Status::UnrecoverableException), msg),
@@ -1326,8 +1534,11 @@ fn enter_restoration(
         }
         End::RestoConverged => {
             // Report the restoration's final point.
-            let w = res.w[..s.n].to_vec();
-            if let Ok(t) = s.trial(w) {
+            let mut t = Trial {
+                w: res.w[..s.n].to_vec(),
+                ..Trial::default()
+            };
+            if s.evaluate_trial(&mut t).is_ok() {
                 s.w = t.w;
                 s.f = t.f;
                 s.g = t.g;

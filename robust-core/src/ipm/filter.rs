@@ -14,6 +14,11 @@ pub(crate) struct Filter {
 }
 
 impl Filter {
+    /// Room for `n` entries, so that adding them does not allocate.
+    pub fn reserve(&mut self, n: usize) {
+        self.entries.reserve(n);
+    }
+
     pub fn clear(&mut self) {
         self.entries.clear();
     }

@@ -23,7 +23,9 @@ mod status;
 
 pub use log::{LogWriter, Observer, Silent};
 pub use settings::{DerivativeTest, HessianApproximation, Settings, SettingsError, WarmStart};
-pub use solution::{DerivativeMismatch, DerivativeReport, IterationRecord, Solution, SolveStats};
+pub use solution::{
+    DerivativeMismatch, DerivativeReport, IterationRecord, Solution, SolveStats, StepTag,
+};
 pub use status::{SolveError, Status};
 
 use std::time::Instant;

@@ -2,7 +2,8 @@
 //! and timings.
 //!
 //! In: the algorithm's final state mapped back to the user's (unscaled, unrelaxed) problem.
-//! Out: [`Solution`], [`IterationRecord`], [`SolveStats`], [`DerivativeReport`].
+//! Out: [`Solution`], [`IterationRecord`] (with its [`StepTag`]), [`SolveStats`],
+//! [`DerivativeReport`].
 
 use serde::{Deserialize, Serialize};
 
@@ -32,9 +33,114 @@ pub struct IterationRecord {
     /// Number of line-search trials.
     pub ls: usize,
     /// IPOPT's tags: the step type (`f`, `h`, `F`, `H`, `r`, `R`, ...) and info chars (`s`, `e`, `w`, ...).
-    pub tag: String,
+    /// A short inline string (it reads as `&str`), so that recording an iteration does not
+    /// allocate.
+    pub tag: StepTag,
     /// Whether the iteration belongs to the restoration phase.
     pub restoration: bool,
+}
+
+/// The tag of an iteration: up to [`StepTag::CAPACITY`] bytes stored inline (`Copy`, no heap).
+/// Reads as a `&str` through `Deref`; serialised as a string.
+#[derive(Clone, Copy, Default, PartialEq, Eq, Hash)]
+pub struct StepTag {
+    len: u8,
+    bytes: [u8; StepTag::CAPACITY],
+}
+
+impl StepTag {
+    /// Bytes a tag holds; characters beyond are dropped.
+    pub const CAPACITY: usize = 8;
+
+    /// The tag from `s`, keeping the characters that fit.
+    pub fn from_str_lossy(s: &str) -> Self {
+        let mut t = Self::default();
+        s.chars().for_each(|c| t.push(c));
+        t
+    }
+
+    /// The tag as a string slice.
+    pub fn as_str(&self) -> &str {
+        // Only whole characters are ever stored, so the bytes are valid UTF-8.
+        std::str::from_utf8(&self.bytes[..usize::from(self.len)]).unwrap_or("")
+    }
+
+    /// Appends `c` if it fits.
+    pub fn push(&mut self, c: char) {
+        let len = usize::from(self.len);
+        let w = c.len_utf8();
+        if len + w <= Self::CAPACITY {
+            c.encode_utf8(&mut self.bytes[len..len + w]);
+            self.len += w as u8;
+        }
+    }
+
+    /// Prepends `c` if it fits.
+    pub fn push_front(&mut self, c: char) {
+        let len = usize::from(self.len);
+        let w = c.len_utf8();
+        if len + w <= Self::CAPACITY {
+            self.bytes.copy_within(..len, w);
+            c.encode_utf8(&mut self.bytes[..w]);
+            self.len += w as u8;
+        }
+    }
+}
+
+impl std::ops::Deref for StepTag {
+    type Target = str;
+    fn deref(&self) -> &str {
+        self.as_str()
+    }
+}
+
+impl std::fmt::Debug for StepTag {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        std::fmt::Debug::fmt(self.as_str(), f)
+    }
+}
+
+impl std::fmt::Display for StepTag {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl From<&str> for StepTag {
+    fn from(s: &str) -> Self {
+        Self::from_str_lossy(s)
+    }
+}
+
+impl PartialEq<str> for StepTag {
+    fn eq(&self, other: &str) -> bool {
+        self.as_str() == other
+    }
+}
+
+impl PartialEq<&str> for StepTag {
+    fn eq(&self, other: &&str) -> bool {
+        self.as_str() == *other
+    }
+}
+
+impl Serialize for StepTag {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(self.as_str())
+    }
+}
+
+impl<'de> Deserialize<'de> for StepTag {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let s = String::deserialize(d)?;
+        if s.len() > Self::CAPACITY {
+            return Err(serde::de::Error::custom(format!(
+                "iteration tag {s:?} is longer than {} bytes",
+                Self::CAPACITY
+            )));
+        }
+        Ok(Self::from_str_lossy(&s))
+    }
 }
 
 /// Evaluation counts and timings of a solve.

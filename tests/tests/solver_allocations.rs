@@ -1,0 +1,105 @@
+//! No allocation inside the interior-point iteration loop: after the first iteration, every
+//! iteration (barrier update, Newton step with inertia correction, line search with
+//! second-order corrections, acceptance, log record) reuses the solver's buffers.
+//!
+//! In: problems whose callbacks do not allocate (the paper's robust pendulum at a short horizon,
+//! with the exact and the Gauss-Newton Hessian; Hock-Schittkowski 71). Out: the number of heap
+//! allocations between consecutive iteration records, counted by dhat's global allocator,
+//! must be zero from iteration 1 to iteration 2 onwards.
+
+use std::ops::ControlFlow;
+
+use robust_core::ipm::{self, IterationRecord, Observer, Settings, Status};
+use robust_core::transcription::{HessianMode, solve_trajectory};
+use robust_models::Pendulum;
+use robust_models::scenarios::default_scenario;
+
+// dhat's allocator counts every heap block; this binary holds this one test only.
+#[global_allocator]
+static ALLOC: dhat::Alloc = dhat::Alloc;
+
+fn allocations() -> u64 {
+    dhat::HeapStats::get().total_blocks
+}
+
+/// Snapshots the allocation counter at every iteration record, into room reserved up front.
+struct Counter {
+    at: Vec<(usize, bool, u64)>,
+}
+
+impl Counter {
+    fn new() -> Self {
+        Self {
+            at: Vec::with_capacity(1000),
+        }
+    }
+
+    /// Allocations made by each iteration `k >= 2` (from the record of `k - 1` to that of `k`)
+    /// outside restoration, as `(k, blocks)` for the ones that allocated, and how many were
+    /// checked.
+    fn allocating_iterations(&self) -> (Vec<(usize, u64)>, usize) {
+        let mut bad = Vec::new();
+        let mut checked = 0;
+        for pair in self.at.windows(2) {
+            let ((_, resto_a, a), (k, resto_b, b)) = (pair[0], pair[1]);
+            if k >= 2 && !resto_a && !resto_b {
+                checked += 1;
+                if b > a {
+                    bad.push((k, b - a));
+                }
+            }
+        }
+        (bad, checked)
+    }
+}
+
+impl Observer for Counter {
+    fn iteration(&mut self, record: &IterationRecord) -> ControlFlow<()> {
+        let blocks = allocations();
+        if self.at.len() < self.at.capacity() {
+            self.at.push((record.iter, record.restoration, blocks));
+        }
+        ControlFlow::Continue(())
+    }
+}
+
+#[test]
+fn iterations_after_the_first_do_not_allocate() {
+    let _profiler = dhat::Profiler::builder().testing().build();
+
+    for hessian in [HessianMode::Exact, HessianMode::GaussNewton] {
+        let mut scenario = default_scenario("pendulum").expect("pendulum scenario");
+        scenario.hessian = hessian;
+        let mut counter = Counter::new();
+        let sol = solve_trajectory(
+            &Pendulum::default(),
+            &scenario,
+            &Settings::default(),
+            &mut counter,
+        )
+        .expect("solve");
+        // Gauss-Newton converges linearly and may stop at the acceptable level.
+        assert!(
+            matches!(
+                sol.status,
+                Status::Optimal | Status::SolvedToAcceptableLevel
+            ),
+            "{hessian:?}: {:?}",
+            sol.status
+        );
+        let (bad, checked) = counter.allocating_iterations();
+        assert!(
+            checked >= 10,
+            "{hessian:?}: only {checked} iterations checked"
+        );
+        assert!(bad.is_empty(), "{hessian:?}: (iteration, blocks) {bad:?}");
+    }
+
+    let mut hs71 = robust_tests::hs::find(71).expect("HS 71").problem();
+    let mut counter = Counter::new();
+    let sol = ipm::solve_with(&mut *hs71, &Settings::default(), &mut counter).expect("solve");
+    assert_eq!(sol.status, Status::Optimal);
+    let (bad, checked) = counter.allocating_iterations();
+    assert!(checked >= 4, "HS 71: only {checked} iterations checked");
+    assert!(bad.is_empty(), "HS 71: (iteration, blocks) {bad:?}");
+}
