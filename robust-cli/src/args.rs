@@ -123,6 +123,10 @@ pub struct ProblemArgs {
     /// (a gain affine in the nominal state) or scheduled:trig (in its sines and cosines).
     #[arg(long, value_name = "CLASS")]
     pub policy: Option<String>,
+    /// Add the sampled worst case of the nonlinear closed loop to the objective: `alpha` times
+    /// the smoothed maximum over 2M fixed directions on each robust stage's ellipsoid boundary.
+    #[arg(long, value_name = "M")]
+    pub worst_case_samples: Option<usize>,
     /// Set a model parameter, e.g. `--param m=1.2` (repeatable).
     #[arg(long = "param", value_name = "NAME=VALUE")]
     pub params: Vec<String>,

@@ -67,6 +67,9 @@ pub fn scenario(args: &ProblemArgs) -> Result<Scenario, CliError> {
     if let Some(class) = &args.policy {
         scenario.policy = Some(class.parse()?);
     }
+    if let Some(m) = args.worst_case_samples {
+        scenario.worst_case_samples = Some(m);
+    }
     Ok(scenario)
 }
 

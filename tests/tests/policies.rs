@@ -581,3 +581,167 @@ fn the_scenario_names_its_policy_class_in_toml() {
     let e = toml::from_str::<Scenario>(&bad).expect_err("bad class");
     assert!(e.to_string().contains("invalid policy class"), "{e}");
 }
+
+/// The sampled worst-case term of `res` (the scenario's `S_k`, `P`, alpha) with `m` samples.
+fn worst_case_term(sc: &Scenario, m: usize) -> robust_core::policy::WorstCaseTerm<2, 1> {
+    let mut paper = sc.clone();
+    paper.robust.form = RobustForm::Objective;
+    let res = paper.resolve::<2, 1>(Pendulum::info()).expect("scenario");
+    let stages = res
+        .robust_stages
+        .clone()
+        .zip(&res.weights)
+        .map(|(k, w)| (k, *w.s_inv_sqrt()))
+        .collect();
+    robust_core::policy::WorstCaseTerm::new(
+        Pendulum::default(),
+        res.disc,
+        res.alpha,
+        res.p,
+        stages,
+        m,
+    )
+}
+
+#[test]
+fn worst_case_term_derivatives_match_central_differences() {
+    let sc = small_scenario(RobustForm::Objective, 0.0);
+    let term = worst_case_term(&sc, 3);
+    let class = Builtin::Mlp(Mlp::new(3).expect("mlp"));
+    let nz = 3 + PolicyClass::<2, 1>::shared_params(&class);
+    let z: Vec<f64> = numbers(nz, 21).iter().map(|v| v * 0.5).collect();
+    let g = term.gradient(&class, 1, &z);
+    let h = term.hessian(&class, 1, &z);
+    let step = 1e-5;
+    let moved = |a: usize, d: f64| {
+        let mut y = z.clone();
+        y[a] += d;
+        y
+    };
+    let scale = 1.0 + g.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    for a in 0..nz {
+        let fd = (term.value(&class, 1, &moved(a, step)) - term.value(&class, 1, &moved(a, -step)))
+            / (2.0 * step);
+        assert!(
+            (fd - g[a]).abs() < 1e-6 * scale,
+            "gradient {a}: {fd} vs {}",
+            g[a]
+        );
+        let gp = term.gradient(&class, 1, &moved(a, step));
+        let gm = term.gradient(&class, 1, &moved(a, -step));
+        for b in 0..=a {
+            let fd = (gp[b] - gm[b]) / (2.0 * step);
+            let exact = h[a * (a + 1) / 2 + b];
+            assert!(
+                (fd - exact).abs() < 1e-5 * scale,
+                "Hessian ({a}, {b}): {fd} vs {exact}"
+            );
+        }
+    }
+    // The smooth maximum bounds the largest sample from above, within n^(1/p).
+    let top = term.max_sample(&class, 1, &z);
+    let smooth = term.value(&class, 1, &z);
+    let n = term.direction_count() as f64;
+    let bound = n.powf(1.0 / robust_core::policy::sampled::DEFAULT_POWER);
+    assert!(top > 0.0 && smooth >= top && smooth <= top * bound * (1.0 + 1e-12));
+}
+
+#[test]
+fn composed_program_with_the_worst_case_matches_differences() {
+    for form in [RobustForm::Objective, RobustForm::Propagated] {
+        let sc = small_scenario(form, 0.0);
+        let res = sc.resolve::<2, 1>(Pendulum::info()).expect("scenario");
+        for class in [Builtin::Constant, Builtin::Mlp(Mlp::new(2).expect("mlp"))] {
+            let inner = TrajectoryProblem::with_stage_gains(
+                Pendulum::default(),
+                res.clone(),
+                NoCost,
+                NoConstraints,
+            );
+            let mut p = PolicyProblem::new(inner, class).with_worst_case(worst_case_term(&sc, 3));
+            let mut x = moved_start(&p, 5);
+            for k in 1..=4 {
+                if let Some(e) = p.inner().ellipsoid_index(k) {
+                    for (q, v) in [0.8, 0.1, 0.6].into_iter().enumerate() {
+                        x[p.outer_index(e + q).expect("E entry")] = v;
+                    }
+                }
+            }
+            assert_eq!(p.worst_case_values(&x).len(), 4);
+            let lambda = numbers(p.num_constraints(), 9);
+            let errs = check_derivatives(&mut p, &x, 0.7, &lambda).expect("derivatives");
+            assert!(
+                errs.max() < 1e-5,
+                "{form:?}, {}: {errs:?}",
+                PolicyClass::<2, 1>::name(&class)
+            );
+        }
+    }
+}
+
+#[test]
+fn sampled_worst_case_of_a_linear_loop_approaches_d_max() {
+    use robust_core::derivatives::{Integrator, jacobians};
+    use robust_core::robust::{StageWeights, spectrum};
+    use robust_models::DoubleIntegrator;
+    let disc = Discretization::new(Integrator::Euler, 0.1).expect("disc");
+    let s = SMatrix::<f64, 2, 2>::new(2.0, 0.3, 0.3, 0.5);
+    let p = SMatrix::<f64, 2, 2>::new(1.0, 0.2, 0.2, 3.0);
+    let weights = StageWeights::new(&s, &p).expect("weights");
+    let w = SMatrix::<f64, 1, 2>::new(-1.3, -2.1);
+    let (x, u) = ([0.4, -0.2], [0.3]);
+    let j = jacobians(&DoubleIntegrator::default(), &disc, &x, &u);
+    let d_max = spectrum(&j.a, &j.b, &w, &weights, 1e-9)
+        .expect("spectrum")
+        .d_max;
+    let z = [x[0], x[1], u[0], w[(0, 0)], w[(0, 1)]];
+    let mut last = f64::INFINITY;
+    for m in [2, 8, 32, 256] {
+        let term = robust_core::policy::WorstCaseTerm::new(
+            DoubleIntegrator::default(),
+            disc,
+            1.0,
+            p,
+            vec![(0, *weights.s_inv_sqrt())],
+            m,
+        );
+        let top = term.max_sample(&ConstantGain, 0, &z);
+        let gap = (d_max - top) / d_max;
+        assert!(gap >= -1e-12, "M = {m}: sample {top} above d_max {d_max}");
+        assert!(gap <= last + 1e-15, "M = {m}: gap {gap} grew from {last}");
+        last = gap;
+    }
+    assert!(last < 1e-4, "M = 256: relative gap {last}");
+}
+
+#[test]
+fn a_pendulum_solve_with_the_sampled_worst_case_ends_optimal() {
+    let settings = Settings::default();
+    for form in [RobustForm::Objective, RobustForm::Propagated] {
+        let mut sc = default_scenario("pendulum").expect("pendulum scenario");
+        sc.robust.form = form;
+        let plain = solve_trajectory(&Pendulum::default(), &sc, &settings, &mut Silent)
+            .expect("solve without the term");
+        sc.worst_case_samples = Some(4);
+        let with = solve_trajectory(&Pendulum::default(), &sc, &settings, &mut Silent)
+            .expect("solve with the term");
+        assert_eq!(with.status, Status::Optimal, "{form:?}");
+        assert!(
+            with.policy.is_some(),
+            "{form:?}: the composed program's policy"
+        );
+        // The term adds a positive cost: the optimum cannot be below the plain one.
+        assert!(
+            with.objective > plain.objective,
+            "{form:?}: {} vs {}",
+            with.objective,
+            plain.objective
+        );
+    }
+    let mut bad = small_scenario(RobustForm::Off, 0.0);
+    bad.worst_case_samples = Some(4);
+    assert!(matches!(
+        solve_trajectory(&Pendulum::default(), &bad, &settings, &mut Silent),
+        Err(TrajectoryError::Scenario(ScenarioError::InvalidPolicy(_)))
+    ));
+}

@@ -8,7 +8,9 @@
 //! `M_k = A_k + B_k K_k`), its Jacobian in `y = (x_k, theta_k, theta)` and its contracted
 //! Hessian `sum_q c_q hess_y K_q`, all from num-dual (hyper-dual numbers carry the direction in
 //! `dx` together with one or two directions in `y`); and [`ParametricPolicy`], the closed loop
-//! `u = u_k + pi(theta, theta_k, x_k, x_hat - x_k)` for simulation.
+//! `u = u_k + pi(theta, theta_k, x_k, x_hat - x_k)` for simulation. As an option, [`sampled`]
+//! adds the sampled worst case of the full nonlinear closed loop on each stage's ellipsoid
+//! boundary to the objective ([`PolicyProblem::with_worst_case`]).
 //!
 //! The transcription composes the robust terms, written in terms of `K`, with this map
 //! ([`PolicyProblem`]); the constant gain, whose `K` is its parameter vector, keeps the direct
@@ -16,9 +18,11 @@
 
 mod classes;
 mod problem;
+pub mod sampled;
 
 pub use classes::{Builtin, ConstantGain, Mlp, ScheduleFeatures, Scheduled, TimeVaryingGain};
 pub use problem::{PolicyProblem, StageGainLayout};
+pub use sampled::WorstCaseTerm;
 
 use crate::model::Scalar;
 use nalgebra::{DMatrix, SMatrix, SVector};

@@ -13,6 +13,7 @@
 //! [`super::gain_hessian`]. Structures may list an entry more than once (the solver sums them),
 //! which keeps the expansion a plain list of terms.
 
+use super::sampled::WorstCaseTerm;
 use super::{PolicyClass, gain_hessian, gain_jacobian};
 use crate::nlp::{EvalError, NlpProblem};
 use nalgebra::{DMatrix, SMatrix};
@@ -30,6 +31,18 @@ pub trait StageGainLayout<const NX: usize, const NU: usize>: NlpProblem {
     fn state_at(&self, k: usize) -> usize;
     /// Index of the first entry of `K_k` (row-major), `None` where stage `k` has no gain.
     fn stage_gain_at(&self, k: usize) -> Option<usize>;
+    /// Index of the first entry of `u_k` (by default right after `x_k`).
+    fn control_at(&self, k: usize) -> usize {
+        self.state_at(k) + NX
+    }
+}
+
+/// The sampled worst-case term of a [`PolicyProblem`] and where its stages' variables are.
+struct WorstCase<const NX: usize, const NU: usize> {
+    term: WorstCaseTerm<NX, NU>,
+    /// Per stage entry of the term: the stage map and the outer indices of
+    /// `z = (x_k, u_k, theta_k, theta)`.
+    entries: Vec<(usize, Vec<usize>)>,
 }
 
 /// One stage with a gain.
@@ -96,6 +109,7 @@ pub struct PolicyProblem<P, C, const NX: usize, const NU: usize> {
     inner_jac: Vec<f64>,
     inner_hess: Vec<f64>,
     inner_grad: Vec<f64>,
+    worst_case: Option<WorstCase<NX, NU>>,
 }
 
 impl<P, C, const NX: usize, const NU: usize> PolicyProblem<P, C, NX, NU>
@@ -176,6 +190,7 @@ where
             inner_jac: Vec::new(),
             inner_hess: Vec::new(),
             inner_grad: vec![0.0; n_inner],
+            worst_case: None,
         };
         p.jk = vec![DMatrix::zeros(nw, ny); p.stages.len()];
         p.plan();
@@ -251,6 +266,122 @@ where
         self.gain_columns = gain_columns;
         self.jac_struct = jac_struct;
         self.hess_struct = hess_struct;
+    }
+
+    /// Adds the sampled worst case of the nonlinear closed loop to the objective
+    /// (`alpha sum_k smax_j g_j`, see [`super::sampled`]) at the stages of `term` that carry a
+    /// gain here; the others are left out. Its Hessian entries come with an exact Hessian only.
+    pub fn with_worst_case(mut self, term: WorstCaseTerm<NX, NU>) -> Self {
+        let (ntk, nth) = (self.class.stage_params(), self.class.shared_params());
+        let mut entries = Vec::new();
+        for k in term.stages() {
+            let Some(s) = self.stages.iter().position(|st| st.stage == k) else {
+                continue;
+            };
+            let st = &self.stages[s];
+            let xs = self.inner.state_at(k);
+            let us = self.inner.control_at(k);
+            let outer: Option<Vec<usize>> = (xs..xs + NX)
+                .chain(us..us + NU)
+                .map(|i| self.outer_of[i])
+                .chain((st.theta_k..st.theta_k + ntk).map(Some))
+                .chain((self.theta0..self.theta0 + nth).map(Some))
+                .collect();
+            if let Some(z) = outer {
+                entries.push((s, z));
+            }
+        }
+        if self.inner.has_exact_hessian() {
+            for (_, z) in &entries {
+                for a in 0..z.len() {
+                    for b in 0..=a {
+                        self.hess_struct.push((z[a].max(z[b]), z[a].min(z[b])));
+                    }
+                }
+            }
+        }
+        self.worst_case = Some(WorstCase { term, entries });
+        self
+    }
+
+    /// The smoothed sampled worst case `smax_j g_j` per stage of the term (stage `k`, value),
+    /// at an outer point; empty without the term.
+    pub fn worst_case_values(&self, x: &[f64]) -> Vec<(usize, f64)> {
+        let Some(wc) = &self.worst_case else {
+            return Vec::new();
+        };
+        wc.entries
+            .iter()
+            .enumerate()
+            .map(|(i, (s, z))| {
+                let zv: Vec<f64> = z.iter().map(|&o| x[o]).collect();
+                (self.stages[*s].stage, wc.term.value(&self.class, i, &zv))
+            })
+            .collect()
+    }
+
+    /// `alpha sum_k smax_j g_j` at an outer point (zero without the term).
+    fn worst_case_objective(&self, x: &[f64]) -> f64 {
+        let Some(wc) = &self.worst_case else {
+            return 0.0;
+        };
+        let class = &self.class;
+        let sum: f64 = wc
+            .entries
+            .par_iter()
+            .enumerate()
+            .map(|(i, (_, z))| {
+                let zv: Vec<f64> = z.iter().map(|&o| x[o]).collect();
+                wc.term.value(class, i, &zv)
+            })
+            .sum();
+        wc.term.alpha() * sum
+    }
+
+    /// Adds the term's gradient (times `factor`) to `grad`.
+    fn worst_case_gradient(&self, x: &[f64], grad: &mut [f64]) {
+        let Some(wc) = &self.worst_case else {
+            return;
+        };
+        let class = &self.class;
+        let per: Vec<Vec<f64>> = wc
+            .entries
+            .par_iter()
+            .enumerate()
+            .map(|(i, (_, z))| {
+                let zv: Vec<f64> = z.iter().map(|&o| x[o]).collect();
+                wc.term.gradient(class, i, &zv)
+            })
+            .collect();
+        for ((_, z), g) in wc.entries.iter().zip(per) {
+            for (&o, gi) in z.iter().zip(g) {
+                grad[o] += wc.term.alpha() * gi;
+            }
+        }
+    }
+
+    /// Writes the term's Hessian (times `obj_factor alpha`) into its slice of the values.
+    fn worst_case_hessian(&self, x: &[f64], obj_factor: f64, out: &mut [f64]) {
+        let Some(wc) = &self.worst_case else {
+            return;
+        };
+        let class = &self.class;
+        let scale = obj_factor * wc.term.alpha();
+        let per: Vec<Vec<f64>> = wc
+            .entries
+            .par_iter()
+            .enumerate()
+            .map(|(i, (_, z))| {
+                if scale == 0.0 {
+                    return vec![0.0; z.len() * (z.len() + 1) / 2];
+                }
+                let zv: Vec<f64> = z.iter().map(|&o| x[o]).collect();
+                wc.term.hessian(class, i, &zv)
+            })
+            .collect();
+        for (o, h) in out.iter_mut().zip(per.into_iter().flatten()) {
+            *o = scale * h;
+        }
     }
 
     /// The inner program.
@@ -434,7 +565,12 @@ where
         let v = std::mem::take(&mut self.v);
         let f = self.inner.objective(&v);
         self.v = v;
-        f
+        let f = f? + self.worst_case_objective(x);
+        if f.is_finite() {
+            Ok(f)
+        } else {
+            Err(EvalError::new("non-finite objective"))
+        }
     }
 
     fn gradient(&mut self, x: &[f64], grad: &mut [f64]) -> Result<(), EvalError> {
@@ -461,6 +597,7 @@ where
                 }
             }
         }
+        self.worst_case_gradient(x, grad);
         Ok(())
     }
 
@@ -544,6 +681,10 @@ where
                     *o = h[(i, j)];
                 }
             });
+        let nk = nt + self.stages.len() * np;
+        if self.inner.has_exact_hessian() {
+            self.worst_case_hessian(x, obj_factor, &mut values[nk..]);
+        }
         if values.iter().any(|v| !v.is_finite()) {
             return Err(EvalError::new("non-finite Hessian of the policy"));
         }

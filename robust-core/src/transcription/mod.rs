@@ -111,6 +111,11 @@ where
     if let Some(class) = scenario.policy.filter(|_| scenario.has_policy_class()) {
         return solve_policy_with(model, scenario, class, cost, path, settings, observer);
     }
+    if scenario.worst_case_samples.is_some() {
+        // The sampled worst case sees the policy's feedback: the composed program.
+        let class = crate::policy::Builtin::Constant;
+        return solve_policy_with(model, scenario, class, cost, path, settings, observer);
+    }
     let start = Instant::now();
     let resolved = scenario.resolve::<NX, NU>(M::info())?;
     let mut problem = TrajectoryProblem::with_extras(model.clone(), resolved, cost, path);
@@ -151,8 +156,35 @@ where
     crate::policy::check_params(&class, &theta0, std::slice::from_ref(&theta_k0))?;
     crate::policy::check_origin(&class, &theta0, &theta_k0, &resolved.x_init[0], 0)?;
     let n = resolved.horizon;
+    let worst_case = match scenario.worst_case_samples {
+        Some(m) => {
+            // The scenario's S_k and P at the robust stages (also for the propagated form).
+            let mut paper = scenario.clone();
+            paper.robust.form = RobustForm::Objective;
+            paper.robust.eps = None;
+            let w = paper.resolve::<NX, NU>(M::info())?;
+            let stages = w
+                .robust_stages
+                .clone()
+                .zip(&w.weights)
+                .map(|(k, sw)| (k, *sw.s_inv_sqrt()))
+                .collect();
+            Some(crate::policy::WorstCaseTerm::new(
+                model.clone(),
+                w.disc,
+                resolved.alpha,
+                w.p,
+                stages,
+                m,
+            ))
+        }
+        None => None,
+    };
     let inner = TrajectoryProblem::with_stage_gains(model.clone(), resolved, cost, path);
     let mut problem = PolicyProblem::new(inner, class.clone());
+    if let Some(term) = worst_case {
+        problem = problem.with_worst_case(term);
+    }
     let ipm = ipm::solve_with(&mut problem, settings, observer)?;
     let v = problem.inner_point(&ipm.x);
     let theta = problem.theta(&ipm.x).to_vec();

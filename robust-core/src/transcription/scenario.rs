@@ -305,6 +305,12 @@ pub struct Scenario {
     /// `"scheduled:trig"` (see [`crate::policy`]).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub policy: Option<crate::policy::Builtin>,
+    /// The sampled worst case of the nonlinear closed loop: with `M` samples, the objective
+    /// gains `alpha sum_k smax_j g_j` over fixed directions on each robust stage's ellipsoid
+    /// boundary (see [`crate::policy::sampled`]); the policy (the constant gain too) is then
+    /// optimised through [`crate::policy::PolicyProblem`]. Absent: off.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub worst_case_samples: Option<usize>,
 }
 
 /// The longest horizon a scenario may have: beyond it the start alone would take gigabytes,
@@ -563,6 +569,7 @@ impl Scenario {
             initial_guess: InitialGuess::default(),
             noise: crate::sim::NoiseModel::None,
             policy: None,
+            worst_case_samples: None,
         }
     }
 
@@ -731,6 +738,18 @@ impl Scenario {
     /// with per-stage parameters needs the robust term at every stage (else a stage's gain
     /// would be a free variable with no curvature).
     fn validate_policy(&self) -> Result<(), ScenarioError> {
+        if let Some(m) = self.worst_case_samples {
+            if m == 0 {
+                return Err(ScenarioError::InvalidPolicy(
+                    "worst_case_samples must be at least 1".into(),
+                ));
+            }
+            if self.robust.form == RobustForm::Off {
+                return Err(ScenarioError::InvalidPolicy(
+                    "the sampled worst case needs a robust form (its stages and weights)".into(),
+                ));
+            }
+        }
         if !self.has_policy_class() {
             return Ok(());
         }
