@@ -9,8 +9,9 @@
 
 use std::ops::ControlFlow;
 
+use robust_core::Model;
 use robust_core::ipm::{self, IterationRecord, Observer, Settings, Status};
-use robust_core::transcription::{HessianMode, solve_trajectory};
+use robust_core::transcription::{HessianMode, TrajectoryProblem};
 use robust_models::Pendulum;
 use robust_models::scenarios::default_scenario;
 
@@ -70,14 +71,12 @@ fn iterations_after_the_first_do_not_allocate() {
     for hessian in [HessianMode::Exact, HessianMode::GaussNewton] {
         let mut scenario = default_scenario("pendulum").expect("pendulum scenario");
         scenario.hessian = hessian;
+        let resolved = scenario
+            .resolve::<2, 1>(Pendulum::info())
+            .expect("valid scenario");
+        let mut nlp = TrajectoryProblem::new(Pendulum::default(), resolved);
         let mut counter = Counter::new();
-        let sol = solve_trajectory(
-            &Pendulum::default(),
-            &scenario,
-            &Settings::default(),
-            &mut counter,
-        )
-        .expect("solve");
+        let sol = ipm::solve_with(&mut nlp, &Settings::default(), &mut counter).expect("solve");
         // Gauss-Newton converges linearly and may stop at the acceptable level.
         assert!(
             matches!(
