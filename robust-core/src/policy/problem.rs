@@ -271,8 +271,19 @@ where
     /// Adds the sampled worst case of the nonlinear closed loop to the objective
     /// (`alpha sum_k smax_j g_j`, see [`super::sampled`]) at the stages of `term` that carry a
     /// gain here; the others are left out. Its Hessian entries come with an exact Hessian only.
+    /// A second call replaces the first term.
     pub fn with_worst_case(mut self, term: WorstCaseTerm<NX, NU>) -> Self {
         let (ntk, nth) = (self.class.stage_params(), self.class.shared_params());
+        if let Some(old) = self.worst_case.take()
+            && self.inner.has_exact_hessian()
+        {
+            let len: usize = old
+                .entries
+                .iter()
+                .map(|(_, z)| z.len() * (z.len() + 1) / 2)
+                .sum();
+            self.hess_struct.truncate(self.hess_struct.len() - len);
+        }
         let mut entries = Vec::new();
         for k in term.stages() {
             let Some(s) = self.stages.iter().position(|st| st.stage == k) else {
@@ -365,6 +376,7 @@ where
         let Some(wc) = &self.worst_case else {
             return;
         };
+        out.fill(0.0);
         let class = &self.class;
         let scale = obj_factor * wc.term.alpha();
         let per: Vec<Vec<f64>> = wc
