@@ -230,3 +230,26 @@ pub struct Solution {
     /// Details of the ending (where an invalid number was, what a callback said, ...).
     pub message: String,
 }
+
+#[cfg(test)]
+mod tests {
+    use super::StepTag;
+
+    #[test]
+    fn step_tag_reads_and_serialises_as_a_string() {
+        let mut t = StepTag::default();
+        t.push('s');
+        t.push_front('h');
+        t.push('e');
+        assert_eq!(t, "hse");
+        assert_eq!(format!("{t} {t:?}"), "hse \"hse\"");
+        let json = serde_json::to_string(&t).expect("serialise");
+        assert_eq!(json, "\"hse\"");
+        let back: StepTag = serde_json::from_str(&json).expect("deserialise");
+        assert_eq!(back, t);
+        // Characters beyond the capacity are dropped; a longer string does not deserialise.
+        let long = StepTag::from_str_lossy("abcdefghij");
+        assert_eq!(long.len(), StepTag::CAPACITY);
+        assert!(serde_json::from_str::<StepTag>("\"abcdefghij\"").is_err());
+    }
+}
