@@ -47,14 +47,22 @@ pub enum RobustError {
     EigenFailed,
 }
 
-/// Eigenvalues and eigenvectors (columns) of a symmetric matrix, by nalgebra's `SymmetricEigen`.
+/// Eigenvalues and eigenvectors (columns) of a symmetric matrix, in no particular order.
 ///
-/// `SymmetricEigen` needs a type-level size, which a const generic cannot name, so the common
-/// sizes are copied into concrete static matrices (no allocation); sizes above 16 go through a
-/// heap matrix.
+/// `2 x 2` matrices (every stage of a two-state robot) take the closed form of
+/// [`symmetric_eigen_2x2`]. Larger ones go through nalgebra's `SymmetricEigen`, which needs a
+/// type-level size that a const generic cannot name, so the common sizes are copied into
+/// concrete static matrices (no allocation); sizes above 16 go through a heap matrix.
 pub fn symmetric_eigen<const N: usize>(
     h: &SMatrix<f64, N, N>,
 ) -> Option<(SVector<f64, N>, SMatrix<f64, N, N>)> {
+    if N == 2 {
+        let (values, vectors) = symmetric_eigen_2x2(h[(0, 0)], h[(0, 1)], h[(1, 1)])?;
+        return Some((
+            SVector::from_fn(|i, _| values[i]),
+            SMatrix::from_fn(|i, j| vectors[j][i]),
+        ));
+    }
     macro_rules! fixed {
         ($($n:literal)*) => {$(
             if N == $n {
@@ -74,6 +82,31 @@ pub fn symmetric_eigen<const N: usize>(
         SVector::from_fn(|i, _| e.eigenvalues[i]),
         SMatrix::from_fn(|i, j| e.eigenvectors[(i, j)]),
     ))
+}
+
+/// Eigen-decomposition of the symmetric `[[a, b], [b, c]]` in closed form: eigenvalues
+/// `(a + c)/2 +- r` with `r = hypot((a - c)/2, b)`, the larger first, and unit eigenvectors.
+///
+/// The eigenvector of the larger eigenvalue is formed from the two terms that do not cancel
+/// (`(d + r, b)` for `d = (a - c)/2 >= 0`, `(b, r - d)` otherwise), so it is accurate to
+/// rounding for any gap; the second is its rotation by 90 degrees. `None` for non-finite input.
+/// Several times faster than the iterative solver on the robust term's hot path.
+pub fn symmetric_eigen_2x2(a: f64, b: f64, c: f64) -> Option<([f64; 2], [[f64; 2]; 2])> {
+    if !(a.is_finite() && b.is_finite() && c.is_finite()) {
+        return None;
+    }
+    let mean = 0.5 * (a + c);
+    let d = 0.5 * (a - c);
+    let r = d.hypot(b);
+    let (vx, vy) = if d >= 0.0 { (d + r, b) } else { (b, r - d) };
+    let norm = vx.hypot(vy);
+    let v = if norm > 0.0 {
+        [vx / norm, vy / norm]
+    } else {
+        // A multiple of the identity: every direction is an eigenvector.
+        [1.0, 0.0]
+    };
+    Some(([mean + r, mean - r], [v, [-v[1], v[0]]]))
 }
 
 /// Checks that `m` is symmetric (to a relative 1e-10) and positive definite; returns its
@@ -684,4 +717,63 @@ fn assemble<const NX: usize, const NU: usize>(
         return Err(RobustError::NonFinite("robust-term Hessian"));
     }
     Ok(h)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Matrix2;
+
+    /// The closed form against its definition: `H v = lambda v` to rounding, orthonormal
+    /// vectors, the larger eigenvalue first, and the eigenvalues of nalgebra's solver, over
+    /// ordinary, nearly repeated, repeated, diagonal and badly scaled matrices.
+    #[test]
+    fn closed_form_2x2_is_an_eigen_decomposition() {
+        let cases = [
+            (2.0, 1.0, 3.0),
+            (5.0, -0.3, -1.0),
+            (1.0, 1e-12, 1.0),
+            (1.0, 0.0, 1.0),
+            (4.0, 0.0, 9.0),
+            (9.0, 0.0, 4.0),
+            (0.0, 0.0, 0.0),
+            (1e8, 3e3, 1e-4),
+            (1e-6, -2e-7, 3e-6),
+            (-2.0, 5.0, -2.0),
+        ];
+        for (a, b, c) in cases {
+            let (values, vectors) = symmetric_eigen_2x2(a, b, c).unwrap();
+            let h = Matrix2::new(a, b, b, c);
+            let scale = h.amax().max(f64::MIN_POSITIVE);
+            assert!(values[0] >= values[1], "{a} {b} {c}: order");
+            for k in 0..2 {
+                let v = nalgebra::Vector2::new(vectors[k][0], vectors[k][1]);
+                assert!((v.norm() - 1.0).abs() < 1e-15, "{a} {b} {c}: norm");
+                let res = (h * v - v * values[k]).amax();
+                assert!(
+                    res <= 4.0 * f64::EPSILON * scale,
+                    "{a} {b} {c}: residual {res:e}"
+                );
+            }
+            let dot = vectors[0][0] * vectors[1][0] + vectors[0][1] * vectors[1][1];
+            assert!(dot.abs() < 1e-15, "{a} {b} {c}: orthogonality");
+            let mut reference: Vec<f64> = h.symmetric_eigen().eigenvalues.iter().copied().collect();
+            reference.sort_by(|x, y| y.total_cmp(x));
+            for k in 0..2 {
+                assert!(
+                    (values[k] - reference[k]).abs() <= 4.0 * f64::EPSILON * scale,
+                    "{a} {b} {c}: eigenvalue {k}"
+                );
+            }
+        }
+        assert!(symmetric_eigen_2x2(f64::NAN, 0.0, 1.0).is_none());
+        assert!(symmetric_eigen_2x2(1.0, f64::INFINITY, 1.0).is_none());
+        // The generic entry point takes the closed form for N = 2.
+        let m = SMatrix::<f64, 2, 2>::new(2.0, 1.0, 1.0, 3.0);
+        let (values, vectors) = symmetric_eigen(&m).unwrap();
+        for k in 0..2 {
+            let res = (m * vectors.column(k) - vectors.column(k) * values[k]).amax();
+            assert!(res < 1e-15);
+        }
+    }
 }
