@@ -926,6 +926,35 @@ impl<'a, 's> Solver<'a, 's> {
     }
 }
 
+/// The KKT system of `inner`'s pattern: ordering and symbolic analysis, timed as linear algebra.
+fn analyse_kkt(
+    inner: &dyn Inner,
+    st: &Settings,
+    jac_t: &[(usize, usize)],
+    rank: usize,
+    restoration: bool,
+    sh: &mut Shared<'_>,
+) -> Result<KktSystem, LinsolveError> {
+    let (n, m) = (inner.n(), inner.m());
+    let t = Instant::now();
+    // A custom permutation is for the main KKT matrix; the restoration's larger one uses AMD.
+    let ordering = match &st.ordering {
+        Ordering::Custom(p) if restoration && p.len() != n + m + rank => Ordering::Amd,
+        other => other.clone(),
+    };
+    let kkt = KktSystem::with_solver(
+        n,
+        m,
+        inner.hess_structure(),
+        jac_t,
+        rank,
+        &ordering,
+        st.linear_solver,
+    );
+    sh.la_seconds += t.elapsed().as_secs_f64();
+    kkt
+}
+
 /// Runs the interior-point iterations from `start`.
 pub(crate) fn run(
     inner: &mut dyn Inner,
@@ -949,22 +978,7 @@ pub(crate) fn run(
     let jac_t = inner.jac_structure().to_vec();
     let hess_len = inner.hess_structure().len();
     let jac_len = jac_t.len();
-    let t = Instant::now();
-    // A custom permutation is for the main KKT matrix; the restoration's larger one uses AMD.
-    let ordering = match &st.ordering {
-        Ordering::Custom(p) if start.restoration && p.len() != n + m + rank => Ordering::Amd,
-        other => other.clone(),
-    };
-    let kkt = KktSystem::with_solver(
-        n,
-        m,
-        inner.hess_structure(),
-        &jac_t,
-        rank,
-        &ordering,
-        st.linear_solver,
-    );
-    sh.la_seconds += t.elapsed().as_secs_f64();
+    let kkt = analyse_kkt(&*inner, st, &jac_t, rank, start.restoration, sh);
     let mut s = Solver {
         st,
         inner,
@@ -1513,7 +1527,23 @@ fn enter_restoration(
         (1.0 - s.st.gamma_theta) * theta,
         phi - s.st.gamma_phi * theta,
     );
+    // The restoration analyses its own, larger KKT system. This one is released meanwhile, so
+    // that the two are never held at once (at 100,000 stages each takes hundreds of MB), and
+    // analysed again on return; restoration is rare, the analysis linear in the size.
+    s.kkt = None;
     let res = restoration::restore(s, sh);
+    if matches!(res.end, End::RestoReturned) {
+        let rank = s.lbfgs.as_ref().map_or(0, |l| l.rank());
+        match analyse_kkt(&*s.inner, s.st, &s.jac_t, rank, s.restoration, sh) {
+            Ok(k) => s.kkt = Some(k),
+            Err(e) => {
+                return Err(Box::new(s.outcome(
+                    End::Status(Status::ErrorInStepComputation),
+                    format!("KKT analysis after restoration failed: {e}"),
+                )));
+            }
+        }
+    }
     match res.end {
         End::RestoReturned => {
             let w = res.w[..s.n].to_vec();
