@@ -188,6 +188,26 @@ pub enum RobustChoice {
     Both,
 }
 
+/// The starting trajectory of `robust bench`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum BenchStart {
+    /// All states and controls zero (the default scenario's start).
+    Zeros,
+    /// States on the line from the bottom to the top over the first 120 stages (the paper's
+    /// swing-up time), at the top afterwards; controls zero.
+    Reach,
+}
+
+impl BenchStart {
+    /// The name on the command line and in the JSON rows.
+    pub fn name(self) -> &'static str {
+        match self {
+            BenchStart::Zeros => "zeros",
+            BenchStart::Reach => "reach",
+        }
+    }
+}
+
 /// `robust bench`.
 #[derive(Debug, Args)]
 pub struct BenchArgs {
@@ -206,6 +226,9 @@ pub struct BenchArgs {
     /// KKT factorisation of the solver (default: faer).
     #[arg(long, value_enum)]
     pub linear_solver: Option<LinearSolverArg>,
+    /// The starting trajectory.
+    #[arg(long, value_enum, default_value_t = BenchStart::Zeros)]
+    pub start: BenchStart,
     /// Write the rows as JSON here.
     #[arg(long, value_name = "PATH")]
     pub json: Option<PathBuf>,

@@ -9,11 +9,11 @@
 //! Every run executes in a child process of the same binary, so the peak resident memory read
 //! from `/proc/self/status` (VmHWM) belongs to that run alone.
 
-use crate::args::{BenchArgs, HessianArg, LinearSolverArg, RobustChoice};
+use crate::args::{BenchArgs, BenchStart, HessianArg, LinearSolverArg, RobustChoice};
 use crate::error::CliError;
 use robust_core::ipm::{self, Settings};
 use robust_core::report::snake_case_name;
-use robust_core::transcription::{self, HessianMode, RobustForm};
+use robust_core::transcription::{self, HessianMode, RobustForm, TrajectoryGuess};
 use robust_models::Pendulum;
 use serde::{Deserialize, Serialize};
 use std::io::Write;
@@ -32,10 +32,16 @@ pub struct BenchRow {
     /// The KKT factorisation asked for (`faer` or `banded`).
     #[serde(default)]
     pub linear_solver: String,
+    /// The starting trajectory (`zeros` or `reach`).
+    #[serde(default)]
+    pub start: String,
     /// The solver's status, snake case.
     pub status: String,
     /// Interior-point iterations.
     pub iterations: usize,
+    /// The objective at the returned point (to tell whether two starts reach the same optimum).
+    #[serde(default)]
+    pub objective: f64,
     /// Wall-clock seconds of the whole solve (transcription and final evaluation included).
     pub total_seconds: f64,
     /// Seconds inside the interior-point solver.
@@ -68,7 +74,14 @@ pub fn run(args: &BenchArgs) -> Result<(), CliError> {
     if args.single {
         // The child: the first horizon and setting only, its row as one JSON line.
         let solver = args.linear_solver.unwrap_or(LinearSolverArg::Faer);
-        let row = run_one(horizons[0], robust[0], args.hessian, args.max_iter, solver)?;
+        let row = run_one(
+            horizons[0],
+            robust[0],
+            args.hessian,
+            args.max_iter,
+            solver,
+            args.start,
+        )?;
         let line = serde_json::to_string(&row).map_err(std::io::Error::other)?;
         println!("{line}");
         return Ok(());
@@ -86,7 +99,9 @@ pub fn run(args: &BenchArgs) -> Result<(), CliError> {
                 .arg("--horizons")
                 .arg(horizon.to_string())
                 .arg("--robust")
-                .arg(if on { "on" } else { "off" });
+                .arg(if on { "on" } else { "off" })
+                .arg("--start")
+                .arg(args.start.name());
             if let Some(max_iter) = args.max_iter {
                 command.arg("--max-iter").arg(max_iter.to_string());
             }
@@ -129,6 +144,7 @@ pub fn run_one(
     hessian: Option<HessianArg>,
     max_iter: Option<usize>,
     linear_solver: LinearSolverArg,
+    start: BenchStart,
 ) -> Result<BenchRow, CliError> {
     let mut scenario = robust_models::scenarios::default_scenario("pendulum")
         .ok_or_else(|| CliError::NoDefaultScenario("pendulum".to_string()))?;
@@ -137,6 +153,9 @@ pub fn run_one(
     scenario.robust.alpha = 10.0;
     if !robust {
         scenario.robust.form = RobustForm::Off;
+    }
+    if start == BenchStart::Reach {
+        scenario.initial_guess.trajectory = TrajectoryGuess::Reach(120);
     }
     match hessian {
         Some(HessianArg::Exact) => scenario.hessian = HessianMode::Exact,
@@ -167,9 +186,11 @@ pub fn run_one(
         hessian: snake_case_name(&scenario.hessian)
             .unwrap_or_else(|| format!("{:?}", scenario.hessian)),
         linear_solver: linear_solver.name().to_string(),
+        start: start.name().to_string(),
         status: snake_case_name(&solution.status)
             .unwrap_or_else(|| format!("{:?}", solution.status)),
         iterations: solution.iterations,
+        objective: solution.objective,
         total_seconds: solution.solve_seconds,
         solver_seconds: stats.total_seconds,
         function_seconds: stats.function_seconds,
@@ -203,10 +224,11 @@ fn peak_memory_bytes() -> Option<u64> {
 fn print_header(out: &mut impl Write) -> std::io::Result<()> {
     writeln!(
         out,
-        "{:>8} {:>6} {:<12} {:<28} {:>5} {:>5} {:>10} {:>10} {:>6} {:>6} {:>6} {:>9}",
+        "{:>8} {:>6} {:<12} {:<6} {:<28} {:>5} {:>5} {:>10} {:>10} {:>6} {:>6} {:>6} {:>9}",
         "N",
         "robust",
         "hessian",
+        "start",
         "status",
         "iter",
         "fact",
@@ -234,10 +256,11 @@ fn print_row(out: &mut impl Write, row: &BenchRow) -> std::io::Result<()> {
     );
     writeln!(
         out,
-        "{:>8} {:>6} {:<12} {:<28} {:>5} {:>5} {:>10.3} {:>10.5} {:>5.1}% {:>5.1}% {:>5.1}% {:>9}",
+        "{:>8} {:>6} {:<12} {:<6} {:<28} {:>5} {:>5} {:>10.3} {:>10.5} {:>5.1}% {:>5.1}% {:>5.1}% {:>9}",
         row.horizon,
         if row.robust { "on" } else { "off" },
         row.hessian,
+        row.start,
         row.status,
         row.iterations,
         row.factorizations,
@@ -278,12 +301,15 @@ mod tests {
             Some(HessianArg::GaussNewton),
             None,
             LinearSolverArg::Banded,
+            BenchStart::Reach,
         )
         .expect("the short pendulum solves");
         assert_eq!(row.horizon, 30);
         assert_eq!(row.hessian, "gauss_newton");
         assert_eq!(row.linear_solver, "banded");
+        assert_eq!(row.start, "reach");
         assert!(row.iterations > 0);
+        assert!(row.objective.is_finite() && row.objective > 0.0);
         assert!(row.function_seconds + row.linear_algebra_seconds <= row.solver_seconds * 1.01);
         assert!(row.total_seconds >= row.solver_seconds * 0.99);
         if cfg!(target_os = "linux") {

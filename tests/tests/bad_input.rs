@@ -116,6 +116,16 @@ fn initial_guess_with_too_few_states_is_a_dimension_error() {
 }
 
 #[test]
+fn a_reach_start_over_zero_stages_is_rejected() {
+    let mut sc = pendulum_scenario();
+    sc.initial_guess.trajectory = TrajectoryGuess::Reach(0);
+    rejected_with(
+        &sc,
+        "invalid scenario: initial_guess.trajectory.reach must be at least 1 stage",
+    );
+}
+
+#[test]
 fn gain_guess_of_the_wrong_shape_is_a_dimension_error() {
     let mut sc = pendulum_scenario();
     sc.initial_guess.gain = Some(vec![vec![0.0, 0.0, 0.0]]);
@@ -579,6 +589,14 @@ fn parse(text: &str) -> Result<Scenario, toml::de::Error> {
 fn well_formed_scenario_text_parses_and_validates() {
     let sc = parse(GOOD_TOML).unwrap();
     assert_eq!(sc.horizon, 20);
+    assert_eq!(sc.validate(2, 1), Ok(()));
+}
+
+#[test]
+fn a_reach_start_parses_from_scenario_text() {
+    let text = format!("{GOOD_TOML}[initial_guess]\ntrajectory = {{ reach = 5 }}\n");
+    let sc = parse(&text).unwrap();
+    assert_eq!(sc.initial_guess.trajectory, TrajectoryGuess::Reach(5));
     assert_eq!(sc.validate(2, 1), Ok(()));
 }
 

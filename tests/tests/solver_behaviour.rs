@@ -821,19 +821,7 @@ fn plain_pendulum_reaching_start(horizon: usize) -> robust_core::transcription::
     let mut sc = robust_models::scenarios::default_scenario("pendulum").expect("pendulum");
     sc.horizon = horizon;
     sc.robust.form = RobustForm::Off;
-    let states = (0..=horizon)
-        .map(|k| {
-            let t = (k as f64 / 120.0).min(1.0);
-            vec![
-                t * sc.goal[0] + (1.0 - t) * sc.x0[0],
-                t * sc.goal[1] + (1.0 - t) * sc.x0[1],
-            ]
-        })
-        .collect();
-    sc.initial_guess.trajectory = TrajectoryGuess::Given {
-        states,
-        controls: vec![vec![0.0]; horizon],
-    };
+    sc.initial_guess.trajectory = TrajectoryGuess::Reach(120);
     sc
 }
 

@@ -242,6 +242,10 @@ pub enum TrajectoryGuess {
     Zeros,
     /// States on the line from `x0` to the goal, controls zero.
     Linear,
+    /// States on the line from `x0` to the goal over the first `stages` stages and at the goal
+    /// afterwards, controls zero: the start for a long task that reaches its goal early and
+    /// holds it (`trajectory = { reach = 120 }`). At or above `N` stages it is `linear`.
+    Reach(usize),
     /// Given states (`N + 1` rows) and controls (`N` rows).
     Given {
         /// `N + 1` rows of `nx`.
@@ -410,6 +414,9 @@ pub enum ScenarioError {
     /// A policy class the scenario cannot optimise.
     #[error("policy: {0}")]
     InvalidPolicy(String),
+    /// `trajectory = { reach = 0 }`: the line to the goal needs at least one stage.
+    #[error("initial_guess.trajectory.reach must be at least 1 stage")]
+    ZeroReach,
 }
 
 fn dims(what: &str, expected: usize, found: usize) -> Result<(), ScenarioError> {
@@ -707,6 +714,9 @@ impl Scenario {
             other => ScenarioError::InvalidNoise(other.to_string()),
         })?;
         let guess = &self.initial_guess;
+        if guess.trajectory == TrajectoryGuess::Reach(0) {
+            return Err(ScenarioError::ZeroReach);
+        }
         if let TrajectoryGuess::Given { states, controls } = &guess.trajectory {
             dims("initial_guess.states (rows)", n + 1, states.len())?;
             for (k, s) in states.iter().enumerate() {
@@ -903,15 +913,21 @@ impl Scenario {
         let to_x = |v: &[f64]| -> [f64; NX] { std::array::from_fn(|i| v[i]) };
         let (x_init, u_init) = match &self.initial_guess.trajectory {
             TrajectoryGuess::Zeros => (vec![[0.0; NX]; n + 1], vec![[0.0; NU]; n]),
-            TrajectoryGuess::Linear => (
-                (0..=n)
-                    .map(|k| {
-                        let t = k as f64 / n as f64;
-                        std::array::from_fn(|i| self.x0[i] + t * (self.goal[i] - self.x0[i]))
-                    })
-                    .collect(),
-                vec![[0.0; NU]; n],
-            ),
+            TrajectoryGuess::Linear | TrajectoryGuess::Reach(_) => {
+                let stages = match self.initial_guess.trajectory {
+                    TrajectoryGuess::Reach(r) => r.min(n),
+                    _ => n,
+                };
+                (
+                    (0..=n)
+                        .map(|k| {
+                            let t = (k as f64 / stages as f64).min(1.0);
+                            std::array::from_fn(|i| self.x0[i] + t * (self.goal[i] - self.x0[i]))
+                        })
+                        .collect(),
+                    vec![[0.0; NU]; n],
+                )
+            }
             TrajectoryGuess::Given { states, controls } => (
                 states.iter().map(|s| to_x(s)).collect(),
                 controls
