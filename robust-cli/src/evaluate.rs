@@ -107,6 +107,9 @@ pub fn figures<M: Model<NX, NU>, const NX: usize, const NU: usize>(
     if let Ok(resolved) = scenario.resolve::<NX, NU>(M::info()) {
         data = data.with_control_bounds(&resolved.u_lower, &resolved.u_upper);
     }
+    if let Some(policy) = &solution.policy {
+        data = data.with_closed_loop_label(format!("closed loop ({})", policy.name()));
+    }
     Ok(plot::write_all(&data, dir)?)
 }
 

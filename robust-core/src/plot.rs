@@ -134,6 +134,9 @@ pub struct FigureData {
     pub open_loop: ErrorStatistics,
     /// Error statistics of TVLQR.
     pub tvlqr: ErrorStatistics,
+    /// The closed loop's name in the legends: `closed loop (W)` from [`FigureData::new`];
+    /// [`FigureData::with_closed_loop_label`] names another policy class.
+    pub closed_loop_label: String,
 }
 
 impl FigureData {
@@ -172,7 +175,15 @@ impl FigureData {
             closed_loop: comparison.closed_loop.statistics.clone(),
             open_loop: comparison.open_loop.statistics.clone(),
             tvlqr: comparison.tvlqr.statistics.clone(),
+            closed_loop_label: "closed loop (W)".to_string(),
         }
+    }
+
+    /// Name the closed loop in the legends, e.g. `closed loop (mlp:4)` for a policy class
+    /// other than the constant gain.
+    pub fn with_closed_loop_label(mut self, label: impl Into<String>) -> Self {
+        self.closed_loop_label = label.into();
+        self
     }
 
     /// Replace the control bounds drawn in the controls figure (a scenario's limits, when the
@@ -554,7 +565,7 @@ impl Draw for StateSpace<'_> {
         let nominal_style = NOMINAL.stroke_width(5);
         let mut entries = vec![Entry::solid("nominal", nominal_style)];
         if !closed.is_empty() {
-            entries.push(Entry::solid("closed loop (W)", closed_style));
+            entries.push(Entry::solid(d.closed_loop_label.as_str(), closed_style));
         }
         if !open.is_empty() {
             entries.push(Entry::solid("open loop", open_style));
@@ -643,9 +654,9 @@ impl Draw for Controls<'_> {
             .collect();
         if !d.closed_loop_controls.is_empty() {
             let label = if single {
-                "closed loop (W), applied"
+                format!("{}, applied", d.closed_loop_label)
             } else {
-                "closed loop (W), applied (light)"
+                format!("{}, applied (light)", d.closed_loop_label)
             };
             entries.push(Entry::solid(label, closed));
         }
@@ -766,7 +777,7 @@ impl Draw for Errors<'_> {
         let policies: [(&ErrorStatistics, RGBColor, &str); 3] = [
             (&d.open_loop, OPEN, "open loop"),
             (&d.tvlqr, LQR, "TVLQR"),
-            (&d.closed_loop, CLOSED, "closed loop (W)"),
+            (&d.closed_loop, CLOSED, d.closed_loop_label.as_str()),
         ];
         let entries: Vec<Entry> = policies
             .iter()

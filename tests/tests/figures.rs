@@ -239,6 +239,25 @@ fn figures_are_written_as_png_and_svg() {
     }
 }
 
+/// A policy class other than the constant gain is named in every legend that shows the closed
+/// loop, and the constant gain's default label is gone.
+#[test]
+fn legends_name_the_policy_class() {
+    let e = evaluate();
+    let data = figure_data(&e).with_closed_loop_label("closed loop (mlp:4)");
+    let dir = scratch("legend_label");
+    plot::write_all(&data, &dir).unwrap();
+    for name in ["state_space.svg", "controls.svg", "errors.svg"] {
+        let text = std::fs::read_to_string(dir.join(name)).unwrap();
+        assert!(
+            text.contains("closed loop (mlp:4)"),
+            "{name} lacks the label"
+        );
+        assert!(!text.contains("closed loop (W)"), "{name} still says W");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 #[test]
 fn unwritable_or_unsupported_figure_paths_give_typed_errors() {
     let e = evaluate();
