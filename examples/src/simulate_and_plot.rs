@@ -11,11 +11,9 @@ use robust_core::derivatives::Discretization;
 use robust_core::ipm::{Settings, Silent};
 use robust_core::lqr::{self, LqrWeights};
 use robust_core::plot::{self, FigureData};
-use robust_core::report::{
-    RobustReport, SimulationReport, SolveReport, StageMatrices, matrix_rows, rows, snake_case_name,
-};
+use robust_core::report::{SimulationReport, SolveReport, snake_case_name};
 use robust_core::sim::{self, MonteCarloSettings, Saturation};
-use robust_core::transcription::{self, Weight};
+use robust_core::transcription;
 use robust_models::Pendulum;
 use std::path::{Path, PathBuf};
 
@@ -116,65 +114,17 @@ pub fn run(dir: &Path, options: &Options) -> Result<Outcome, ExampleError> {
         &|| {},
     )?;
 
-    let parameters: std::collections::BTreeMap<String, f64> = Pendulum::info()
-        .params
-        .iter()
-        .map(|p| p.name.to_string())
-        .zip(model.params())
-        .collect();
-    let diagonal = |w: &Option<Weight>| -> Vec<Vec<f64>> {
-        let d = match w {
-            Some(Weight::Diagonal(d)) => d.clone(),
-            _ => vec![1.0; 2],
-        };
-        (0..d.len())
-            .map(|i| {
-                (0..d.len())
-                    .map(|j| if i == j { d[i] } else { 0.0 })
-                    .collect()
-            })
-            .collect()
-    };
-    let solve_report = SolveReport {
-        model: "pendulum".into(),
-        parameters: parameters.clone(),
-        horizon: scenario.horizon,
-        dt: scenario.dt,
-        alpha: scenario.robust.alpha,
-        robust: RobustReport {
-            form: snake_case_name(&scenario.robust.form).unwrap_or_default(),
-            s: StageMatrices::Constant(diagonal(&scenario.robust.s)),
-            p: diagonal(&scenario.robust.p),
-            eps: None,
-            margin: None,
-        },
-        status: status.clone(),
-        iterations: solution.iterations,
-        objective: solution.objective,
-        gain: matrix_rows(&solution.gain),
-        states: rows(&solution.states),
-        controls: rows(&solution.controls),
-        d_max: solution.d_max.clone(),
-        traces: solution.traces.clone(),
-        margins: None,
-        policy: None,
-        solve_seconds: solution.solve_seconds,
-    };
     let mut files = vec![dir.join("solve.json"), dir.join("simulation.json")];
-    solve_report.write_json(&files[0])?;
-    let simulation_report = SimulationReport {
-        model: "pendulum".into(),
-        parameters,
-        horizon: scenario.horizon,
-        dt: scenario.dt,
-        settings: settings.clone(),
-        gain: matrix_rows(&solution.gain),
-        policy: None,
-        tvlqr_gains: tvlqr.gains.iter().map(matrix_rows).collect(),
-        closed_loop: (&comparison.closed_loop).into(),
-        open_loop: (&comparison.open_loop).into(),
-        tvlqr: (&comparison.tvlqr).into(),
-    };
+    SolveReport::new("pendulum", &model, &scenario, &solution).write_json(&files[0])?;
+    let simulation_report = SimulationReport::new(
+        "pendulum",
+        &model,
+        &scenario,
+        &solution,
+        &settings,
+        &tvlqr.gains,
+        &comparison,
+    );
     simulation_report.write_json(&files[1])?;
 
     let data = FigureData::new(

@@ -3,7 +3,7 @@
 use crate::args::{SimulateArgs, SolveArgs};
 use crate::error::CliError;
 use crate::{evaluate, problem};
-use robust_core::report::{SimulationReport, matrix_rows};
+use robust_core::report::{SimulationReport, SolveReport};
 use robust_core::sim::{MonteCarloSettings, Saturation};
 use robust_core::transcription::{Scenario, TrajectorySolution};
 use robust_core::{Model, ModelVisitor};
@@ -28,7 +28,7 @@ impl ModelVisitor for Solve<'_> {
         let args = &self.0.problem;
         let (model, scenario, solution) = solve_problem(model, args)?;
         if let Some(path) = &args.json {
-            problem::report(&args.model, &model, &scenario, &solution).write_json(path)?;
+            SolveReport::new(&args.model, &model, &scenario, &solution).write_json(path)?;
             println!("report       {}", path.display());
         }
         if let Some(dir) = &args.out {
@@ -72,25 +72,15 @@ impl ModelVisitor for Simulate<'_> {
             &label,
         )?;
         if let Some(path) = &args.problem.json {
-            let info = M::info();
-            let report = SimulationReport {
-                model: args.problem.model.clone(),
-                parameters: info
-                    .params
-                    .iter()
-                    .map(|p| p.name.to_string())
-                    .zip(model.params())
-                    .collect(),
-                horizon: scenario.horizon,
-                dt: scenario.dt,
-                settings: settings.clone(),
-                gain: matrix_rows(&solution.gain),
-                policy: solution.policy.as_ref().map(Into::into),
-                tvlqr_gains: evaluation.tvlqr.gains.iter().map(matrix_rows).collect(),
-                closed_loop: (&evaluation.comparison.closed_loop).into(),
-                open_loop: (&evaluation.comparison.open_loop).into(),
-                tvlqr: (&evaluation.comparison.tvlqr).into(),
-            };
+            let report = SimulationReport::new(
+                &args.problem.model,
+                &model,
+                &scenario,
+                &solution,
+                &settings,
+                &evaluation.tvlqr.gains,
+                &evaluation.comparison,
+            );
             report.write_json(path)?;
             println!("report       {}", path.display());
         }

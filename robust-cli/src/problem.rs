@@ -5,12 +5,9 @@ use crate::error::CliError;
 use indicatif::{ProgressBar, ProgressStyle};
 use robust_core::derivatives::Integrator;
 use robust_core::ipm::{self, LogWriter, Observer, Settings};
-use robust_core::report::{RobustReport, SolveReport, StageMatrices, matrix_rows, rows};
-use robust_core::transcription::{
-    self, HessianMode, RobustForm, Scenario, TrajectorySolution, Weight,
-};
+use robust_core::report::matrix_rows;
+use robust_core::transcription::{self, HessianMode, RobustForm, Scenario, TrajectorySolution};
 use robust_core::{Model, report::snake_case_name};
-use std::collections::BTreeMap;
 use std::io::Write;
 use std::ops::ControlFlow;
 
@@ -206,85 +203,4 @@ pub fn status_name<const NX: usize, const NU: usize>(
     solution: &TrajectorySolution<NX, NU>,
 ) -> String {
     snake_case_name(&solution.status).unwrap_or_else(|| format!("{:?}", solution.status))
-}
-
-/// The JSON report of a solve.
-pub fn report<M: Model<NX, NU>, const NX: usize, const NU: usize>(
-    name: &str,
-    model: &M,
-    scenario: &Scenario,
-    solution: &TrajectorySolution<NX, NU>,
-) -> SolveReport {
-    let info = M::info();
-    let parameters: BTreeMap<String, f64> = info
-        .params
-        .iter()
-        .map(|p| p.name.to_string())
-        .zip(model.params())
-        .collect();
-    let weight = |w: &Option<Weight>| square(w.as_ref(), NX);
-    let s = match &scenario.robust.s_stages {
-        Some(stages) => {
-            StageMatrices::PerStage(stages.iter().map(|w| square(Some(w), NX)).collect())
-        }
-        None => StageMatrices::Constant(weight(&scenario.robust.s)),
-    };
-    let form = scenario.robust.form;
-    let eps = match (form, &scenario.robust.eps) {
-        (RobustForm::Constraint, Some(transcription::Eps::Constant(e))) => {
-            Some(vec![*e; scenario.horizon])
-        }
-        (RobustForm::Constraint, Some(transcription::Eps::PerStage(e))) => Some(e.clone()),
-        _ => None,
-    };
-    SolveReport {
-        model: name.to_string(),
-        parameters,
-        horizon: scenario.horizon,
-        dt: scenario.dt,
-        alpha: match form {
-            RobustForm::Objective | RobustForm::Epigraph | RobustForm::Propagated => {
-                scenario.robust.alpha
-            }
-            RobustForm::Constraint | RobustForm::Off => 0.0,
-        },
-        robust: RobustReport {
-            form: snake_case_name(&form).unwrap_or_default(),
-            s,
-            p: weight(&scenario.robust.p),
-            eps,
-            margin: (scenario.robust.margin > 0.0).then_some(scenario.robust.margin),
-        },
-        status: status_name(solution),
-        iterations: solution.iterations,
-        objective: solution.objective,
-        gain: matrix_rows(&solution.gain),
-        states: rows(&solution.states),
-        controls: rows(&solution.controls),
-        d_max: solution.d_max.clone(),
-        traces: solution.traces.clone(),
-        margins: solution
-            .margins
-            .as_ref()
-            .map(|m| m.iter().map(|r| r.to_vec()).collect()),
-        policy: solution.policy.as_ref().map(Into::into),
-        solve_seconds: solution.solve_seconds,
-    }
-}
-
-/// A weight as rows (the identity when absent).
-fn square(w: Option<&Weight>, n: usize) -> Vec<Vec<f64>> {
-    match w {
-        None => (0..n)
-            .map(|i| (0..n).map(|j| f64::from(u8::from(i == j))).collect())
-            .collect(),
-        Some(Weight::Full(rows)) => rows.clone(),
-        Some(Weight::Diagonal(d)) => (0..d.len())
-            .map(|i| {
-                (0..d.len())
-                    .map(|j| if i == j { d[i] } else { 0.0 })
-                    .collect()
-            })
-            .collect(),
-    }
 }

@@ -1,14 +1,16 @@
 //! The JSON reports: one for a solve, one for a Monte Carlo evaluation.
 //!
-//! In: plain numbers the command line collects from a solve (model, parameters, settings of the
-//! robust term, status, the optimal `X`, `U`, `W`, `d_max`) or from [`crate::sim::compare`] (the
-//! per-step error statistics of closed loop, open loop and TVLQR). Out: [`SolveReport`] and
+//! In: a solve (model, parameters, settings of the robust term, status, the optimal `X`, `U`,
+//! `W`, `d_max`), built by [`SolveReport::new`], or a run of [`crate::sim::compare`] (the per-step
+//! error statistics of closed loop, open loop and TVLQR), built by [`SimulationReport::new`]. Out: [`SolveReport`] and
 //! [`SimulationReport`], non-generic serde structs whose field names are the documented JSON
 //! keys, written with [`SolveReport::write_json`] / [`SimulationReport::write_json`].
 //! The helpers [`matrix_rows`] and [`rows`] turn nalgebra matrices and state arrays into the
 //! `Vec<Vec<f64>>` rows of the JSON.
 
-use crate::sim::{ErrorStatistics, MonteCarlo, MonteCarloSettings};
+use crate::Model;
+use crate::sim::{Comparison, ErrorStatistics, MonteCarlo, MonteCarloSettings};
+use crate::transcription::{Eps, RobustForm, Scenario, TrajectorySolution, Weight};
 use nalgebra::SMatrix;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -196,7 +198,92 @@ fn read_json_file<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T, Report
     Ok(serde_json::from_str(&text)?)
 }
 
+/// A model's parameters by name, for the reports.
+fn parameters<M: Model<NX, NU>, const NX: usize, const NU: usize>(
+    model: &M,
+) -> BTreeMap<String, f64> {
+    M::info()
+        .params
+        .iter()
+        .map(|p| p.name.to_string())
+        .zip(model.params())
+        .collect()
+}
+
+/// A weight as rows (the identity when absent).
+fn square(w: Option<&Weight>, n: usize) -> Vec<Vec<f64>> {
+    match w {
+        None => (0..n)
+            .map(|i| (0..n).map(|j| f64::from(u8::from(i == j))).collect())
+            .collect(),
+        Some(Weight::Full(rows)) => rows.clone(),
+        Some(Weight::Diagonal(d)) => (0..d.len())
+            .map(|i| {
+                (0..d.len())
+                    .map(|j| if i == j { d[i] } else { 0.0 })
+                    .collect()
+            })
+            .collect(),
+    }
+}
+
 impl SolveReport {
+    /// The report of `solution`, a solve of `scenario` for `model` registered as `name`.
+    pub fn new<M: Model<NX, NU>, const NX: usize, const NU: usize>(
+        name: &str,
+        model: &M,
+        scenario: &Scenario,
+        solution: &TrajectorySolution<NX, NU>,
+    ) -> Self {
+        let weight = |w: &Option<Weight>| square(w.as_ref(), NX);
+        let s = match &scenario.robust.s_stages {
+            Some(stages) => {
+                StageMatrices::PerStage(stages.iter().map(|w| square(Some(w), NX)).collect())
+            }
+            None => StageMatrices::Constant(weight(&scenario.robust.s)),
+        };
+        let form = scenario.robust.form;
+        let eps = match (form, &scenario.robust.eps) {
+            (RobustForm::Constraint, Some(Eps::Constant(e))) => Some(vec![*e; scenario.horizon]),
+            (RobustForm::Constraint, Some(Eps::PerStage(e))) => Some(e.clone()),
+            _ => None,
+        };
+        Self {
+            model: name.to_string(),
+            parameters: parameters(model),
+            horizon: scenario.horizon,
+            dt: scenario.dt,
+            alpha: match form {
+                RobustForm::Objective | RobustForm::Epigraph | RobustForm::Propagated => {
+                    scenario.robust.alpha
+                }
+                RobustForm::Constraint | RobustForm::Off => 0.0,
+            },
+            robust: RobustReport {
+                form: snake_case_name(&form).unwrap_or_default(),
+                s,
+                p: weight(&scenario.robust.p),
+                eps,
+                margin: (scenario.robust.margin > 0.0).then_some(scenario.robust.margin),
+            },
+            status: snake_case_name(&solution.status)
+                .unwrap_or_else(|| format!("{:?}", solution.status)),
+            iterations: solution.iterations,
+            objective: solution.objective,
+            gain: matrix_rows(&solution.gain),
+            states: rows(&solution.states),
+            controls: rows(&solution.controls),
+            d_max: solution.d_max.clone(),
+            traces: solution.traces.clone(),
+            margins: solution
+                .margins
+                .as_ref()
+                .map(|m| m.iter().map(|r| r.to_vec()).collect()),
+            policy: solution.policy.as_ref().map(Into::into),
+            solve_seconds: solution.solve_seconds,
+        }
+    }
+
     /// Write the report as pretty-printed JSON (NaN and infinities become `null`).
     pub fn write_json(&self, path: impl AsRef<Path>) -> Result<(), ReportError> {
         write_json_file(self, path.as_ref())
@@ -209,6 +296,32 @@ impl SolveReport {
 }
 
 impl SimulationReport {
+    /// The report of `comparison`, a Monte Carlo run with `settings` of `solution` (a solve of
+    /// `scenario` for `model`, registered as `name`) against the TVLQR gains `tvlqr_gains`.
+    pub fn new<M: Model<NX, NU>, const NX: usize, const NU: usize>(
+        name: &str,
+        model: &M,
+        scenario: &Scenario,
+        solution: &TrajectorySolution<NX, NU>,
+        settings: &MonteCarloSettings,
+        tvlqr_gains: &[SMatrix<f64, NU, NX>],
+        comparison: &Comparison<NX, NU>,
+    ) -> Self {
+        Self {
+            model: name.to_string(),
+            parameters: parameters(model),
+            horizon: scenario.horizon,
+            dt: scenario.dt,
+            settings: settings.clone(),
+            gain: matrix_rows(&solution.gain),
+            policy: solution.policy.as_ref().map(Into::into),
+            tvlqr_gains: tvlqr_gains.iter().map(matrix_rows).collect(),
+            closed_loop: (&comparison.closed_loop).into(),
+            open_loop: (&comparison.open_loop).into(),
+            tvlqr: (&comparison.tvlqr).into(),
+        }
+    }
+
     /// Write the report as pretty-printed JSON (statistics of steps no sample reached are
     /// NaN and become `null`).
     pub fn write_json(&self, path: impl AsRef<Path>) -> Result<(), ReportError> {
