@@ -11,7 +11,7 @@ use robust_core::derivatives::Discretization;
 use robust_core::ipm::{Settings, Silent};
 use robust_core::lqr::{self, LqrWeights};
 use robust_core::plot::{self, FigureData};
-use robust_core::report::{SimulationReport, SolveReport, snake_case_name};
+use robust_core::report::{SimulationReport, SolveReport, status_name};
 use robust_core::sim::{self, MonteCarloSettings, Saturation};
 use robust_core::transcription;
 use robust_models::Pendulum;
@@ -70,7 +70,7 @@ pub fn run(dir: &Path, options: &Options) -> Result<Outcome, ExampleError> {
 
     let solution =
         transcription::solve_trajectory(&model, &scenario, &Settings::default(), &mut Silent)?;
-    let status = snake_case_name(&solution.status).unwrap_or_default();
+    let status = status_name(solution.status);
 
     // TVLQR along the solved trajectory, weighted by the scenario's stage costs.
     let resolved = scenario.resolve::<2, 1>(Pendulum::info())?;

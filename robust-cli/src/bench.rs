@@ -12,13 +12,16 @@
 use crate::args::{BenchArgs, BenchStart, HessianArg, LinearSolverArg, RobustChoice};
 use crate::error::CliError;
 use robust_core::ipm::{self, Settings};
-use robust_core::report::snake_case_name;
+use robust_core::report::{snake_case_name, status_name};
 use robust_core::transcription::{self, HessianMode, RobustForm, TrajectoryGuess};
 use robust_models::Pendulum;
 use serde::{Deserialize, Serialize};
 use std::io::Write;
 use std::path::Path;
 use std::process::Command;
+
+/// Stages of the reach start's line to the top: the paper's swing-up time (4 s at dt = 1/30).
+const REACH_STAGES: usize = 120;
 
 /// The measurements of one run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -155,7 +158,7 @@ pub fn run_one(
         scenario.robust.form = RobustForm::Off;
     }
     if start == BenchStart::Reach {
-        scenario.initial_guess.trajectory = TrajectoryGuess::Reach(120);
+        scenario.initial_guess.trajectory = TrajectoryGuess::Reach(REACH_STAGES);
     }
     match hessian {
         Some(HessianArg::Exact) => scenario.hessian = HessianMode::Exact,
@@ -187,8 +190,7 @@ pub fn run_one(
             .unwrap_or_else(|| format!("{:?}", scenario.hessian)),
         linear_solver: linear_solver.name().to_string(),
         start: start.name().to_string(),
-        status: snake_case_name(&solution.status)
-            .unwrap_or_else(|| format!("{:?}", solution.status)),
+        status: status_name(solution.status),
         iterations: solution.iterations,
         objective: solution.objective,
         total_seconds: solution.solve_seconds,

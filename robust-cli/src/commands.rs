@@ -3,7 +3,7 @@
 use crate::args::{SimulateArgs, SolveArgs};
 use crate::error::CliError;
 use crate::{evaluate, problem};
-use robust_core::report::{SimulationReport, SolveReport};
+use robust_core::report::{SimulationReport, SolveReport, status_name};
 use robust_core::sim::{MonteCarloSettings, Saturation};
 use robust_core::transcription::{Scenario, TrajectorySolution};
 use robust_core::{Model, ModelVisitor};
@@ -153,6 +153,6 @@ fn converged<const NX: usize, const NU: usize>(
     if solution.status.is_success() {
         Ok(())
     } else {
-        Err(CliError::NotConverged(problem::status_name(solution)))
+        Err(CliError::NotConverged(status_name(solution.status)))
     }
 }

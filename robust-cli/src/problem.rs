@@ -3,11 +3,12 @@
 use crate::args::{HessianArg, IntegratorArg, ProblemArgs, RobustArg};
 use crate::error::CliError;
 use indicatif::{ProgressBar, ProgressStyle};
+use robust_core::Model;
 use robust_core::derivatives::Integrator;
 use robust_core::ipm::{self, LogWriter, Observer, Settings};
 use robust_core::report::matrix_rows;
+use robust_core::report::status_name;
 use robust_core::transcription::{self, HessianMode, RobustForm, Scenario, TrajectorySolution};
-use robust_core::{Model, report::snake_case_name};
 use std::io::Write;
 use std::ops::ControlFlow;
 
@@ -154,7 +155,7 @@ pub fn print_summary<const NX: usize, const NU: usize>(
 ) -> std::io::Result<()> {
     writeln!(out)?;
     writeln!(out, "model        {name}")?;
-    writeln!(out, "status       {}", status_name(solution))?;
+    writeln!(out, "status       {}", status_name(solution.status))?;
     writeln!(out, "iterations   {}", solution.iterations)?;
     writeln!(out, "objective    {:.10e}", solution.objective)?;
     if let Some(p) = &solution.policy {
@@ -196,11 +197,4 @@ pub fn print_summary<const NX: usize, const NU: usize>(
     }
     writeln!(out, "solve time   {:.3} s", solution.solve_seconds)?;
     Ok(())
-}
-
-/// The status in snake case, as in the JSON report.
-pub fn status_name<const NX: usize, const NU: usize>(
-    solution: &TrajectorySolution<NX, NU>,
-) -> String {
-    snake_case_name(&solution.status).unwrap_or_else(|| format!("{:?}", solution.status))
 }

@@ -9,6 +9,7 @@
 //! `Vec<Vec<f64>>` rows of the JSON.
 
 use crate::Model;
+use crate::ipm::Status;
 use crate::sim::{Comparison, ErrorStatistics, MonteCarlo, MonteCarloSettings};
 use crate::transcription::{Eps, RobustForm, Scenario, TrajectorySolution, Weight};
 use nalgebra::SMatrix;
@@ -266,8 +267,7 @@ impl SolveReport {
                 eps,
                 margin: (scenario.robust.margin > 0.0).then_some(scenario.robust.margin),
             },
-            status: snake_case_name(&solution.status)
-                .unwrap_or_else(|| format!("{:?}", solution.status)),
+            status: status_name(solution.status),
             iterations: solution.iterations,
             objective: solution.objective,
             gain: matrix_rows(&solution.gain),
@@ -344,6 +344,11 @@ pub fn matrix_rows<const R: usize, const C: usize>(m: &SMatrix<f64, R, C>) -> Ve
 /// A sequence of fixed-size vectors (states or controls) as rows.
 pub fn rows<const N: usize>(values: &[[f64; N]]) -> Vec<Vec<f64>> {
     values.iter().map(|v| v.to_vec()).collect()
+}
+
+/// The solver status's name in the reports, e.g. `optimal`, `maximum_iterations_exceeded`.
+pub fn status_name(status: Status) -> String {
+    snake_case_name(&status).unwrap_or_else(|| format!("{status:?}"))
 }
 
 /// The snake-case name serde gives a unit enum variant (e.g. a solver status), if it has one.

@@ -1532,20 +1532,18 @@ fn enter_restoration(
     // analysed again on return; restoration is rare, the analysis linear in the size.
     s.kkt = None;
     let res = restoration::restore(s, sh);
-    if matches!(res.end, End::RestoReturned) {
-        let rank = s.lbfgs.as_ref().map_or(0, |l| l.rank());
-        match analyse_kkt(&*s.inner, s.st, &s.jac_t, rank, s.restoration, sh) {
-            Ok(k) => s.kkt = Some(k),
-            Err(e) => {
-                return Err(Box::new(s.outcome(
-                    End::Status(Status::ErrorInStepComputation),
-                    format!("KKT analysis after restoration failed: {e}"),
-                )));
-            }
-        }
-    }
     match res.end {
         End::RestoReturned => {
+            let rank = s.lbfgs.as_ref().map_or(0, |l| l.rank());
+            match analyse_kkt(&*s.inner, s.st, &s.jac_t, rank, s.restoration, sh) {
+                Ok(k) => s.kkt = Some(k),
+                Err(e) => {
+                    return Err(Box::new(s.outcome(
+                        End::Status(Status::ErrorInStepComputation),
+                        format!("KKT analysis after restoration failed: {e}"),
+                    )));
+                }
+            }
             let w = res.w[..s.n].to_vec();
             if let Err(e) = s.after_restoration(sh, w) {
                 return Err(Box::new(

@@ -911,23 +911,20 @@ impl Scenario {
         };
 
         let to_x = |v: &[f64]| -> [f64; NX] { std::array::from_fn(|i| v[i]) };
+        // States on the line from x0 to the goal over the first `stages` stages, then the goal.
+        let reach = |stages: usize| -> (Vec<[f64; NX]>, Vec<[f64; NU]>) {
+            let states = (0..=n)
+                .map(|k| {
+                    let t = (k as f64 / stages as f64).min(1.0);
+                    std::array::from_fn(|i| self.x0[i] + t * (self.goal[i] - self.x0[i]))
+                })
+                .collect();
+            (states, vec![[0.0; NU]; n])
+        };
         let (x_init, u_init) = match &self.initial_guess.trajectory {
             TrajectoryGuess::Zeros => (vec![[0.0; NX]; n + 1], vec![[0.0; NU]; n]),
-            TrajectoryGuess::Linear | TrajectoryGuess::Reach(_) => {
-                let stages = match self.initial_guess.trajectory {
-                    TrajectoryGuess::Reach(r) => r.min(n),
-                    _ => n,
-                };
-                (
-                    (0..=n)
-                        .map(|k| {
-                            let t = (k as f64 / stages as f64).min(1.0);
-                            std::array::from_fn(|i| self.x0[i] + t * (self.goal[i] - self.x0[i]))
-                        })
-                        .collect(),
-                    vec![[0.0; NU]; n],
-                )
-            }
+            TrajectoryGuess::Linear => reach(n),
+            TrajectoryGuess::Reach(stages) => reach((*stages).min(n)),
             TrajectoryGuess::Given { states, controls } => (
                 states.iter().map(|s| to_x(s)).collect(),
                 controls
