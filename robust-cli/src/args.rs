@@ -55,6 +55,9 @@ pub enum HessianArg {
 /// The KKT factorisation (the solver's `linear_solver`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum LinearSolverArg {
+    /// The band `L D L^T` for KKT matrices of 2000 rows or more that have a band, faer's
+    /// otherwise.
+    Auto,
     /// faer's general sparse `L D L^T`.
     Faer,
     /// The band `L D L^T` with the dense rows of the gain last (falls back to faer when the
@@ -66,6 +69,7 @@ impl LinearSolverArg {
     /// The solver setting.
     pub fn setting(self) -> robust_core::linsolve::LinearSolver {
         match self {
+            LinearSolverArg::Auto => robust_core::linsolve::LinearSolver::Auto,
             LinearSolverArg::Faer => robust_core::linsolve::LinearSolver::Faer,
             LinearSolverArg::Banded => robust_core::linsolve::LinearSolver::Banded,
         }
@@ -74,6 +78,7 @@ impl LinearSolverArg {
     /// The command-line spelling.
     pub fn name(self) -> &'static str {
         match self {
+            LinearSolverArg::Auto => "auto",
             LinearSolverArg::Faer => "faer",
             LinearSolverArg::Banded => "banded",
         }
@@ -136,7 +141,7 @@ pub struct ProblemArgs {
     /// Convergence tolerance of the solver.
     #[arg(long, value_name = "TOL")]
     pub tol: Option<f64>,
-    /// KKT factorisation of the solver (default: faer).
+    /// KKT factorisation of the solver (default: auto).
     #[arg(long, value_enum)]
     pub linear_solver: Option<LinearSolverArg>,
     /// Write the JSON report here.
@@ -223,7 +228,7 @@ pub struct BenchArgs {
     /// Maximum number of interior-point iterations.
     #[arg(long, value_name = "N")]
     pub max_iter: Option<usize>,
-    /// KKT factorisation of the solver (default: faer).
+    /// KKT factorisation of the solver (default: auto).
     #[arg(long, value_enum)]
     pub linear_solver: Option<LinearSolverArg>,
     /// The starting trajectory.

@@ -32,7 +32,7 @@ pub struct BenchRow {
     pub robust: bool,
     /// The Hessian of the robust term, snake case.
     pub hessian: String,
-    /// The KKT factorisation asked for (`faer` or `banded`).
+    /// The KKT factorisation that ran (`banded` or `faer`).
     #[serde(default)]
     pub linear_solver: String,
     /// The starting trajectory (`zeros` or `reach`).
@@ -76,7 +76,7 @@ pub fn run(args: &BenchArgs) -> Result<(), CliError> {
     };
     if args.single {
         // The child: the first horizon and setting only, its row as one JSON line.
-        let solver = args.linear_solver.unwrap_or(LinearSolverArg::Faer);
+        let solver = args.linear_solver.unwrap_or(LinearSolverArg::Auto);
         let row = run_one(
             horizons[0],
             robust[0],
@@ -188,7 +188,8 @@ pub fn run_one(
         robust,
         hessian: snake_case_name(&scenario.hessian)
             .unwrap_or_else(|| format!("{:?}", scenario.hessian)),
-        linear_solver: linear_solver.name().to_string(),
+        linear_solver: snake_case_name(&stats.linear_solver)
+            .unwrap_or_else(|| format!("{:?}", stats.linear_solver)),
         start: start.name().to_string(),
         status: status_name(solution.status),
         iterations: solution.iterations,
@@ -226,10 +227,11 @@ fn peak_memory_bytes() -> Option<u64> {
 fn print_header(out: &mut impl Write) -> std::io::Result<()> {
     writeln!(
         out,
-        "{:>8} {:>6} {:<12} {:<6} {:<28} {:>5} {:>5} {:>10} {:>10} {:>6} {:>6} {:>6} {:>9}",
+        "{:>8} {:>6} {:<12} {:<6} {:<6} {:<28} {:>5} {:>5} {:>10} {:>10} {:>6} {:>6} {:>6} {:>9}",
         "N",
         "robust",
         "hessian",
+        "kkt",
         "start",
         "status",
         "iter",
@@ -258,10 +260,11 @@ fn print_row(out: &mut impl Write, row: &BenchRow) -> std::io::Result<()> {
     );
     writeln!(
         out,
-        "{:>8} {:>6} {:<12} {:<6} {:<28} {:>5} {:>5} {:>10.3} {:>10.5} {:>5.1}% {:>5.1}% {:>5.1}% {:>9}",
+        "{:>8} {:>6} {:<12} {:<6} {:<6} {:<28} {:>5} {:>5} {:>10.3} {:>10.5} {:>5.1}% {:>5.1}% {:>5.1}% {:>9}",
         row.horizon,
         if row.robust { "on" } else { "off" },
         row.hessian,
+        row.linear_solver,
         row.start,
         row.status,
         row.iterations,

@@ -17,8 +17,8 @@
 
 use crate::band_ldlt::BandLdlt;
 use crate::linsolve::{
-    FaerLdlt, Inertia, LinearSolver, LinsolveError, Ordering, SymmetricFactorization,
-    SymmetricPattern, Variant, pattern_from_entries,
+    AUTO_BAND_MIN_DIM, FaerLdlt, Inertia, LinearSolver, LinsolveError, Ordering,
+    SymmetricFactorization, SymmetricPattern, Variant, pattern_from_entries,
 };
 
 /// The factorisation behind a [`KktSystem`].
@@ -119,7 +119,8 @@ impl KktSystem {
 
     /// [`KktSystem::new`] with a chosen linear solver. [`LinearSolver::Banded`] falls back to
     /// faer (with `ordering`) when the pattern has no usable band; [`KktSystem::fallback`] then
-    /// says why.
+    /// says why. [`LinearSolver::Auto`] tries the band from [`AUTO_BAND_MIN_DIM`] rows on and
+    /// takes faer otherwise, silently.
     pub fn with_solver(
         n: usize,
         m: usize,
@@ -205,19 +206,26 @@ impl KktSystem {
         let v_slot: Vec<usize> = it.by_ref().take(n * low_rank).collect();
         let k_slot: Vec<usize> = it.collect();
         let mut fallback = None;
-        let solver = match choice {
-            LinearSolver::Banded => {
-                let mut band = BandLdlt::new();
-                match band.analyze(&pattern, ordering) {
-                    Ok(()) => Some(Backend::Banded(band)),
-                    Err(LinsolveError::NoBandStructure(why)) => {
+        let try_band = match choice {
+            LinearSolver::Banded => true,
+            LinearSolver::Auto => dim >= AUTO_BAND_MIN_DIM,
+            LinearSolver::Faer => false,
+        };
+        let solver = if try_band {
+            let mut band = BandLdlt::new();
+            match band.analyze(&pattern, ordering) {
+                Ok(()) => Some(Backend::Banded(band)),
+                // Asked for by name, the refusal is reported; under `Auto` it is the choice.
+                Err(LinsolveError::NoBandStructure(why)) => {
+                    if choice == LinearSolver::Banded {
                         fallback = Some(why);
-                        None
                     }
-                    Err(e) => return Err(e),
+                    None
                 }
+                Err(e) => return Err(e),
             }
-            LinearSolver::Faer => None,
+        } else {
+            None
         };
         let solver = match solver {
             Some(s) => s,
@@ -262,7 +270,8 @@ impl KktSystem {
         }
     }
 
-    /// The factorisation in use: [`LinearSolver::Banded`] only when the band analysis succeeded.
+    /// The factorisation in use ([`LinearSolver::Banded`] or [`LinearSolver::Faer`], never
+    /// `Auto`): the band only when its analysis succeeded.
     pub fn linear_solver(&self) -> LinearSolver {
         match self.solver {
             Backend::Faer(_) => LinearSolver::Faer,
@@ -635,5 +644,25 @@ mod tests {
             )
             .expect("solve");
         assert!(report.residual_ratio <= 1e-13, "{report:?}");
+    }
+
+    /// `Auto` takes the band from `AUTO_BAND_MIN_DIM` rows on, faer below, and reports no
+    /// fallback either way.
+    #[test]
+    fn auto_takes_the_band_for_long_trajectories_only() {
+        let auto = |n: usize, m: usize, hess: &[(usize, usize)], jac: &[(usize, usize)]| {
+            KktSystem::with_solver(n, m, hess, jac, 0, &Ordering::Amd, LinearSolver::Auto)
+                .expect("analysis")
+        };
+        let (n, m, hess, jac) = trajectory_pattern(50);
+        assert!(n + m < AUTO_BAND_MIN_DIM);
+        let short = auto(n, m, &hess, &jac);
+        assert_eq!(short.linear_solver(), LinearSolver::Faer);
+        assert_eq!(short.fallback(), None);
+        let (n, m, hess, jac) = trajectory_pattern(AUTO_BAND_MIN_DIM);
+        assert!(n + m >= AUTO_BAND_MIN_DIM);
+        let long = auto(n, m, &hess, &jac);
+        assert_eq!(long.linear_solver(), LinearSolver::Banded);
+        assert_eq!(long.fallback(), None);
     }
 }

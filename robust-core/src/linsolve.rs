@@ -71,12 +71,21 @@ pub enum LinsolveError {
     NoBandStructure(String),
 }
 
+/// KKT matrices from this dimension on go to the band factorisation under
+/// [`LinearSolver::Auto`]. Below it a band saves little, and on small dense problems the
+/// elimination order decides more than the band (docs/decisions/linear-solver.md): a
+/// trajectory of 400 pendulum stages is about this size.
+pub const AUTO_BAND_MIN_DIM: usize = 2000;
+
 /// Which factorisation the KKT system uses (IPOPT's `linear_solver`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum LinearSolver {
-    /// faer's general sparse `L D L^T` ([`FaerLdlt`]) with the chosen ordering.
+    /// The band factorisation for long banded matrices (dimension at least
+    /// [`AUTO_BAND_MIN_DIM`] and a pattern the band analysis accepts), faer's otherwise.
     #[default]
+    Auto,
+    /// faer's general sparse `L D L^T` ([`FaerLdlt`]) with the chosen ordering.
     Faer,
     /// The band `L D L^T` with a dense border
     /// ([`BandLdlt`](crate::band_ldlt::BandLdlt)); falls back to faer when the pattern has no

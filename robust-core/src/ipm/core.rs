@@ -19,7 +19,7 @@ use super::settings::Settings;
 use super::solution::{IterationRecord, StepTag as Tag};
 use super::status::Status;
 use crate::kkt::{KktSystem, KktValues, Refinement};
-use crate::linsolve::{Inertia, LinsolveError, Ordering};
+use crate::linsolve::{Inertia, LinearSolver, LinsolveError, Ordering};
 
 /// Bookkeeping shared by the main run and the restoration runs.
 pub(crate) struct Shared<'o> {
@@ -30,6 +30,8 @@ pub(crate) struct Shared<'o> {
     pub la_seconds: f64,
     pub factorizations: usize,
     pub linear_solves: usize,
+    /// The backend of the main KKT matrix (the restoration's is not counted).
+    pub linear_solver: LinearSolver,
 }
 
 /// Factors to report the original problem's unscaled measures.
@@ -1043,6 +1045,9 @@ pub(crate) fn run(
             if let Some(why) = k.fallback() {
                 let line = format!("linear_solver = banded: falling back to faer ({why})");
                 sh.observer.message(&line);
+            }
+            if !s.restoration {
+                sh.linear_solver = k.linear_solver();
             }
             s.kkt = Some(k)
         }

@@ -279,6 +279,7 @@ pub fn solve_with<P: NlpProblem + ?Sized>(
         la_seconds: 0.0,
         factorizations: 0,
         linear_solves: 0,
+        linear_solver: st.linear_solver,
     };
     let out = run(&mut prep, st, &mut shared, start, Some(unscale));
     let Shared {
@@ -288,6 +289,7 @@ pub fn solve_with<P: NlpProblem + ?Sized>(
         la_seconds,
         factorizations,
         linear_solves,
+        linear_solver,
         ..
     } = shared;
 
@@ -360,6 +362,7 @@ pub fn solve_with<P: NlpProblem + ?Sized>(
     let mut stats = prep.stats.clone();
     stats.factorizations = factorizations;
     stats.linear_solves = linear_solves;
+    stats.linear_solver = linear_solver;
     stats.linear_algebra_seconds = la_seconds;
     let objective = out.f / sf;
     let sol = Solution {

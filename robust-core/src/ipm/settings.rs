@@ -188,9 +188,13 @@ pub struct Settings {
     /// one slack per inequality in constraint order); one of another length ends the solve
     /// with `InvalidOption`. The restoration phase's larger matrix uses AMD.
     pub ordering: Ordering,
-    /// The KKT factorisation (IPOPT's `linear_solver`): faer's sparse `L D L^T`, or the band
-    /// `L D L^T` with the dense rows (the gain `W`) last, which falls back to faer when the
-    /// pattern has no usable band. With `banded`, [`Ordering::Amd`] means the band ordering.
+    /// The KKT factorisation (IPOPT's `linear_solver`): `auto` (the default) takes the band
+    /// `L D L^T` with the dense rows (the gain `W`) last for KKT matrices of at least
+    /// [`AUTO_BAND_MIN_DIM`](crate::linsolve::AUTO_BAND_MIN_DIM) rows with a usable band, and
+    /// faer's sparse `L D L^T` otherwise; `banded` asks for the band at any size (falling back
+    /// to faer, with a message, when the pattern has none); `faer` always takes faer's. On the
+    /// band path [`Ordering::Amd`] means the band ordering. The solution's
+    /// [`SolveStats::linear_solver`](crate::ipm::SolveStats::linear_solver) says which ran.
     pub linear_solver: LinearSolver,
 }
 
@@ -263,7 +267,7 @@ impl Default for Settings {
             residual_ratio_max: 1e-10,
             residual_ratio_singular: 1e-5,
             ordering: Ordering::Amd,
-            linear_solver: LinearSolver::Faer,
+            linear_solver: LinearSolver::Auto,
         }
     }
 }

@@ -8,6 +8,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::status::Status;
+use crate::linsolve::LinearSolver;
 
 /// One line of the iteration log.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -166,6 +167,9 @@ pub struct SolveStats {
     pub linear_algebra_seconds: f64,
     /// Total wall-clock seconds of the solve.
     pub total_seconds: f64,
+    /// The factorisation of the main KKT matrix (`banded` or `faer`, as chosen by
+    /// [`Settings::linear_solver`](crate::ipm::Settings::linear_solver)).
+    pub linear_solver: LinearSolver,
 }
 
 /// One entry flagged by the derivative test.
