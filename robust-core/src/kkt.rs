@@ -292,6 +292,18 @@ impl KktSystem {
         }
     }
 
+    /// One line for the solver's log: the backend, its shape and the entries of its factor.
+    pub fn describe(&self) -> String {
+        let (_, lnz) = self.fill();
+        match self.band_shape() {
+            Some((bandwidth, border)) => format!(
+                "KKT factorisation.................: band L D L^T (half-bandwidth {bandwidth}, \
+                 {border} border rows), {lnz} entries in L"
+            ),
+            None => format!("KKT factorisation.................: faer sparse L D L^T, {lnz} entries in L"),
+        }
+    }
+
     /// The assembled matrix: its pattern (upper triangle) and values.
     pub fn matrix(&self) -> (&SymmetricPattern, &[f64]) {
         (&self.pattern, &self.values)

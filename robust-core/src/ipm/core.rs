@@ -1048,6 +1048,7 @@ pub(crate) fn run(
             }
             if !s.restoration {
                 sh.linear_solver = k.linear_solver();
+                sh.observer.message(&k.describe());
             }
             s.kkt = Some(k)
         }
