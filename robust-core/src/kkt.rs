@@ -300,7 +300,9 @@ impl KktSystem {
                 "KKT factorisation.................: band L D L^T (half-bandwidth {bandwidth}, \
                  {border} border rows), {lnz} entries in L"
             ),
-            None => format!("KKT factorisation.................: faer sparse L D L^T, {lnz} entries in L"),
+            None => format!(
+                "KKT factorisation.................: faer sparse L D L^T, {lnz} entries in L"
+            ),
         }
     }
 
