@@ -144,6 +144,10 @@ pub struct ProblemArgs {
     /// KKT factorisation of the solver (default: auto).
     #[arg(long, value_enum)]
     pub linear_solver: Option<LinearSolverArg>,
+    /// Set a solver option by its IPOPT name, e.g. `--option mu_init=1e-3` (repeatable; after
+    /// the other solver flags, so it wins).
+    #[arg(long = "option", value_name = "NAME=VALUE")]
+    pub options: Vec<String>,
     /// Write the JSON report here.
     #[arg(long, value_name = "PATH")]
     pub json: Option<PathBuf>,
@@ -231,6 +235,10 @@ pub struct BenchArgs {
     /// KKT factorisation of the solver (default: auto).
     #[arg(long, value_enum)]
     pub linear_solver: Option<LinearSolverArg>,
+    /// Set a solver option by its IPOPT name, e.g. `--option mu_init=1e-3` (repeatable; after
+    /// the other solver flags, so it wins).
+    #[arg(long = "option", value_name = "NAME=VALUE")]
+    pub options: Vec<String>,
     /// The starting trajectory.
     #[arg(long, value_enum, default_value_t = BenchStart::Zeros)]
     pub start: BenchStart,

@@ -38,6 +38,9 @@ pub struct BenchRow {
     /// The starting trajectory (`zeros` or `reach`).
     #[serde(default)]
     pub start: String,
+    /// The solver options set with `--option`, as given.
+    #[serde(default)]
+    pub options: Vec<String>,
     /// The solver's status, snake case.
     pub status: String,
     /// Interior-point iterations.
@@ -69,6 +72,8 @@ impl BenchRow {
 /// `robust bench`: the runs asked for, each in its own child process, then the table.
 pub fn run(args: &BenchArgs) -> Result<(), CliError> {
     let horizons = parse_horizons(&args.horizons)?;
+    // Checked here once, so a bad option is reported before any child runs.
+    crate::problem::apply_options(&mut Settings::default(), &args.options)?;
     let robust: &[bool] = match args.robust {
         RobustChoice::On => &[true],
         RobustChoice::Off => &[false],
@@ -84,6 +89,7 @@ pub fn run(args: &BenchArgs) -> Result<(), CliError> {
             args.max_iter,
             solver,
             args.start,
+            &args.options,
         )?;
         let line = serde_json::to_string(&row).map_err(std::io::Error::other)?;
         println!("{line}");
@@ -110,6 +116,9 @@ pub fn run(args: &BenchArgs) -> Result<(), CliError> {
             }
             if let Some(solver) = args.linear_solver {
                 command.arg("--linear-solver").arg(solver.name());
+            }
+            for option in &args.options {
+                command.arg("--option").arg(option);
             }
             if let Some(hessian) = args.hessian {
                 command.arg("--hessian").arg(match hessian {
@@ -148,6 +157,7 @@ pub fn run_one(
     max_iter: Option<usize>,
     linear_solver: LinearSolverArg,
     start: BenchStart,
+    options: &[String],
 ) -> Result<BenchRow, CliError> {
     let mut scenario = robust_models::scenarios::default_scenario("pendulum")
         .ok_or_else(|| CliError::NoDefaultScenario("pendulum".to_string()))?;
@@ -175,6 +185,7 @@ pub fn run_one(
     if let Some(max_iter) = max_iter {
         settings.max_iter = max_iter;
     }
+    crate::problem::apply_options(&mut settings, options)?;
     settings.validate()?;
     let solution = transcription::solve_trajectory(
         &Pendulum::default(),
@@ -191,6 +202,7 @@ pub fn run_one(
         linear_solver: snake_case_name(&stats.linear_solver)
             .unwrap_or_else(|| format!("{:?}", stats.linear_solver)),
         start: start.name().to_string(),
+        options: options.to_vec(),
         status: status_name(solution.status),
         iterations: solution.iterations,
         objective: solution.objective,
@@ -307,12 +319,14 @@ mod tests {
             None,
             LinearSolverArg::Banded,
             BenchStart::Reach,
+            &["mu_init=0.01".to_string()],
         )
         .expect("the short pendulum solves");
         assert_eq!(row.horizon, 30);
         assert_eq!(row.hessian, "gauss_newton");
         assert_eq!(row.linear_solver, "banded");
         assert_eq!(row.start, "reach");
+        assert_eq!(row.options, ["mu_init=0.01"]);
         assert!(row.iterations > 0);
         assert!(row.objective.is_finite() && row.objective > 0.0);
         assert!(row.function_seconds + row.linear_algebra_seconds <= row.solver_seconds * 1.01);

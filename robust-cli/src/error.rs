@@ -56,6 +56,12 @@ pub enum CliError {
     /// A policy class that is not known.
     #[error(transparent)]
     Policy(#[from] robust_core::policy::PolicyError),
+    /// A `--option` that is not `NAME=VALUE`.
+    #[error("--option expects NAME=VALUE, got `{0}`")]
+    OptionSyntax(String),
+    /// A solver option that does not exist or does not take the value.
+    #[error(transparent)]
+    SolverOption(#[from] robust_core::ipm::OptionError),
     /// Invalid solver settings.
     #[error("invalid solver setting: {0}")]
     Settings(#[from] robust_core::ipm::SettingsError),

@@ -101,8 +101,20 @@ pub fn settings(args: &ProblemArgs) -> Result<Settings, CliError> {
     if let Some(solver) = args.linear_solver {
         settings.linear_solver = solver.setting();
     }
+    apply_options(&mut settings, &args.options)?;
     settings.validate()?;
     Ok(settings)
+}
+
+/// Applies `--option NAME=VALUE` assignments to the solver settings, in order.
+pub fn apply_options(settings: &mut Settings, options: &[String]) -> Result<(), CliError> {
+    for assignment in options {
+        let (name, value) = assignment
+            .split_once('=')
+            .ok_or_else(|| CliError::OptionSyntax(assignment.clone()))?;
+        settings.set_option(name.trim(), value)?;
+    }
+    Ok(())
 }
 
 /// Solve, printing IPOPT's log to stdout unless `--quiet`.

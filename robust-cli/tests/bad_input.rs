@@ -428,3 +428,27 @@ fn unreachable_goal_exits_3_as_infeasible() {
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     assert_eq!(report["status"], "infeasible_problem_detected");
 }
+
+#[test]
+fn solver_options_by_name_are_checked() {
+    fails_with(
+        &["solve", "double-integrator", "--option", "mu_start=0.1"],
+        1,
+        "unknown solver option `mu_start`",
+    );
+    fails_with(
+        &["solve", "double-integrator", "--option", "mu_init"],
+        1,
+        "--option expects NAME=VALUE",
+    );
+    fails_with(
+        &["solve", "double-integrator", "--option", "max_iter=many"],
+        1,
+        "solver option `max_iter`: cannot read `many`",
+    );
+    fails_with(
+        &["bench", "--horizons", "30", "--option", "mu_init=-1"],
+        1,
+        "mu_init must be positive",
+    );
+}

@@ -359,3 +359,24 @@ fn a_solve_that_stops_early_exits_3_and_still_writes_the_report() {
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     assert_eq!(report["status"], "maximum_iterations_exceeded");
 }
+
+/// `--option` reaches the solver: `max_iter=3` stops the solve as `--max-iter 3` does, and an
+/// option given after a flag wins over it.
+#[test]
+fn solver_options_reach_the_solver() {
+    let o = robust(&[
+        "solve",
+        "pendulum",
+        "--quiet",
+        "--max-iter",
+        "100",
+        "--option",
+        "max_iter=3",
+    ]);
+    assert_eq!(o.status.code(), Some(3), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("maximum_iterations_exceeded"),
+        "{}",
+        stderr(&o)
+    );
+}

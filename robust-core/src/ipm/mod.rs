@@ -22,7 +22,9 @@ mod solution;
 mod status;
 
 pub use log::{LogWriter, Observer, Silent};
-pub use settings::{DerivativeTest, HessianApproximation, Settings, SettingsError, WarmStart};
+pub use settings::{
+    DerivativeTest, HessianApproximation, OptionError, Settings, SettingsError, WarmStart,
+};
 pub use solution::{
     DerivativeMismatch, DerivativeReport, IterationRecord, Solution, SolveStats, StepTag,
 };

@@ -272,6 +272,74 @@ impl Default for Settings {
     }
 }
 
+/// An option given by name and text ([`Settings::set_option`]) that cannot be applied.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum OptionError {
+    /// No setting has this name.
+    #[error("unknown solver option `{0}` (the names are IPOPT's, as in `Settings`)")]
+    Unknown(String),
+    /// The text is not a value of the option's type.
+    #[error("solver option `{name}`: cannot read `{value}` ({reason})")]
+    Value {
+        /// The option.
+        name: String,
+        /// The text given.
+        value: String,
+        /// What was expected.
+        reason: String,
+    },
+    /// The value is of the right type but out of range.
+    #[error("invalid solver setting: {0}")]
+    Invalid(#[from] SettingsError),
+}
+
+impl Settings {
+    /// Sets the option `name` (IPOPT's option name, the field's) from its text, as an IPOPT
+    /// options file would: a number (`1e-3`, `500`), `yes`/`no` or `true`/`false` for a
+    /// switch, a name for a choice (`banded`, `limited-memory`; `-` and `_` alike). The
+    /// settings are validated with the new value; on any error they are left unchanged.
+    /// Options that hold data (a `custom` ordering, a warm start) are not settable by text.
+    pub fn set_option(&mut self, name: &str, value: &str) -> Result<(), OptionError> {
+        use serde_json::Value;
+        let bad = |reason: &str| OptionError::Value {
+            name: name.to_string(),
+            value: value.to_string(),
+            reason: reason.to_string(),
+        };
+        let mut all = serde_json::to_value(&*self).map_err(|e| bad(&e.to_string()))?;
+        let slot = all
+            .as_object_mut()
+            .and_then(|fields| fields.get_mut(name))
+            .ok_or_else(|| OptionError::Unknown(name.to_string()))?;
+        let text = value.trim();
+        *slot = match slot {
+            Value::Number(_) => {
+                let number = if let Ok(i) = text.parse::<u64>() {
+                    serde_json::Number::from(i)
+                } else {
+                    text.parse::<f64>()
+                        .ok()
+                        .and_then(serde_json::Number::from_f64)
+                        .ok_or_else(|| bad("expected a finite number"))?
+                };
+                Value::Number(number)
+            }
+            Value::Bool(_) => match text {
+                "yes" | "true" => Value::Bool(true),
+                "no" | "false" => Value::Bool(false),
+                _ => return Err(bad("expected yes or no")),
+            },
+            // A choice: a unit variant by name (also over a `custom` ordering).
+            Value::String(_) | Value::Object(_) => Value::String(text.replace('-', "_")),
+            _ => return Err(bad("this option is not set by text")),
+        };
+        let new: Settings = serde_json::from_value(all).map_err(|e| bad(&e.to_string()))?;
+        new.validate()?;
+        *self = new;
+        Ok(())
+    }
+}
+
 /// A setting outside its valid range.
 #[derive(Debug, Clone, PartialEq, Error)]
 #[error("{field} {requirement}, got {value}")]
@@ -487,5 +555,60 @@ mod tests {
             ..Settings::default()
         };
         assert_eq!(s.validate().unwrap_err().field, "mu_init");
+    }
+
+    #[test]
+    fn options_are_set_by_name_and_text() {
+        let mut s = Settings::default();
+        s.set_option("mu_init", "1e-3").unwrap();
+        s.set_option("max_iter", "500").unwrap();
+        s.set_option("tol", "1").unwrap();
+        s.set_option("linear_solver", "banded").unwrap();
+        s.set_option("hessian_approximation", "limited-memory")
+            .unwrap();
+        s.set_option("ordering", "natural").unwrap();
+        assert_eq!(s.mu_init, 1e-3);
+        assert_eq!(s.max_iter, 500);
+        assert_eq!(s.tol, 1.0);
+        assert_eq!(s.linear_solver, LinearSolver::Banded);
+        assert_eq!(s.hessian_approximation, HessianApproximation::LimitedMemory);
+        assert_eq!(s.ordering, Ordering::Natural);
+        // A custom ordering is replaced by a named one.
+        s.ordering = Ordering::Custom(vec![0]);
+        s.set_option("ordering", "amd").unwrap();
+        assert_eq!(s.ordering, Ordering::Amd);
+    }
+
+    #[test]
+    fn bad_options_are_named_and_change_nothing() {
+        let mut s = Settings::default();
+        let before = s.clone();
+        assert_eq!(
+            s.set_option("mu_start", "0.1"),
+            Err(OptionError::Unknown("mu_start".to_string()))
+        );
+        for (name, value) in [
+            ("mu_init", "small"),
+            ("mu_init", "nan"),
+            ("max_iter", "1.5"),
+            ("max_iter", "-3"),
+            ("linear_solver", "mumps"),
+        ] {
+            let e = s.set_option(name, value).unwrap_err();
+            assert!(
+                matches!(e, OptionError::Value { .. }),
+                "{name}={value}: {e}"
+            );
+            assert!(e.to_string().contains(name), "{e}");
+        }
+        let e = s.set_option("mu_init", "-1").unwrap_err();
+        assert!(matches!(
+            e,
+            OptionError::Invalid(SettingsError {
+                field: "mu_init",
+                ..
+            })
+        ));
+        assert_eq!(s, before);
     }
 }
