@@ -2,7 +2,8 @@
 //!
 //! In: every problem of `robust_tests::hs` from its published start, `Settings::default()`;
 //! optionally the number of timed repetitions per problem (first argument, default 20) and
-//! `lbfgs` (second argument) to replace the exact Hessian by the L-BFGS approximation. Out: a
+//! `lbfgs` (second argument) to replace the exact Hessian by the L-BFGS approximation, then
+//! any solver options as `NAME=VALUE` (e.g. `mu_strategy=adaptive`). Out: a
 //! Markdown table on stdout (problem, n, m, status, iterations, objective, median wall time of
 //! one solve, time per iteration in microseconds) and the median and mean iteration counts,
 //! to set beside IPOPT's (median 10, mean 13.6 on the CUTEst HS problems). Run it optimised:
@@ -26,7 +27,7 @@ fn median(values: &mut [f64]) -> f64 {
 }
 
 fn usage() -> ! {
-    eprintln!("usage: hs_bench [repetitions > 0] [exact | lbfgs]");
+    eprintln!("usage: hs_bench [repetitions > 0] [exact | lbfgs] [NAME=VALUE ...]");
     std::process::exit(2);
 }
 
@@ -44,11 +45,23 @@ fn main() {
         Some("lbfgs") => HessianApproximation::LimitedMemory,
         Some(_) => usage(),
     };
-    let settings = Settings {
+    let mut settings = Settings {
         hessian_approximation,
         ..Settings::default()
     };
+    for option in args.iter().skip(2) {
+        let Some((name, value)) = option.split_once('=') else {
+            usage()
+        };
+        if let Err(e) = settings.set_option(name, value) {
+            eprintln!("error: {e}");
+            std::process::exit(2);
+        }
+    }
     println!("Hessian: {hessian_approximation:?}");
+    if args.len() > 2 {
+        println!("Options: {}", args[2..].join(" "));
+    }
     println!();
     println!(
         "| problem | n | m | status | iterations | objective | f* reached | total time (ms) | time / iteration (us) |"

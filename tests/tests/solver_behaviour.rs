@@ -9,8 +9,8 @@ use std::ops::ControlFlow;
 use std::rc::Rc;
 
 use robust_core::ipm::{
-    self, DerivativeTest, HessianApproximation, IterationRecord, LogWriter, Observer, Settings,
-    Solution, SolveError, Status, WarmStart,
+    self, DerivativeTest, HessianApproximation, IterationRecord, LogWriter, MuStrategy, Observer,
+    Settings, Solution, SolveError, Status, WarmStart,
 };
 use robust_core::nlp::{EvalError, NlpProblem};
 use robust_tests::hs::{WithoutHessian, constraint_violation, find};
@@ -703,6 +703,33 @@ fn limited_memory_solves_hs_problems() {
     for number in [12, 43, 71, 100] {
         assert_solves_hs(number, &settings, false);
     }
+}
+
+/// The adaptive barrier update reaches the optimum of HS problems with and without bounds, and
+/// in free mode mu follows the complementarity instead of the monotone staircase: it rises
+/// between some iterations, which the monotone rule never does.
+#[test]
+fn adaptive_barrier_update_solves_hs_problems() {
+    let settings = Settings {
+        mu_strategy: MuStrategy::Adaptive,
+        ..Settings::default()
+    };
+    for number in [6, 12, 43, 71, 100] {
+        assert_solves_hs(number, &settings, false);
+    }
+    let s = assert_solves_hs(71, &settings, false);
+    let mus: Vec<f64> = s.records.iter().map(|r| r.lg_mu).collect();
+    assert!(
+        mus.windows(2).any(|w| w[1] > w[0]),
+        "mu never rose: {mus:?}"
+    );
+    let monotone = assert_solves_hs(71, &Settings::default(), false);
+    assert!(
+        monotone
+            .records
+            .windows(2)
+            .all(|w| w[1].lg_mu <= w[0].lg_mu)
+    );
 }
 
 #[test]

@@ -7,6 +7,7 @@
 //! final iterate and how the run ended. The restoration phase ([`super::restoration`]) runs
 //! this same loop on its own problem.
 
+use std::collections::VecDeque;
 use std::ops::ControlFlow;
 use std::time::Instant;
 
@@ -15,7 +16,7 @@ use super::lbfgs::Lbfgs;
 use super::log::Observer;
 use super::problem::{EvalFail, Inner};
 use super::restoration;
-use super::settings::Settings;
+use super::settings::{MuStrategy, Settings};
 use super::solution::{IterationRecord, StepTag as Tag};
 use super::status::Status;
 use crate::kkt::{KktSystem, KktValues, Refinement};
@@ -395,6 +396,48 @@ impl<'a, 's> Solver<'a, 's> {
         }
         let e = (dual / s_d).max(primal).max(compl / s_c);
         (e, dual / s_d, primal, compl / s_c)
+    }
+
+    /// Average and smallest products `slack * z` over the bounds (`None` without bounds).
+    fn complementarity(&self) -> Option<(f64, f64)> {
+        let (mut sum, mut min, mut count) = (0.0, f64::INFINITY, 0usize);
+        for i in 0..self.n {
+            if self.has_lo[i] {
+                let c = self.slack_lo(&self.w, i) * self.zl[i];
+                sum += c;
+                min = min.min(c);
+                count += 1;
+            }
+            if self.has_hi[i] {
+                let c = self.slack_hi(&self.w, i) * self.zu[i];
+                sum += c;
+                min = min.min(c);
+                count += 1;
+            }
+        }
+        (count > 0).then(|| (sum / count as f64, min))
+    }
+
+    /// IPOPT's primal-dual quality measure of the adaptive update (squared 2-norms of the dual
+    /// and primal infeasibility and of the complementarity, each over its dimension).
+    fn pd_quality(&mut self) -> f64 {
+        let mut gl = std::mem::take(&mut self.work.jtl);
+        self.grad_lag_into(&mut gl);
+        let dual = dot(&gl, &gl) / self.n.max(1) as f64;
+        self.work.jtl = gl;
+        let primal = dot(&self.g, &self.g) / self.m.max(1) as f64;
+        let (mut compl, mut count) = (0.0, 0usize);
+        for i in 0..self.n {
+            if self.has_lo[i] {
+                compl += (self.slack_lo(&self.w, i) * self.zl[i]).powi(2);
+                count += 1;
+            }
+            if self.has_hi[i] {
+                compl += (self.slack_hi(&self.w, i) * self.zu[i]).powi(2);
+                count += 1;
+            }
+        }
+        dual + primal + compl / count.max(1) as f64
     }
 
     /// Unscaled dual infeasibility, constraint violation and complementarity (max norms).
@@ -1077,6 +1120,9 @@ pub(crate) fn run(
     // In soft restoration: (steps taken, theta and phi where it started).
     let mut soft: Option<(usize, f64, f64)> = None;
     let mut back_from_resto = false;
+    // The adaptive barrier update runs on the original problem only; restoration is monotone.
+    let mut adaptive = (st.mu_strategy == MuStrategy::Adaptive && !s.restoration)
+        .then(|| AdaptiveMu::new(st.adaptive_mu_kkterror_red_iters));
     loop {
         // Restoration: back to the original problem as soon as it is acceptable there.
         let mut inf_pr = s.inf_pr_unscaled(&s.g);
@@ -1149,26 +1195,35 @@ pub(crate) fn run(
             return s.outcome(End::Status(Status::MaximumWallTimeExceeded), String::new());
         }
 
+        // The adaptive update sets mu in free mode; in its monotone mode, and always under
+        // the monotone strategy, mu falls by the Fiacco-McCormick rule.
+        let mu_set = match adaptive.as_mut() {
+            Some(a) => a.update(&mut s, st, e0, mu_floor, &mut tiny_step),
+            None => false,
+        };
         // Monotone barrier update; several decreases may happen at once.
-        loop {
-            let (emu, _, _, _) = s.errors(s.mu);
-            if (emu <= st.barrier_tol_factor * s.mu || tiny_step) && s.mu > mu_floor {
-                let new_mu = mu_floor.max(
-                    (st.mu_linear_decrease_factor * s.mu)
-                        .min(s.mu.powf(st.mu_superlinear_decrease_power)),
-                );
-                s.mu = new_mu;
-                s.tau = st.tau_min.max(1.0 - s.mu);
-                s.filter.clear();
-                if tiny_step {
-                    tiny_step = false;
+        if !mu_set {
+            loop {
+                let (emu, _, _, _) = s.errors(s.mu);
+                if (emu <= st.barrier_tol_factor * s.mu || tiny_step) && s.mu > mu_floor {
+                    let new_mu = mu_floor.max(
+                        (st.mu_linear_decrease_factor * s.mu)
+                            .min(s.mu.powf(st.mu_superlinear_decrease_power)),
+                    );
+                    s.mu = new_mu;
+                    s.tau = st.tau_min.max(1.0 - s.mu);
+                    s.filter.clear();
+                    if tiny_step {
+                        tiny_step = false;
+                        break;
+                    }
+                } else {
+                    if tiny_step && s.mu <= mu_floor {
+                        return s
+                            .outcome(End::Status(Status::SearchDirectionTooSmall), String::new());
+                    }
                     break;
                 }
-            } else {
-                if tiny_step && s.mu <= mu_floor {
-                    return s.outcome(End::Status(Status::SearchDirectionTooSmall), String::new());
-                }
-                break;
             }
         }
 
@@ -1359,6 +1414,96 @@ pub(crate) fn run(
             tag,
         };
         sh.iter += 1;
+    }
+}
+
+/// IPOPT's adaptive barrier update (`Settings::mu_strategy = Adaptive`): the LOQO oracle in
+/// free mode, and the KKT-error globalisation that falls back to monotone decreases while the
+/// primal-dual error stops falling.
+struct AdaptiveMu {
+    /// Free mode (the oracle sets mu) or monotone mode.
+    free: bool,
+    /// The primal-dual error at the last accepted free-mode iterates, oldest first.
+    refs: VecDeque<f64>,
+    /// How many of them are kept (`adaptive_mu_kkterror_red_iters`).
+    keep: usize,
+    /// Upper bound on mu, fixed at the first update (NaN before).
+    mu_max: f64,
+}
+
+impl AdaptiveMu {
+    fn new(keep: usize) -> Self {
+        AdaptiveMu {
+            free: true,
+            refs: VecDeque::with_capacity(keep + 1),
+            keep,
+            mu_max: f64::NAN,
+        }
+    }
+
+    /// Sufficient progress: fewer references than kept yet, or the error below the reduction
+    /// factor times one of them.
+    fn progress(&self, quality: f64, st: &Settings) -> bool {
+        self.refs.len() < self.keep
+            || self
+                .refs
+                .iter()
+                .any(|&r| quality <= st.adaptive_mu_kkterror_red_fact * r)
+    }
+
+    fn remember(&mut self, quality: f64) {
+        if self.refs.len() >= self.keep {
+            self.refs.pop_front();
+        }
+        self.refs.push_back(quality);
+    }
+
+    /// Sets mu and tau for this iteration and returns true, or returns false when the
+    /// monotone rule decides (monotone mode without the progress to leave it).
+    fn update(
+        &mut self,
+        s: &mut Solver<'_, '_>,
+        st: &Settings,
+        nlp_error: f64,
+        mu_floor: f64,
+        tiny_step: &mut bool,
+    ) -> bool {
+        let Some((avg, min)) = s.complementarity().filter(|&(avg, _)| avg > 0.0) else {
+            // No bounds: nothing for a barrier to do (IPOPT takes its smallest mu).
+            s.mu = mu_floor;
+            s.tau = st.tau_min;
+            return true;
+        };
+        if self.mu_max.is_nan() {
+            self.mu_max = st.mu_max_fact * avg;
+        }
+        let quality = s.pd_quality();
+        let progress = self.progress(quality, st) && !*tiny_step;
+        if self.free {
+            if !progress {
+                self.free = false;
+                *tiny_step = false;
+                s.mu = (st.adaptive_mu_monotone_init_factor * avg)
+                    .min(self.mu_max)
+                    .max(mu_floor);
+                s.tau = st.tau_min.max(1.0 - s.mu);
+                s.filter.clear();
+                return true;
+            }
+            self.remember(quality);
+        } else if progress {
+            self.free = true;
+            self.remember(quality);
+        } else {
+            return false;
+        }
+        // LOQO: sigma from the centrality xi = min / average complementarity.
+        let xi = min / avg;
+        let sigma = 0.1 * (0.05 * (1.0 - xi) / xi).min(2.0).powi(3);
+        s.mu = (sigma * avg).min(self.mu_max).max(mu_floor);
+        s.tau = st.tau_min.max(1.0 - nlp_error);
+        s.filter.clear();
+        true
     }
 }
 

@@ -19,6 +19,22 @@ pub enum HessianApproximation {
     LimitedMemory,
 }
 
+/// How the barrier parameter is updated (IPOPT's `mu_strategy`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum MuStrategy {
+    /// Fiacco-McCormick: `mu` falls once the barrier problem is solved to `barrier_tol_factor *
+    /// mu` (IPOPT's default).
+    #[default]
+    Monotone,
+    /// IPOPT's adaptive update: in free mode `mu` is set every iteration by the LOQO rule
+    /// (IPOPT's `mu_oracle = loqo`) from the complementarity and its centrality; when the
+    /// primal-dual error stops falling (IPOPT's `adaptive_mu_globalization = kkt-error`) the
+    /// solver switches to monotone decreases until it falls again. IPOPT's other oracles and
+    /// its default filter globalisation are not implemented.
+    Adaptive,
+}
+
 /// Which finite-difference derivative test runs at the starting point (IPOPT's `derivative_test`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
@@ -81,6 +97,19 @@ pub struct Settings {
     pub diverging_iterates_tol: f64,
     /// Initial barrier parameter.
     pub mu_init: f64,
+    /// Barrier update: monotone (the default) or adaptive.
+    pub mu_strategy: MuStrategy,
+    /// Adaptive update: `mu` stays below this factor times the average complementarity at the
+    /// first update.
+    pub mu_max_fact: f64,
+    /// Adaptive update: free mode continues while the primal-dual error falls below
+    /// `adaptive_mu_kkterror_red_fact` times one of the last this many accepted values.
+    pub adaptive_mu_kkterror_red_iters: usize,
+    /// Adaptive update: required reduction of the primal-dual error in free mode.
+    pub adaptive_mu_kkterror_red_fact: f64,
+    /// Adaptive update: on the switch to monotone mode, `mu` is this factor times the average
+    /// complementarity.
+    pub adaptive_mu_monotone_init_factor: f64,
     /// Lower bound on the barrier parameter.
     pub mu_min: f64,
     /// A barrier subproblem is solved when its error is below this factor times mu.
@@ -215,6 +244,11 @@ impl Default for Settings {
             compl_inf_tol: 1e-4,
             diverging_iterates_tol: 1e20,
             mu_init: 0.1,
+            mu_strategy: MuStrategy::Monotone,
+            mu_max_fact: 1000.0,
+            adaptive_mu_kkterror_red_iters: 4,
+            adaptive_mu_kkterror_red_fact: 0.9999,
+            adaptive_mu_monotone_init_factor: 0.8,
             mu_min: 1e-11,
             barrier_tol_factor: 10.0,
             mu_linear_decrease_factor: 0.2,
@@ -418,6 +452,19 @@ impl Settings {
         nonnegative("compl_inf_tol", self.compl_inf_tol)?;
         positive("diverging_iterates_tol", self.diverging_iterates_tol)?;
         positive("mu_init", self.mu_init)?;
+        positive("mu_max_fact", self.mu_max_fact)?;
+        positive(
+            "adaptive_mu_kkterror_red_iters",
+            self.adaptive_mu_kkterror_red_iters as f64,
+        )?;
+        open_unit(
+            "adaptive_mu_kkterror_red_fact",
+            self.adaptive_mu_kkterror_red_fact,
+        )?;
+        open_unit(
+            "adaptive_mu_monotone_init_factor",
+            self.adaptive_mu_monotone_init_factor,
+        )?;
         positive("mu_min", self.mu_min)?;
         positive("barrier_tol_factor", self.barrier_tol_factor)?;
         open_unit("mu_linear_decrease_factor", self.mu_linear_decrease_factor)?;
