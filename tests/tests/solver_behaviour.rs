@@ -9,8 +9,8 @@ use std::ops::ControlFlow;
 use std::rc::Rc;
 
 use robust_core::ipm::{
-    self, DerivativeTest, HessianApproximation, IterationRecord, LogWriter, MuStrategy, Observer,
-    Settings, Solution, SolveError, Status, WarmStart,
+    self, AdaptiveMuGlobalization, DerivativeTest, HessianApproximation, IterationRecord,
+    LogWriter, MuStrategy, Observer, Settings, Solution, SolveError, Status, WarmStart,
 };
 use robust_core::nlp::{EvalError, NlpProblem};
 use robust_tests::hs::{WithoutHessian, constraint_violation, find};
@@ -710,13 +710,23 @@ fn limited_memory_solves_hs_problems() {
 /// between some iterations, which the monotone rule never does.
 #[test]
 fn adaptive_barrier_update_solves_hs_problems() {
+    for globalization in [
+        AdaptiveMuGlobalization::ObjConstrFilter,
+        AdaptiveMuGlobalization::KktError,
+    ] {
+        let settings = Settings {
+            mu_strategy: MuStrategy::Adaptive,
+            adaptive_mu_globalization: globalization,
+            ..Settings::default()
+        };
+        for number in [6, 12, 43, 71, 100] {
+            assert_solves_hs(number, &settings, false);
+        }
+    }
     let settings = Settings {
         mu_strategy: MuStrategy::Adaptive,
         ..Settings::default()
     };
-    for number in [6, 12, 43, 71, 100] {
-        assert_solves_hs(number, &settings, false);
-    }
     let s = assert_solves_hs(71, &settings, false);
     let mus: Vec<f64> = s.records.iter().map(|r| r.lg_mu).collect();
     assert!(

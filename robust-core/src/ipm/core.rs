@@ -16,7 +16,7 @@ use super::lbfgs::Lbfgs;
 use super::log::Observer;
 use super::problem::{EvalFail, Inner};
 use super::restoration;
-use super::settings::{MuStrategy, Settings};
+use super::settings::{AdaptiveMuGlobalization, MuStrategy, Settings};
 use super::solution::{IterationRecord, StepTag as Tag};
 use super::status::Status;
 use crate::kkt::{KktSystem, KktValues, Refinement};
@@ -1418,12 +1418,15 @@ pub(crate) fn run(
 }
 
 /// IPOPT's adaptive barrier update (`Settings::mu_strategy = Adaptive`): the LOQO oracle in
-/// free mode, and the KKT-error globalisation that falls back to monotone decreases while the
-/// primal-dual error stops falling.
+/// free mode, and a globalisation that falls back to monotone decreases while free mode makes
+/// no progress: a filter of objective and constraint violation, or the primal-dual error.
 struct AdaptiveMu {
     /// Free mode (the oracle sets mu) or monotone mode.
     free: bool,
-    /// The primal-dual error at the last accepted free-mode iterates, oldest first.
+    /// Filter globalisation: `(theta, f)` of the accepted free-mode iterates.
+    filter: Filter,
+    /// KKT-error globalisation: the primal-dual error at the last accepted free-mode iterates,
+    /// oldest first.
     refs: VecDeque<f64>,
     /// How many of them are kept (`adaptive_mu_kkterror_red_iters`).
     keep: usize,
@@ -1433,29 +1436,46 @@ struct AdaptiveMu {
 
 impl AdaptiveMu {
     fn new(keep: usize) -> Self {
+        let mut filter = Filter::default();
+        filter.reserve(RESERVED_ITERATIONS);
         AdaptiveMu {
             free: true,
+            filter,
             refs: VecDeque::with_capacity(keep + 1),
             keep,
             mu_max: f64::NAN,
         }
     }
 
-    /// Sufficient progress: fewer references than kept yet, or the error below the reduction
-    /// factor times one of them.
-    fn progress(&self, quality: f64, st: &Settings) -> bool {
-        self.refs.len() < self.keep
-            || self
-                .refs
-                .iter()
-                .any(|&r| quality <= st.adaptive_mu_kkterror_red_fact * r)
+    /// Sufficient progress at `(theta, f)` with optimality error `nlp_error` and primal-dual
+    /// quality `quality`: acceptable to the filter with a margin, or (KKT error) fewer
+    /// references than kept yet or the quality below the reduction factor times one of them.
+    fn progress(&self, st: &Settings, theta: f64, f: f64, nlp_error: f64, quality: f64) -> bool {
+        match st.adaptive_mu_globalization {
+            AdaptiveMuGlobalization::ObjConstrFilter => {
+                let margin = st.filter_margin_fact * st.filter_max_margin.min(nlp_error);
+                self.filter.acceptable(theta + margin, f + margin)
+            }
+            AdaptiveMuGlobalization::KktError => {
+                self.refs.len() < self.keep
+                    || self
+                        .refs
+                        .iter()
+                        .any(|&r| quality <= st.adaptive_mu_kkterror_red_fact * r)
+            }
+        }
     }
 
-    fn remember(&mut self, quality: f64) {
-        if self.refs.len() >= self.keep {
-            self.refs.pop_front();
+    fn remember(&mut self, st: &Settings, theta: f64, f: f64, quality: f64) {
+        match st.adaptive_mu_globalization {
+            AdaptiveMuGlobalization::ObjConstrFilter => self.filter.add(theta, f),
+            AdaptiveMuGlobalization::KktError => {
+                if self.refs.len() >= self.keep {
+                    self.refs.pop_front();
+                }
+                self.refs.push_back(quality);
+            }
         }
-        self.refs.push_back(quality);
     }
 
     /// Sets mu and tau for this iteration and returns true, or returns false when the
@@ -1477,8 +1497,12 @@ impl AdaptiveMu {
         if self.mu_max.is_nan() {
             self.mu_max = st.mu_max_fact * avg;
         }
-        let quality = s.pd_quality();
-        let progress = self.progress(quality, st) && !*tiny_step;
+        let quality = match st.adaptive_mu_globalization {
+            AdaptiveMuGlobalization::KktError => s.pd_quality(),
+            AdaptiveMuGlobalization::ObjConstrFilter => 0.0,
+        };
+        let (theta, f) = (norm_1(&s.g), s.f);
+        let progress = self.progress(st, theta, f, nlp_error, quality) && !*tiny_step;
         if self.free {
             if !progress {
                 self.free = false;
@@ -1490,10 +1514,10 @@ impl AdaptiveMu {
                 s.filter.clear();
                 return true;
             }
-            self.remember(quality);
+            self.remember(st, theta, f, quality);
         } else if progress {
             self.free = true;
-            self.remember(quality);
+            self.remember(st, theta, f, quality);
         } else {
             return false;
         }

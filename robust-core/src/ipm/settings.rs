@@ -28,11 +28,24 @@ pub enum MuStrategy {
     #[default]
     Monotone,
     /// IPOPT's adaptive update: in free mode `mu` is set every iteration by the LOQO rule
-    /// (IPOPT's `mu_oracle = loqo`) from the complementarity and its centrality; when the
-    /// primal-dual error stops falling (IPOPT's `adaptive_mu_globalization = kkt-error`) the
-    /// solver switches to monotone decreases until it falls again. IPOPT's other oracles and
-    /// its default filter globalisation are not implemented.
+    /// (IPOPT's `mu_oracle = loqo`) from the complementarity and its centrality; when free mode
+    /// stops making progress (`adaptive_mu_globalization`) the solver switches to monotone
+    /// decreases until it does again. IPOPT's other oracles (its default is the quality
+    /// function) are not implemented.
     Adaptive,
+}
+
+/// When the adaptive barrier update leaves free mode (IPOPT's `adaptive_mu_globalization`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum AdaptiveMuGlobalization {
+    /// A free-mode iterate must be acceptable to a filter of the objective and the constraint
+    /// violation of the earlier ones, with a margin (IPOPT's default).
+    #[default]
+    ObjConstrFilter,
+    /// The primal-dual error must fall below `adaptive_mu_kkterror_red_fact` times one of the
+    /// last `adaptive_mu_kkterror_red_iters` accepted values.
+    KktError,
 }
 
 /// Which finite-difference derivative test runs at the starting point (IPOPT's `derivative_test`).
@@ -102,7 +115,14 @@ pub struct Settings {
     /// Adaptive update: `mu` stays below this factor times the average complementarity at the
     /// first update.
     pub mu_max_fact: f64,
-    /// Adaptive update: free mode continues while the primal-dual error falls below
+    /// Adaptive update: the test that keeps free mode.
+    pub adaptive_mu_globalization: AdaptiveMuGlobalization,
+    /// Adaptive update, filter globalisation: the margin is this factor times the optimality
+    /// error (at most `filter_max_margin`).
+    pub filter_margin_fact: f64,
+    /// Adaptive update, filter globalisation: the largest margin.
+    pub filter_max_margin: f64,
+    /// Adaptive update, KKT-error globalisation: free mode continues while the primal-dual error falls below
     /// `adaptive_mu_kkterror_red_fact` times one of the last this many accepted values.
     pub adaptive_mu_kkterror_red_iters: usize,
     /// Adaptive update: required reduction of the primal-dual error in free mode.
@@ -246,6 +266,9 @@ impl Default for Settings {
             mu_init: 0.1,
             mu_strategy: MuStrategy::Monotone,
             mu_max_fact: 1000.0,
+            adaptive_mu_globalization: AdaptiveMuGlobalization::ObjConstrFilter,
+            filter_margin_fact: 1e-5,
+            filter_max_margin: 1.0,
             adaptive_mu_kkterror_red_iters: 4,
             adaptive_mu_kkterror_red_fact: 0.9999,
             adaptive_mu_monotone_init_factor: 0.8,
@@ -453,6 +476,8 @@ impl Settings {
         positive("diverging_iterates_tol", self.diverging_iterates_tol)?;
         positive("mu_init", self.mu_init)?;
         positive("mu_max_fact", self.mu_max_fact)?;
+        open_unit("filter_margin_fact", self.filter_margin_fact)?;
+        positive("filter_max_margin", self.filter_max_margin)?;
         positive(
             "adaptive_mu_kkterror_red_iters",
             self.adaptive_mu_kkterror_red_iters as f64,
