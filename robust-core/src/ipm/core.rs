@@ -398,23 +398,22 @@ impl<'a, 's> Solver<'a, 's> {
         (e, dual / s_d, primal, compl / s_c)
     }
 
+    /// The products `slack * z` of the finite bounds, per variable its lower bound first.
+    fn bound_products(&self) -> impl Iterator<Item = f64> + '_ {
+        (0..self.n).flat_map(move |i| {
+            let lo = self.has_lo[i].then(|| self.slack_lo(&self.w, i) * self.zl[i]);
+            let hi = self.has_hi[i].then(|| self.slack_hi(&self.w, i) * self.zu[i]);
+            lo.into_iter().chain(hi)
+        })
+    }
+
     /// Average and smallest products `slack * z` over the bounds (`None` without bounds).
     fn complementarity(&self) -> Option<(f64, f64)> {
-        let (mut sum, mut min, mut count) = (0.0, f64::INFINITY, 0usize);
-        for i in 0..self.n {
-            if self.has_lo[i] {
-                let c = self.slack_lo(&self.w, i) * self.zl[i];
-                sum += c;
-                min = min.min(c);
-                count += 1;
-            }
-            if self.has_hi[i] {
-                let c = self.slack_hi(&self.w, i) * self.zu[i];
-                sum += c;
-                min = min.min(c);
-                count += 1;
-            }
-        }
+        let (sum, min, count) = self
+            .bound_products()
+            .fold((0.0, f64::INFINITY, 0usize), |(s, m, k), c| {
+                (s + c, m.min(c), k + 1)
+            });
         (count > 0).then(|| (sum / count as f64, min))
     }
 
@@ -426,17 +425,9 @@ impl<'a, 's> Solver<'a, 's> {
         let dual = dot(&gl, &gl) / self.n.max(1) as f64;
         self.work.jtl = gl;
         let primal = dot(&self.g, &self.g) / self.m.max(1) as f64;
-        let (mut compl, mut count) = (0.0, 0usize);
-        for i in 0..self.n {
-            if self.has_lo[i] {
-                compl += (self.slack_lo(&self.w, i) * self.zl[i]).powi(2);
-                count += 1;
-            }
-            if self.has_hi[i] {
-                compl += (self.slack_hi(&self.w, i) * self.zu[i]).powi(2);
-                count += 1;
-            }
-        }
+        let (compl, count) = self
+            .bound_products()
+            .fold((0.0, 0usize), |(s, k), c| (s + c * c, k + 1));
         dual + primal + compl / count.max(1) as f64
     }
 

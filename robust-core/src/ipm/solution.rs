@@ -168,7 +168,8 @@ pub struct SolveStats {
     /// Total wall-clock seconds of the solve.
     pub total_seconds: f64,
     /// The factorisation of the main KKT matrix (`banded` or `faer`, as chosen by
-    /// [`Settings::linear_solver`](crate::ipm::Settings::linear_solver)).
+    /// [`Settings::linear_solver`](crate::ipm::Settings::linear_solver); the setting itself
+    /// when the solve ended before the KKT analysis).
     pub linear_solver: LinearSolver,
 }
 
