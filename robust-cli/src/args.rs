@@ -242,6 +242,9 @@ pub struct BenchArgs {
     /// The starting trajectory.
     #[arg(long, value_enum, default_value_t = BenchStart::Zeros)]
     pub start: BenchStart,
+    /// Run each case this many times and report the fastest (the JSON rows keep every total).
+    #[arg(long, default_value_t = 1, value_name = "R", value_parser = clap::value_parser!(u64).range(1..))]
+    pub repeat: u64,
     /// Write the rows as JSON here.
     #[arg(long, value_name = "PATH")]
     pub json: Option<PathBuf>,

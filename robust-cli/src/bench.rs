@@ -58,6 +58,9 @@ pub struct BenchRow {
     pub linear_algebra_seconds: f64,
     /// Numeric factorisations.
     pub factorizations: usize,
+    /// With `--repeat R`: the total seconds of every repeat, in order (the row is the fastest).
+    #[serde(default)]
+    pub repeat_totals: Vec<f64>,
     /// Peak resident memory of the process in bytes (VmHWM), if the system reports it.
     pub peak_memory_bytes: Option<u64>,
 }
@@ -127,16 +130,30 @@ pub fn run(args: &BenchArgs) -> Result<(), CliError> {
                     HessianArg::ResidualGaussNewton => "residual-gauss-newton",
                 });
             }
-            let output = command.output()?;
-            let text = String::from_utf8_lossy(&output.stdout);
-            let row: BenchRow = text
-                .lines()
-                .rev()
-                .find_map(|line| serde_json::from_str(line).ok())
-                .ok_or_else(|| CliError::Bench {
-                    horizon,
-                    message: String::from_utf8_lossy(&output.stderr).trim().to_string(),
-                })?;
+            // The fastest of the repeats is the row; the totals of all of them go with it.
+            let mut best: Option<BenchRow> = None;
+            let mut totals = Vec::new();
+            for _ in 0..args.repeat {
+                let output = command.output()?;
+                let text = String::from_utf8_lossy(&output.stdout);
+                let row: BenchRow = text
+                    .lines()
+                    .rev()
+                    .find_map(|line| serde_json::from_str(line).ok())
+                    .ok_or_else(|| CliError::Bench {
+                        horizon,
+                        message: String::from_utf8_lossy(&output.stderr).trim().to_string(),
+                    })?;
+                totals.push(row.total_seconds);
+                if best
+                    .as_ref()
+                    .is_none_or(|b| row.total_seconds < b.total_seconds)
+                {
+                    best = Some(row);
+                }
+            }
+            let Some(mut row) = best else { continue };
+            row.repeat_totals = totals;
             print_row(&mut out, &row)?;
             out.flush()?;
             rows.push(row);
@@ -211,6 +228,7 @@ pub fn run_one(
         function_seconds: stats.function_seconds,
         linear_algebra_seconds: stats.linear_algebra_seconds,
         factorizations: stats.factorizations,
+        repeat_totals: Vec::new(),
         peak_memory_bytes: peak_memory_bytes(),
     })
 }

@@ -50,3 +50,43 @@ fn bench_rejects_a_bad_horizon_list() {
     assert_eq!(out.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&out.stderr).contains("--horizons"));
 }
+
+#[test]
+fn bench_repeats_each_case_and_keeps_the_fastest() {
+    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("bench_repeat");
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("create scratch dir");
+    let json = dir.join("bench.json");
+    let out = Command::new(env!("CARGO_BIN_EXE_robust"))
+        .args([
+            "bench",
+            "--horizons",
+            "30",
+            "--robust",
+            "on",
+            "--repeat",
+            "3",
+        ])
+        .arg("--json")
+        .arg(&json)
+        .output()
+        .expect("the robust binary runs");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let rows: Vec<serde_json::Value> =
+        serde_json::from_str(&std::fs::read_to_string(&json).expect("report written"))
+            .expect("JSON rows");
+    assert_eq!(rows.len(), 1);
+    let totals: Vec<f64> = rows[0]["repeat_totals"]
+        .as_array()
+        .expect("repeat totals")
+        .iter()
+        .map(|t| t.as_f64().expect("a number"))
+        .collect();
+    assert_eq!(totals.len(), 3);
+    let fastest = totals.iter().copied().fold(f64::INFINITY, f64::min);
+    assert_eq!(rows[0]["total_seconds"].as_f64(), Some(fastest));
+}
