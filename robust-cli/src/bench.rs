@@ -12,7 +12,7 @@
 use crate::args::{BenchArgs, BenchStart, HessianArg, LinearSolverArg, RobustChoice};
 use crate::error::CliError;
 use robust_core::ipm::{self, Settings};
-use robust_core::report::{snake_case_name, status_name};
+use robust_core::report::{status_name, variant_name};
 use robust_core::transcription::{self, HessianMode, RobustForm, TrajectoryGuess};
 use robust_models::Pendulum;
 use serde::{Deserialize, Serialize};
@@ -214,10 +214,8 @@ pub fn run_one(
     Ok(BenchRow {
         horizon,
         robust,
-        hessian: snake_case_name(&scenario.hessian)
-            .unwrap_or_else(|| format!("{:?}", scenario.hessian)),
-        linear_solver: snake_case_name(&stats.linear_solver)
-            .unwrap_or_else(|| format!("{:?}", stats.linear_solver)),
+        hessian: variant_name(&scenario.hessian),
+        linear_solver: variant_name(&stats.linear_solver),
         start: start.name().to_string(),
         options: options.to_vec(),
         status: status_name(solution.status),

@@ -4,12 +4,17 @@
 use std::path::PathBuf;
 use std::process::Command;
 
-#[test]
-fn bench_runs_each_case_in_a_child_and_writes_the_rows() {
-    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("bench_rows");
+/// A fresh directory under the target directory for one test's files.
+fn scratch(name: &str) -> PathBuf {
+    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(name);
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).expect("create scratch dir");
-    let json = dir.join("bench.json");
+    dir
+}
+
+#[test]
+fn bench_runs_each_case_in_a_child_and_writes_the_rows() {
+    let json = scratch("bench_rows").join("bench.json");
     let out = Command::new(env!("CARGO_BIN_EXE_robust"))
         .args(["bench", "--horizons", "30,60", "--robust", "both", "--json"])
         .arg(&json)
@@ -53,10 +58,7 @@ fn bench_rejects_a_bad_horizon_list() {
 
 #[test]
 fn bench_repeats_each_case_and_keeps_the_fastest() {
-    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("bench_repeat");
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).expect("create scratch dir");
-    let json = dir.join("bench.json");
+    let json = scratch("bench_repeat").join("bench.json");
     let out = Command::new(env!("CARGO_BIN_EXE_robust"))
         .args([
             "bench",

@@ -211,23 +211,6 @@ fn parameters<M: Model<NX, NU>, const NX: usize, const NU: usize>(
         .collect()
 }
 
-/// A weight as rows (the identity when absent).
-fn square(w: Option<&Weight>, n: usize) -> Vec<Vec<f64>> {
-    match w {
-        None => (0..n)
-            .map(|i| (0..n).map(|j| f64::from(u8::from(i == j))).collect())
-            .collect(),
-        Some(Weight::Full(rows)) => rows.clone(),
-        Some(Weight::Diagonal(d)) => (0..d.len())
-            .map(|i| {
-                (0..d.len())
-                    .map(|j| if i == j { d[i] } else { 0.0 })
-                    .collect()
-            })
-            .collect(),
-    }
-}
-
 impl SolveReport {
     /// The report of `solution`, a solve of `scenario` for `model` registered as `name`.
     pub fn new<M: Model<NX, NU>, const NX: usize, const NU: usize>(
@@ -236,11 +219,11 @@ impl SolveReport {
         scenario: &Scenario,
         solution: &TrajectorySolution<NX, NU>,
     ) -> Self {
-        let weight = |w: &Option<Weight>| square(w.as_ref(), NX);
+        // Weights as rows, the identity when absent (the solve checked their shapes).
+        let square = |w: &Weight| matrix_rows(&w.matrix::<NX>());
+        let weight = |w: &Option<Weight>| square(w.as_ref().unwrap_or(&Weight::identity(NX)));
         let s = match &scenario.robust.s_stages {
-            Some(stages) => {
-                StageMatrices::PerStage(stages.iter().map(|w| square(Some(w), NX)).collect())
-            }
+            Some(stages) => StageMatrices::PerStage(stages.iter().map(square).collect()),
             None => StageMatrices::Constant(weight(&scenario.robust.s)),
         };
         let form = scenario.robust.form;
@@ -348,7 +331,13 @@ pub fn rows<const N: usize>(values: &[[f64; N]]) -> Vec<Vec<f64>> {
 
 /// The solver status's name in the reports, e.g. `optimal`, `maximum_iterations_exceeded`.
 pub fn status_name(status: Status) -> String {
-    snake_case_name(&status).unwrap_or_else(|| format!("{status:?}"))
+    variant_name(&status)
+}
+
+/// The snake-case name of a unit enum variant ([`snake_case_name`]), or its `Debug` form for
+/// a variant with data.
+pub fn variant_name<T: Serialize + std::fmt::Debug>(value: &T) -> String {
+    snake_case_name(value).unwrap_or_else(|| format!("{value:?}"))
 }
 
 /// The snake-case name serde gives a unit enum variant (e.g. a solver status), if it has one.

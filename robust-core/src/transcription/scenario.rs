@@ -80,7 +80,7 @@ impl Weight {
     }
 
     /// The matrix; the shape must have been checked.
-    fn matrix<const N: usize>(&self) -> SMatrix<f64, N, N> {
+    pub(crate) fn matrix<const N: usize>(&self) -> SMatrix<f64, N, N> {
         match self {
             Weight::Diagonal(d) => SMatrix::from_fn(|i, j| {
                 if i == j {
