@@ -3,7 +3,8 @@
 //! second-order corrections, acceptance, log record) reuses the solver's buffers.
 //!
 //! In: problems whose callbacks do not allocate (the paper's robust pendulum at a short horizon,
-//! with the exact and the Gauss-Newton Hessian; Hock-Schittkowski 71). Out: the number of heap
+//! with the exact and the Gauss-Newton Hessian; the acrobot's swing-up, whose line search runs
+//! the watchdog; Hock-Schittkowski 71). Out: the number of heap
 //! allocations between consecutive iteration records, counted by dhat's global allocator,
 //! must be zero from iteration 1 to iteration 2 onwards.
 
@@ -12,8 +13,8 @@ use std::ops::ControlFlow;
 use robust_core::Model;
 use robust_core::ipm::{self, IterationRecord, Observer, Settings, Status};
 use robust_core::transcription::{HessianMode, TrajectoryProblem};
-use robust_models::Pendulum;
 use robust_models::scenarios::default_scenario;
+use robust_models::{Acrobot, Pendulum};
 
 // dhat's allocator counts every heap block; this binary holds this one test only.
 #[global_allocator]
@@ -26,12 +27,15 @@ fn allocations() -> u64 {
 /// Snapshots the allocation counter at every iteration record, into room reserved up front.
 struct Counter {
     at: Vec<(usize, bool, u64)>,
+    /// Whether a step of the watchdog was logged.
+    watchdog: bool,
 }
 
 impl Counter {
     fn new() -> Self {
         Self {
             at: Vec::with_capacity(1000),
+            watchdog: false,
         }
     }
 
@@ -57,6 +61,7 @@ impl Counter {
 impl Observer for Counter {
     fn iteration(&mut self, record: &IterationRecord) -> ControlFlow<()> {
         let blocks = allocations();
+        self.watchdog |= record.tag.contains('w') || record.tag.contains('W');
         if self.at.len() < self.at.capacity() {
             self.at.push((record.iter, record.restoration, blocks));
         }
@@ -93,6 +98,22 @@ fn iterations_after_the_first_do_not_allocate() {
         );
         assert!(bad.is_empty(), "{hessian:?}: (iteration, blocks) {bad:?}");
     }
+
+    let resolved = default_scenario("acrobot")
+        .expect("acrobot scenario")
+        .resolve::<4, 1>(Acrobot::info())
+        .expect("valid scenario");
+    let mut nlp = TrajectoryProblem::new(Acrobot::default(), resolved);
+    let mut counter = Counter::new();
+    let sol = ipm::solve_with(&mut nlp, &Settings::default(), &mut counter).expect("solve");
+    assert_eq!(sol.status, Status::Optimal);
+    assert!(
+        counter.watchdog,
+        "the acrobot's line search runs the watchdog"
+    );
+    let (bad, checked) = counter.allocating_iterations();
+    assert!(checked >= 50, "acrobot: only {checked} iterations checked");
+    assert!(bad.is_empty(), "acrobot: (iteration, blocks) {bad:?}");
 
     let mut hs71 = robust_tests::hs::find(71).expect("HS 71").problem();
     let mut counter = Counter::new();

@@ -143,13 +143,36 @@ struct Work {
     jac_new: Vec<f64>,
     lam_new: Vec<f64>,
     /// Iterate saved before a soft-restoration step.
-    saved_w: Vec<f64>,
-    saved_lam: Vec<f64>,
-    saved_zl: Vec<f64>,
-    saved_zu: Vec<f64>,
-    saved_g: Vec<f64>,
-    saved_grad: Vec<f64>,
-    saved_jac: Vec<f64>,
+    saved: SavedIterate,
+}
+
+/// A copy of the iterate, its multipliers and its first derivatives, in buffers allocated once
+/// (`clone_from` into them keeps their allocations).
+#[derive(Default)]
+struct SavedIterate {
+    w: Vec<f64>,
+    lam: Vec<f64>,
+    zl: Vec<f64>,
+    zu: Vec<f64>,
+    f: f64,
+    g: Vec<f64>,
+    grad: Vec<f64>,
+    jac: Vec<f64>,
+}
+
+impl SavedIterate {
+    fn new(n: usize, m: usize, nnz_j: usize) -> Self {
+        Self {
+            w: vec![0.0; n],
+            lam: vec![0.0; m],
+            zl: vec![0.0; n],
+            zu: vec![0.0; n],
+            f: 0.0,
+            g: vec![0.0; m],
+            grad: vec![0.0; n],
+            jac: vec![0.0; nnz_j],
+        }
+    }
 }
 
 impl Trial {
@@ -188,13 +211,7 @@ impl Work {
             grad_new: vec![0.0; n],
             jac_new: vec![0.0; nnz_j],
             lam_new: vec![0.0; m],
-            saved_w: vec![0.0; n],
-            saved_lam: vec![0.0; m],
-            saved_zl: vec![0.0; n],
-            saved_zu: vec![0.0; n],
-            saved_g: vec![0.0; m],
-            saved_grad: vec![0.0; n],
-            saved_jac: vec![0.0; nnz_j],
+            saved: SavedIterate::new(n, m, nnz_j),
         }
     }
 }
@@ -917,6 +934,38 @@ impl<'a, 's> Solver<'a, 's> {
         }
     }
 
+    /// Adds the filter entry of a point with violation `theta` and barrier function `phi`
+    /// (with the margins `gamma_theta`, `gamma_phi`).
+    fn augment_filter(&mut self, theta: f64, phi: f64) {
+        let st = self.st;
+        self.filter
+            .add((1.0 - st.gamma_theta) * theta, phi - st.gamma_phi * theta);
+    }
+
+    /// Copies the iterate, its multipliers and first derivatives into `into`.
+    fn save_iterate(&self, into: &mut SavedIterate) {
+        into.w.clone_from(&self.w);
+        into.lam.clone_from(&self.lam);
+        into.zl.clone_from(&self.zl);
+        into.zu.clone_from(&self.zu);
+        into.f = self.f;
+        into.g.clone_from(&self.g);
+        into.grad.clone_from(&self.grad);
+        into.jac.clone_from(&self.jac);
+    }
+
+    /// Exchanges the iterate with a saved one (restores it; `saved` then holds the other).
+    fn swap_iterate(&mut self, saved: &mut SavedIterate) {
+        std::mem::swap(&mut self.w, &mut saved.w);
+        std::mem::swap(&mut self.lam, &mut saved.lam);
+        std::mem::swap(&mut self.zl, &mut saved.zl);
+        std::mem::swap(&mut self.zu, &mut saved.zu);
+        std::mem::swap(&mut self.f, &mut saved.f);
+        std::mem::swap(&mut self.g, &mut saved.g);
+        std::mem::swap(&mut self.grad, &mut saved.grad);
+        std::mem::swap(&mut self.jac, &mut saved.jac);
+    }
+
     /// Resets the iterate after restoration: bound multipliers by a Newton step on the
     /// complementarity (reset to 1 if large), `lambda` by least squares.
     fn after_restoration(&mut self, sh: &mut Shared<'_>, w_new: Vec<f64>) -> Result<(), EvalFail> {
@@ -1061,6 +1110,7 @@ pub(crate) fn run(
         c_soc: vec![0.0; m],
         rhs: vec![0.0; n + m + rank],
     };
+    let mut watchdog = Watchdog::new(st, n, m, jac_len);
     // Reserved so that logging an iteration and adding a filter entry do not allocate.
     let expected_iters = st.max_iter.min(RESERVED_ITERATIONS) + 1;
     sh.records.reserve(expected_iters);
@@ -1221,9 +1271,20 @@ pub(crate) fn run(
         if let Err(e) = s.eval_hessian() {
             return s.outcome(End::Status(fail_status(&e)), e.message().to_string());
         }
+        // IPOPT's watchdog forgets everything when mu changed since the last line search.
+        if watchdog.last_mu != s.mu {
+            watchdog.reset();
+            watchdog.last_mu = s.mu;
+        }
         let step = s.direction(sh, &mut dir);
+        let mut back_to_reference = false;
         let dw = match step {
             Ok(d) => d,
+            // Without a step the watchdog goes back to its reference point and backtracks.
+            Err(_) if watchdog.active => {
+                back_to_reference = true;
+                0.0
+            }
             Err(fail) => {
                 let msg = match fail {
                     StepFail::Perturbation => {
@@ -1236,6 +1297,7 @@ pub(crate) fn run(
                 }
                 match enter_restoration(&mut s, sh, &mut info) {
                     Ok(()) => {
+                        watchdog.reset();
                         back_from_resto = true;
                         continue;
                     }
@@ -1243,20 +1305,116 @@ pub(crate) fn run(
                 }
             }
         };
-        let alpha_max = s.primal_ftb(&dir.dx);
-        let alpha_z = s.dual_ftb(&dir.dzl, &dir.dzu);
-        let theta = norm_1(&s.g);
-        let phi = s.barrier(&s.w, s.f, s.mu);
-        let gd = s.barrier_slope(&dir.dx);
         let d_norm = norm_inf(&dir.dx);
-
         // A negligible step: take it whole and decrease mu.
-        let tiny = (0..n).all(|i| dir.dx[i].abs() / (1.0 + s.w[i].abs()) < 10.0 * f64::EPSILON)
+        let mut tiny = !back_to_reference
+            && (0..n).all(|i| dir.dx[i].abs() / (1.0 + s.w[i].abs()) < 10.0 * f64::EPSILON)
             && norm_inf(&s.g) < 1e-4;
         let mut tag = Tag::default();
+        // The first trial step was tried already (by the watchdog, from its reference point).
+        let mut skip_first = false;
+        if watchdog.active && (back_to_reference || tiny) {
+            watchdog.stop(&mut s, &mut dir);
+            tag.push('w');
+            tiny = false;
+            skip_first = true;
+        }
+        // The values the line search needs of the current point (the watchdog's reference
+        // point holds them already).
+        let current = if skip_first {
+            watchdog.reference
+        } else {
+            Reference {
+                theta: norm_1(&s.g),
+                phi: s.barrier(&s.w, s.f, s.mu),
+                gd: s.barrier_slope(&dir.dx),
+                alpha: s.primal_ftb(&dir.dx),
+                alpha_z: s.dual_ftb(&dir.dzl, &dir.dzu),
+            }
+        };
+        if !watchdog.active
+            && st.watchdog_shortened_iter_trigger > 0
+            && watchdog.shortened >= st.watchdog_shortened_iter_trigger
+            && !tiny
+            && soft.is_none()
+        {
+            watchdog.start(&s, &dir, current);
+        }
+
         let mut ls = 0usize;
         let mut accepted = false;
-        let mut alpha = alpha_max;
+        if watchdog.active {
+            // One full step, accepted without the test up to `watchdog_trial_iter_max` times;
+            // accepted for good once it passes the test against the reference point.
+            ls = 1;
+            let (alpha, alpha_z) = (current.alpha, current.alpha_z);
+            let evaluated = s.trial(&mut trial, alpha, &dir.dx);
+            if let Err(EvalFail::Panic(msg)) = &evaluated {
+                return s.outcome(End::Status(Status::UnrecoverableException), msg.clone());
+            }
+            let reference = &watchdog.reference;
+            let passed = evaluated.is_ok().then(|| {
+                s.acceptable(
+                    reference.alpha,
+                    reference.gd,
+                    reference.theta,
+                    reference.phi,
+                    &trial,
+                )
+            });
+            let (theta_ref, phi_ref) = (reference.theta, reference.phi);
+            let take = match passed {
+                Some(Some(_)) => true,
+                Some(None) => watchdog.trials < st.watchdog_trial_iter_max,
+                None => false,
+            };
+            if take {
+                match s.accept(&mut trial, &dir, alpha, alpha_z) {
+                    Ok(()) => {
+                        accepted = true;
+                        if let Some(Some((f_type, augment))) = passed {
+                            if augment {
+                                s.augment_filter(theta_ref, phi_ref);
+                            }
+                            tag.push_front(if f_type { 'f' } else { 'h' });
+                            tag.push('W');
+                            watchdog.active = false;
+                        } else {
+                            tag.push_front('w');
+                            watchdog.trials += 1;
+                        }
+                    }
+                    Err(EvalFail::Panic(msg)) => {
+                        return s.outcome(End::Status(Status::UnrecoverableException), msg);
+                    }
+                    Err(_) => {}
+                }
+            }
+            if !accepted {
+                watchdog.stop(&mut s, &mut dir);
+                tag.push('w');
+                skip_first = true;
+                ls = 0;
+            }
+        }
+        // After the watchdog went back to its reference point, the line search is the
+        // reference point's, from half its full step.
+        let Reference {
+            theta,
+            phi,
+            gd,
+            alpha: alpha_max,
+            alpha_z,
+        } = if skip_first {
+            watchdog.reference
+        } else {
+            current
+        };
+        let mut alpha = if skip_first {
+            0.5 * alpha_max
+        } else {
+            alpha_max
+        };
         if tiny && s.trial(&mut trial, alpha, &dir.dx).is_ok() {
             match s.accept(&mut trial, &dir, alpha, alpha_z) {
                 Ok(()) => {
@@ -1298,10 +1456,7 @@ pub(crate) fn run(
                         match s.accept(&mut trial, &dir, alpha, alpha_z) {
                             Ok(()) => {
                                 if augment {
-                                    s.filter.add(
-                                        (1.0 - st.gamma_theta) * theta,
-                                        phi - st.gamma_phi * theta,
-                                    );
+                                    s.augment_filter(theta, phi);
                                 }
                                 tag.push_front(if f_type { 'f' } else { 'h' });
                                 accepted = true;
@@ -1312,17 +1467,14 @@ pub(crate) fn run(
                             }
                             Err(_) => eval_error = true,
                         }
-                    } else if ls == 1 && trial.theta >= theta && st.max_soc > 0 {
+                    } else if ls == 1 && !skip_first && trial.theta >= theta && st.max_soc > 0 {
                         let soc = &mut soc;
                         match second_order_correction(
                             &mut s, sh, &trial, soc, alpha, gd, theta, phi,
                         ) {
                             Ok(Some((f_type, augment, alpha_soc, az))) => {
                                 if augment {
-                                    s.filter.add(
-                                        (1.0 - st.gamma_theta) * theta,
-                                        phi - st.gamma_phi * theta,
-                                    );
+                                    s.augment_filter(theta, phi);
                                 }
                                 tag.push(if f_type { 'f' } else { 'h' });
                                 tag.push('s');
@@ -1383,10 +1535,18 @@ pub(crate) fn run(
             }
             match enter_restoration(&mut s, sh, &mut info) {
                 Ok(()) => {
+                    watchdog.reset();
                     back_from_resto = true;
                     continue;
                 }
                 Err(out) => return *out,
+            }
+        }
+        if tag.as_str() != "R" {
+            if ls == 1 {
+                watchdog.shortened = 0;
+            } else {
+                watchdog.shortened += 1;
             }
         }
         let alpha_du = if tag.as_str() == "R" {
@@ -1550,16 +1710,9 @@ fn soft_restoration_step(
 ) -> Result<Option<bool>, Box<Outcome>> {
     let st = s.st;
     let (before, _, _, _) = s.errors(s.mu);
-    // Saved into reused buffers: `clone_from` keeps their allocations.
-    let wk = &mut s.work;
-    wk.saved_w.clone_from(&s.w);
-    wk.saved_lam.clone_from(&s.lam);
-    wk.saved_zl.clone_from(&s.zl);
-    wk.saved_zu.clone_from(&s.zu);
-    wk.saved_g.clone_from(&s.g);
-    wk.saved_grad.clone_from(&s.grad);
-    wk.saved_jac.clone_from(&s.jac);
-    let saved_f = s.f;
+    let mut saved = std::mem::take(&mut s.work.saved);
+    s.save_iterate(&mut saved);
+    s.work.saved = saved;
     match s.trial(t, alpha, &dir.dx) {
         Ok(()) => {}
         Err(EvalFail::Panic(msg)) => {
@@ -1581,15 +1734,9 @@ fn soft_restoration_step(
     }
     let (after, _, _, _) = s.errors(s.mu);
     if after > SOFT_RESTO_REDUCTION * before {
-        let wk = &mut s.work;
-        std::mem::swap(&mut s.w, &mut wk.saved_w);
-        std::mem::swap(&mut s.lam, &mut wk.saved_lam);
-        std::mem::swap(&mut s.zl, &mut wk.saved_zl);
-        std::mem::swap(&mut s.zu, &mut wk.saved_zu);
-        std::mem::swap(&mut s.g, &mut wk.saved_g);
-        std::mem::swap(&mut s.grad, &mut wk.saved_grad);
-        std::mem::swap(&mut s.jac, &mut wk.saved_jac);
-        s.f = saved_f;
+        let mut saved = std::mem::take(&mut s.work.saved);
+        s.swap_iterate(&mut saved);
+        s.work.saved = saved;
         return Ok(None);
     }
     let (theta_r, phi_r) = reference;
@@ -1598,6 +1745,89 @@ fn soft_restoration_step(
     Ok(Some(
         decrease && theta_t <= s.theta_max && s.filter.acceptable(theta_t, phi_t),
     ))
+}
+
+/// IPOPT's watchdog (Chamberlain et al. 1982, as in IPOPT's backtracking line search): after
+/// `watchdog_shortened_iter_trigger` consecutive iterations whose step the line search
+/// shortened, the solver remembers the iterate and its direction, then takes up to
+/// `watchdog_trial_iter_max` full steps without the acceptance test. As soon as one of them is
+/// acceptable against the remembered point the watchdog ends ('W' in the log); otherwise the
+/// solver goes back to that point and backtracks along its direction ('w'). It lets a long run
+/// of short steps (a narrow valley, a kink) be crossed by full Newton steps.
+struct Watchdog {
+    /// Consecutive iterations whose accepted step was shorter than the first trial.
+    shortened: usize,
+    /// mu at the last line search: a change resets the watchdog.
+    last_mu: f64,
+    /// Whether full steps are being taken from `saved`.
+    active: bool,
+    /// Full steps taken without the test since the watchdog started.
+    trials: usize,
+    /// The point where the watchdog started, and its direction.
+    saved: SavedIterate,
+    dir: Direction,
+    /// That point's values for the acceptance test.
+    reference: Reference,
+}
+
+/// What the acceptance test needs of the point a step starts from.
+#[derive(Debug, Clone, Copy, Default)]
+struct Reference {
+    /// Constraint violation `theta`.
+    theta: f64,
+    /// Barrier function `phi`.
+    phi: f64,
+    /// Directional derivative of `phi` along the step.
+    gd: f64,
+    /// The full step size (fraction to the boundary).
+    alpha: f64,
+    /// The step size of the bound multipliers (their fraction to the boundary).
+    alpha_z: f64,
+}
+
+impl Watchdog {
+    /// Buffers for `n` variables, `m` constraints and `nnz_j` Jacobian entries (none when the
+    /// watchdog is switched off).
+    fn new(st: &Settings, n: usize, m: usize, nnz_j: usize) -> Self {
+        let on = st.watchdog_shortened_iter_trigger > 0;
+        let (n, m, nnz_j) = if on { (n, m, nnz_j) } else { (0, 0, 0) };
+        Self {
+            shortened: 0,
+            last_mu: f64::NAN,
+            active: false,
+            trials: 0,
+            saved: SavedIterate::new(n, m, nnz_j),
+            dir: Direction::new(n, m),
+            reference: Reference::default(),
+        }
+    }
+
+    /// Forgets the count of shortened steps and leaves the watchdog.
+    fn reset(&mut self) {
+        self.shortened = 0;
+        self.active = false;
+    }
+
+    /// Remembers the current iterate, its direction `dir` and its values `reference`.
+    fn start(&mut self, s: &Solver<'_, '_>, dir: &Direction, reference: Reference) {
+        s.save_iterate(&mut self.saved);
+        self.dir.dx.clone_from(&dir.dx);
+        self.dir.dlam.clone_from(&dir.dlam);
+        self.dir.dzl.clone_from(&dir.dzl);
+        self.dir.dzu.clone_from(&dir.dzu);
+        self.reference = reference;
+        self.active = true;
+        self.trials = 0;
+    }
+
+    /// Goes back to the remembered iterate and direction; the count of shortened steps starts
+    /// again.
+    fn stop(&mut self, s: &mut Solver<'_, '_>, dir: &mut Direction) {
+        s.swap_iterate(&mut self.saved);
+        std::mem::swap(dir, &mut self.dir);
+        self.active = false;
+        self.shortened = 0;
+    }
 }
 
 /// Buffers of the second-order correction, reused by every line search.
@@ -1689,10 +1919,7 @@ fn enter_restoration(
 ) -> Result<(), Box<Outcome>> {
     let theta = norm_1(&s.g);
     let phi = s.barrier(&s.w, s.f, s.mu);
-    s.filter.add(
-        (1.0 - s.st.gamma_theta) * theta,
-        phi - s.st.gamma_phi * theta,
-    );
+    s.augment_filter(theta, phi);
     // The restoration analyses its own, larger KKT system. This one is released meanwhile, so
     // that the two are never held at once (at 100,000 stages each takes hundreds of MB), and
     // analysed again on return; restoration is rare, the analysis linear in the size.

@@ -168,6 +168,12 @@ pub struct Settings {
     pub max_soc: usize,
     /// Required reduction of the infeasibility by each second-order correction.
     pub kappa_soc: f64,
+    /// Watchdog: after this many consecutive iterations whose step the line search shortened,
+    /// full steps are tried without the acceptance test (0 switches the watchdog off).
+    pub watchdog_shortened_iter_trigger: usize,
+    /// Watchdog: full steps taken before the solver returns to the point where the watchdog
+    /// started and backtracks from there.
+    pub watchdog_trial_iter_max: usize,
     /// Filter: factor of the largest allowed constraint violation.
     pub theta_max_fact: f64,
     /// Filter: factor of the violation below which f-type steps need Armijo.
@@ -291,6 +297,8 @@ impl Default for Settings {
             kappa_d: 1e-5,
             max_soc: 4,
             kappa_soc: 0.99,
+            watchdog_shortened_iter_trigger: 10,
+            watchdog_trial_iter_max: 3,
             theta_max_fact: 1e4,
             theta_min_fact: 1e-4,
             eta_phi: 1e-8,
@@ -357,6 +365,16 @@ impl Settings {
     /// settings are validated with the new value; on any error they are left unchanged.
     /// Options that hold data (a `custom` ordering, a warm start) are not settable by text.
     pub fn set_option(&mut self, name: &str, value: &str) -> Result<(), OptionError> {
+        // A warm start's vectors can be long; they take no part in the round trip through JSON.
+        let warm_start = self.warm_start.take();
+        let result = self.set_option_by_json(name, value);
+        self.warm_start = warm_start;
+        result
+    }
+
+    /// [`Self::set_option`] on the settings as a JSON object: the field replaced, the object
+    /// read back and validated.
+    fn set_option_by_json(&mut self, name: &str, value: &str) -> Result<(), OptionError> {
         use serde_json::Value;
         let bad = |reason: &str| OptionError::Value {
             name: name.to_string(),
@@ -526,6 +544,10 @@ impl Settings {
         above_one("kappa_sigma", self.kappa_sigma)?;
         nonnegative("kappa_d", self.kappa_d)?;
         open_unit("kappa_soc", self.kappa_soc)?;
+        positive(
+            "watchdog_trial_iter_max",
+            self.watchdog_trial_iter_max as f64,
+        )?;
         positive("theta_max_fact", self.theta_max_fact)?;
         positive("theta_min_fact", self.theta_min_fact)?;
         if !(self.eta_phi > 0.0 && self.eta_phi < 0.5) {
@@ -649,6 +671,26 @@ mod tests {
         s.ordering = Ordering::Custom(vec![0]);
         s.set_option("ordering", "amd").unwrap();
         assert_eq!(s.ordering, Ordering::Amd);
+    }
+
+    #[test]
+    fn setting_an_option_keeps_the_warm_start() {
+        let warm = WarmStart {
+            x: vec![0.1 + 0.2, -1e-300, 7.0],
+            lambda: vec![f64::MAX],
+            z_lower: vec![1.0; 3],
+            z_upper: vec![0.5; 3],
+        };
+        let mut s = Settings {
+            warm_start: Some(warm.clone()),
+            ..Settings::default()
+        };
+        s.set_option("mu_init", "1e-4").unwrap();
+        assert_eq!(s.mu_init, 1e-4);
+        assert_eq!(s.warm_start.as_ref(), Some(&warm));
+        // It is not settable by text, and an attempt leaves it in place.
+        assert!(s.set_option("warm_start", "yes").is_err());
+        assert_eq!(s.warm_start.as_ref(), Some(&warm));
     }
 
     #[test]
