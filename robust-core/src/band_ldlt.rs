@@ -22,6 +22,20 @@
 //! slices and no index look-ups. An analysis whose band would be too wide for this to pay
 //! (see [`BandLdlt::analyze`]) is refused with [`LinsolveError::NoBandStructure`], so the caller
 //! can fall back to the general sparse path.
+//!
+//! **Two segments.** A band of 20,000 rows or more is eliminated from both ends at once, on
+//! two threads (a twisted factorisation): the top segment takes band positions `0..p` forward
+//! (`p = nb / 2`), the bottom segment positions `q..nb` backward, each with its own pieces as
+//! above, and the `q - p` rows the top's last column reaches (the separator, about a bandwidth)
+//! join the border. The separator and border block then receives both segments' Schur
+//! complements and is factored last. The bottom segment is the band of the reversed order, so
+//! it has no more fill than the top. Its first pivot is the single sweep's last row, taken
+//! before its neighbours: on a KKT matrix whose order ends at a constraint of one variable (the
+//! trajectory problems' initial state) that pivot is `-delta_c`, zero until the solver
+//! regularises the constraints, just as the single sweep's first row at the other end (the
+//! terminal state's constraint) already is. The split depends only on the matrix, never on the number of threads: one thread gives the
+//! same bits as two. Below 20,000 band rows the single sweep runs, bit for bit as before the
+//! split existed.
 
 use crate::banded::{band_ordering, check_permutation};
 use crate::linsolve::{Inertia, LinsolveError, Ordering, SymmetricFactorization, SymmetricPattern};
@@ -33,34 +47,212 @@ const MAX_BORDER: usize = 256;
 /// beyond that the band is not a band and the general sparse path is the better choice.
 const MAX_FILL: usize = 12;
 
+/// Band rows from which the factorisation runs in two segments, one per thread (below, one
+/// segment: the second thread would cost more than it saves, and the results stay those of
+/// the single sweep).
+const SPLIT_MIN_ROWS: usize = 20_000;
+
+/// A separator wider than this and the two-segment split is not used.
+const MAX_SEPARATOR: usize = 64;
+
 /// Band `L D L^T` with a dense border, without pivoting.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 pub struct BandLdlt {
     n: usize,
     /// Rows in the band (the border is `n - nb` rows, eliminated last).
     nb: usize,
     /// Rows in the border.
     nbord: usize,
-    /// `perm[k]`: the original index eliminated `k`-th.
+    /// `perm[k]`: the original index at band position `k` (the border at `nb..n`).
     perm: Vec<usize>,
     /// The pattern's column starts (to name the column of a bad value).
     col_ptr: Vec<usize>,
-    /// Start of band column `k` in `band` (its pivot), length `nb + 1`.
-    start: Vec<usize>,
-    /// For each slot of the pattern, its index in the concatenation `band | border | dense`.
+    /// The segment that starts at band position 0 and runs forward (the whole band when the
+    /// factorisation is not split).
+    top: Segment,
+    /// The segment that starts at the last band position and runs backward (empty when not
+    /// split): its local row `t` is band position `nb - 1 - t`.
+    bottom: Segment,
+    /// Rows between the two segments' eliminated rows: the last rows of both segments,
+    /// eliminated with the border.
+    sep: usize,
+    /// For each slot of the pattern, its index in `store`.
     place: Vec<usize>,
-    /// The factor, in three consecutive pieces (one array, so the values scatter without
-    /// branches): the band columns (pivot `d_k`, then `L_{k+i,k}` for `i = 1..=last[k] - k`),
-    /// the border (`L_{nb+r,k}` at `band_len + k * nbord + r`) and the border block (row-major
-    /// lower triangle in full storage, pivots on the diagonal).
+    /// Both segments' pieces, the top's first (one array, so the values scatter without
+    /// branches).
     store: Vec<f64>,
+    /// The separator and border block, `(sep + nbord)^2` row-major (lower triangle): the sum
+    /// of both segments' Schur complements, factored last as a small dense matrix.
+    schur: Vec<f64>,
+    /// The right-hand side of each segment in its local order, the top's first.
+    work: Vec<f64>,
+    /// The right-hand side of the separator and border, then the bottom segment's
+    /// contribution to the border.
+    work_tail: Vec<f64>,
+    /// Band rows from which the factorisation is split in two segments.
+    split_min_rows: usize,
+    factored: bool,
+}
+
+impl Default for BandLdlt {
+    fn default() -> Self {
+        Self {
+            n: 0,
+            nb: 0,
+            nbord: 0,
+            perm: Vec::new(),
+            col_ptr: Vec::new(),
+            top: Segment::default(),
+            bottom: Segment::default(),
+            sep: 0,
+            place: Vec::new(),
+            store: Vec::new(),
+            schur: Vec::new(),
+            work: Vec::new(),
+            work_tail: Vec::new(),
+            split_min_rows: SPLIT_MIN_ROWS,
+            factored: false,
+        }
+    }
+}
+
+/// One band segment: `len` rows in its own order, of which the first `elim` are eliminated;
+/// the others (the separator) keep this segment's part of their Schur complement.
+///
+/// Its piece of the store holds the band columns (`1 + last[k] - k` values each, the pivot
+/// first), the border (`nbord` values per column: `L_{nb+r,k}` at `band_len + k * nbord + r`)
+/// and an `nbord x nbord` block (row-major lower triangle) that receives the border's Schur
+/// complement.
+#[derive(Debug, Clone, Default)]
+struct Segment {
+    len: usize,
+    elim: usize,
+    /// Start of local band column `k` in the band piece (its pivot), length `len + 1`.
+    start: Vec<usize>,
+    /// Where this segment's piece begins in the store.
+    offset: usize,
     /// Entries of the band piece.
     band_len: usize,
-    /// Entries of the border piece.
-    border_len: usize,
-    /// The right-hand side in elimination order.
-    work: Vec<f64>,
-    factored: bool,
+}
+
+impl Segment {
+    /// A segment of `len` rows, the first `elim` eliminated, whose column `k` reaches down to
+    /// local row `last[k]` (non-decreasing), with its piece at `offset`.
+    fn new(last: &[usize], elim: usize, offset: usize) -> Self {
+        let mut start = Vec::with_capacity(last.len() + 1);
+        start.push(0usize);
+        for (k, &l) in last.iter().enumerate() {
+            start.push(start[k] + 1 + (l - k));
+        }
+        Self {
+            len: last.len(),
+            elim,
+            band_len: start[last.len()],
+            start,
+            offset,
+        }
+    }
+
+    /// Entries of this segment's piece of the store.
+    fn store_len(&self, nd: usize) -> usize {
+        self.band_len + self.len * nd + nd * nd
+    }
+
+    /// Index in the store of the band entry at local `(row, col)`, `row >= col`.
+    fn band_at(&self, row: usize, col: usize) -> usize {
+        self.offset + self.start[col] + (row - col)
+    }
+
+    /// Index in the store of border row `r` at local column `col`.
+    fn border_at(&self, nd: usize, col: usize, r: usize) -> usize {
+        self.offset + self.band_len + col * nd + r
+    }
+
+    /// The band entry at local `(row, col)` of `piece` (this segment's store), zero outside
+    /// the envelope.
+    fn band_value(&self, piece: &[f64], row: usize, col: usize) -> f64 {
+        if row - col < self.start[col + 1] - self.start[col] {
+            piece[self.start[col] + (row - col)]
+        } else {
+            0.0
+        }
+    }
+
+    /// Eliminates the first `elim` columns of `piece` (this segment's store) in place: the
+    /// right-looking band kernel. `None` at a zero pivot.
+    fn factor(&self, piece: &mut [f64], nd: usize) -> Option<Inertia> {
+        let (band, tail) = piece.split_at_mut(self.band_len);
+        let (border, dense) = tail.split_at_mut(self.len * nd);
+        let mut inertia = Inertia::default();
+        for k in 0..self.elim {
+            let s = self.start[k];
+            let e = self.start[k + 1];
+            let w = e - s - 1;
+            // Column k and everything after it, so the updates borrow both at once.
+            let (head, rest) = band.split_at_mut(e);
+            let col = &mut head[s..];
+            let d = col[0];
+            if d == 0.0 || !d.is_finite() {
+                // The factorisation stops at a zero pivot, as the faer path does.
+                return None;
+            }
+            count(&mut inertia, d);
+            let inv = 1.0 / d;
+            let (bhead, brest) = border.split_at_mut((k + 1) * nd);
+            let bk = &mut bhead[k * nd..];
+            for j in 1..=w {
+                let cj = col[j];
+                // Structural zeros inside the envelope are common in a KKT band.
+                if cj == 0.0 {
+                    continue;
+                }
+                let lj = cj * inv;
+                // Rows k+j..=k+w of column k+j: the first w-j+1 entries of that column.
+                let t = self.start[k + j] - e;
+                sub_scaled(&mut rest[t..t + (w - j + 1)], lj, &col[j..]);
+                sub_scaled(&mut brest[(j - 1) * nd..j * nd], lj, bk);
+            }
+            for r in 0..nd {
+                let lr = bk[r] * inv;
+                sub_scaled(&mut dense[r * nd..r * nd + r + 1], lr, bk);
+            }
+            scale(&mut col[1..], inv);
+            scale(bk, inv);
+        }
+        Some(inertia)
+    }
+
+    /// Forward substitution and the diagonal over the eliminated columns: `y` is the segment's
+    /// right-hand side in local order, `yd` receives the border's part.
+    fn forward(&self, piece: &[f64], nd: usize, y: &mut [f64], yd: &mut [f64]) {
+        let (band, border) = piece.split_at(self.band_len);
+        let start = &self.start;
+        for k in 0..self.elim {
+            let (s, e) = (start[k], start[k + 1]);
+            let yk = y[k];
+            if yk == 0.0 {
+                continue;
+            }
+            sub_scaled(&mut y[k + 1..k + (e - s)], yk, &band[s + 1..e]);
+            sub_scaled(yd, yk, &border[k * nd..(k + 1) * nd]);
+        }
+        for k in 0..self.elim {
+            y[k] /= band[start[k]];
+        }
+    }
+
+    /// Backward substitution over the eliminated columns, with the separator's rows of `y` and
+    /// the border's solution `xd` known.
+    fn backward(&self, piece: &[f64], nd: usize, y: &mut [f64], xd: &[f64]) {
+        let (band, border) = piece.split_at(self.band_len);
+        let start = &self.start;
+        for k in (0..self.elim).rev() {
+            let (s, e) = (start[k], start[k + 1]);
+            let below = dot(&y[k + 1..k + (e - s)], &band[s + 1..e]);
+            let border = dot(xd, &border[k * nd..(k + 1) * nd]);
+            y[k] -= below + border;
+        }
+    }
 }
 
 impl BandLdlt {
@@ -69,7 +261,19 @@ impl BandLdlt {
         Self::default()
     }
 
-    /// The elimination order of the last analysis: `perm[k]` is eliminated `k`-th.
+    /// A factorisation that splits its band in two segments from `rows` band rows (the default
+    /// is 20,000), for tests of the split on small matrices.
+    #[cfg(test)]
+    fn with_split_min_rows(rows: usize) -> Self {
+        Self {
+            split_min_rows: rows,
+            ..Self::default()
+        }
+    }
+
+    /// The elimination order of the last analysis: `perm[k]` is the row at band position `k`
+    /// (the border rows last). With two segments the bottom one eliminates its positions from
+    /// the last band position backwards.
     pub fn permutation(&self) -> &[usize] {
         &self.perm
     }
@@ -79,14 +283,32 @@ impl BandLdlt {
         self.nbord
     }
 
+    /// Number of band segments factored in parallel: 2 on long bands, else 1.
+    pub fn segments(&self) -> usize {
+        1 + usize::from(self.bottom.len > 0)
+    }
+
     /// The largest number of subdiagonal entries of a band column.
     pub fn bandwidth(&self) -> usize {
-        self.start
-            .windows(2)
-            .map(|w| w[1] - w[0] - 1)
+        [&self.top, &self.bottom]
+            .iter()
+            .flat_map(|s| s.start.windows(2).map(|w| w[1] - w[0] - 1))
             .max()
             .unwrap_or(0)
     }
+}
+
+/// The lowest row of each of the `len` columns, from `(row, col)` pairs in local order
+/// (`row >= col`), made non-decreasing: the envelope of the fill.
+fn envelope(len: usize, entries: impl Iterator<Item = (usize, usize)>) -> Vec<usize> {
+    let mut last: Vec<usize> = (0..len).collect();
+    for (row, col) in entries {
+        last[col] = last[col].max(row);
+    }
+    for k in 1..len {
+        last[k] = last[k].max(last[k - 1]);
+    }
+    last
 }
 
 /// Factors the border block `s` (`nd x nd`, the Schur complement left by the band) in place;
@@ -188,30 +410,53 @@ impl SymmetricFactorization for BandLdlt {
         for (k, &p) in perm.iter().enumerate() {
             inverse[p] = k;
         }
-        // The lowest row of each band column, then made non-decreasing: the envelope of the fill.
-        let mut last: Vec<usize> = (0..nb).collect();
-        for j in 0..n {
-            for &i in &pattern.row_idx[pattern.col_ptr[j]..pattern.col_ptr[j + 1]] {
-                let (a, b) = (inverse[i], inverse[j]);
-                let (row, col) = (a.max(b), a.min(b));
-                if row < nb {
-                    last[col] = last[col].max(row);
-                }
-            }
-        }
-        for k in 1..nb {
-            last[k] = last[k].max(last[k - 1]);
-        }
-        let mut start = Vec::with_capacity(nb + 1);
-        start.push(0usize);
-        for (k, &l) in last.iter().enumerate() {
-            start.push(start[k] + 1 + (l - k));
-        }
-        let band_len = start[nb];
-        let border_len = nb * nbord;
-        let total = band_len + border_len + nbord * nbord;
+        // Every entry as (row, col) band positions, row >= col.
+        let inverse = &inverse;
+        let entries = || {
+            (0..n).flat_map(|j| {
+                pattern.row_idx[pattern.col_ptr[j]..pattern.col_ptr[j + 1]]
+                    .iter()
+                    .map(move |&i| {
+                        let (a, b) = (inverse[i], inverse[j]);
+                        (a.max(b), a.min(b))
+                    })
+            })
+        };
+        let band = || entries().filter(move |&(row, _)| row < nb);
+        let last = envelope(nb, band());
+        // Two segments meeting in the middle: the top eliminates positions 0..p forward, the
+        // bottom positions q..nb backward, and the rows p..q that the top's last column reaches
+        // (the separator) go with the border. Both segments' first and last rows are then
+        // those of the single sweep, so they pivot alike.
+        let p = nb / 2;
+        let q = if nb >= self.split_min_rows.max(2) {
+            last[p - 1] + 1
+        } else {
+            nb
+        };
+        let (top, bottom, sep) = if q < nb && q - p <= MAX_SEPARATOR {
+            let top_last = envelope(q, band().filter(|&(row, _)| row < q));
+            let bottom_last = envelope(
+                nb - p,
+                band()
+                    .filter(|&(_, col)| col >= p)
+                    .map(|(row, col)| (nb - 1 - col, nb - 1 - row)),
+            );
+            let top = Segment::new(&top_last, p, 0);
+            let bottom = Segment::new(&bottom_last, nb - q, top.store_len(nbord));
+            (top, bottom, q - p)
+        } else {
+            (Segment::new(&last, nb, 0), Segment::default(), 0)
+        };
+        let tail = sep + nbord;
+        let total = top.store_len(nbord)
+            + if bottom.len > 0 {
+                bottom.store_len(nbord)
+            } else {
+                0
+            };
         let limit = MAX_FILL.saturating_mul(pattern.nnz() + n);
-        if total > limit {
+        if total + tail * tail > limit {
             return Err(LinsolveError::NoBandStructure(format!(
                 "the band factor would hold {total} entries, more than {MAX_FILL} x (nnz + n) = {limit} \
                  (bandwidth {}, border {nbord})",
@@ -222,37 +467,44 @@ impl SymmetricFactorization for BandLdlt {
                     .unwrap_or(0)
             )));
         }
-        let mut place = Vec::with_capacity(pattern.nnz());
-        for j in 0..n {
-            for &i in &pattern.row_idx[pattern.col_ptr[j]..pattern.col_ptr[j + 1]] {
-                let (a, b) = (inverse[i], inverse[j]);
-                let (row, col) = (a.max(b), a.min(b));
-                place.push(if row < nb {
-                    start[col] + (row - col)
+        let place = entries()
+            .map(|(row, col)| {
+                if row < nb {
+                    if row < top.len {
+                        top.band_at(row, col)
+                    } else {
+                        bottom.band_at(nb - 1 - col, nb - 1 - row)
+                    }
                 } else if col < nb {
-                    band_len + col * nbord + (row - nb)
+                    if col < top.len {
+                        top.border_at(nbord, col, row - nb)
+                    } else {
+                        bottom.border_at(nbord, nb - 1 - col, row - nb)
+                    }
                 } else {
-                    band_len + border_len + (row - nb) * nbord + (col - nb)
-                });
-            }
-        }
+                    top.offset + top.band_len + top.len * nbord + (row - nb) * nbord + (col - nb)
+                }
+            })
+            .collect();
         self.n = n;
         self.nb = nb;
         self.nbord = nbord;
         self.perm = perm;
         self.col_ptr = pattern.col_ptr.clone();
-        self.start = start;
+        self.work = vec![0.0; top.len + bottom.len];
+        self.top = top;
+        self.bottom = bottom;
+        self.sep = sep;
         self.place = place;
         self.store = vec![0.0; total];
-        self.band_len = band_len;
-        self.border_len = border_len;
-        self.work = vec![0.0; n];
+        self.schur = vec![0.0; tail * tail];
+        self.work_tail = vec![0.0; tail + nbord];
         Ok(())
     }
 
     fn factor(&mut self, values: &[f64]) -> Result<Inertia, LinsolveError> {
         self.factored = false;
-        if self.start.len() != self.nb + 1 || self.perm.len() != self.n {
+        if self.top.start.len() != self.top.len + 1 || self.perm.len() != self.n {
             return Err(LinsolveError::NotFactored);
         }
         if values.len() != self.place.len() {
@@ -272,46 +524,56 @@ impl SymmetricFactorization for BandLdlt {
         for (&p, &v) in self.place.iter().zip(values) {
             self.store[p] = v;
         }
-        let (band, tail) = self.store.split_at_mut(self.band_len);
-        let (border, dense) = tail.split_at_mut(self.border_len);
         let nd = self.nbord;
-        let mut inertia = Inertia::default();
-        for k in 0..self.nb {
-            let s = self.start[k];
-            let e = self.start[k + 1];
-            let w = e - s - 1;
-            // Column k and everything after it, so the updates borrow both at once.
-            let (head, rest) = band.split_at_mut(e);
-            let col = &mut head[s..];
-            let d = col[0];
-            if d == 0.0 || !d.is_finite() {
-                // The factorisation stops at a zero pivot, as the faer path does.
-                return Ok(ZERO_PIVOT);
+        let (top, bottom) = (&self.top, &self.bottom);
+        let (top_piece, bottom_piece) = self.store.split_at_mut(top.store_len(nd));
+        let (a, b) = if bottom.len > 0 {
+            rayon::join(
+                || top.factor(top_piece, nd),
+                || bottom.factor(bottom_piece, nd),
+            )
+        } else {
+            (top.factor(top_piece, nd), Some(Inertia::default()))
+        };
+        let (Some(a), Some(b)) = (a, b) else {
+            return Ok(ZERO_PIVOT);
+        };
+        let mut inertia = Inertia {
+            positive: a.positive + b.positive,
+            negative: a.negative + b.negative,
+            zero: 0,
+        };
+        // The separator and border block: the sum of both segments' Schur complements.
+        let (ns, m) = (self.sep, self.sep + nd);
+        let s = &mut self.schur;
+        let dense = |seg: &Segment, piece: &[f64], r: usize, c: usize| {
+            piece[seg.band_len + seg.len * nd + r * nd + c]
+        };
+        for i in 0..ns {
+            for j in 0..=i {
+                s[i * m + j] = top.band_value(top_piece, top.elim + i, top.elim + j)
+                    + bottom.band_value(
+                        bottom_piece,
+                        bottom.elim + ns - 1 - j,
+                        bottom.elim + ns - 1 - i,
+                    );
             }
-            count(&mut inertia, d);
-            let inv = 1.0 / d;
-            let (bhead, brest) = border.split_at_mut((k + 1) * nd);
-            let bk = &mut bhead[k * nd..];
-            for j in 1..=w {
-                let cj = col[j];
-                // Structural zeros inside the envelope are common in a KKT band.
-                if cj == 0.0 {
-                    continue;
-                }
-                let lj = cj * inv;
-                // Rows k+j..=k+w of column k+j: the first w-j+1 entries of that column.
-                let t = self.start[k + j] - e;
-                sub_scaled(&mut rest[t..t + (w - j + 1)], lj, &col[j..]);
-                sub_scaled(&mut brest[(j - 1) * nd..j * nd], lj, bk);
-            }
-            for r in 0..nd {
-                let lr = bk[r] * inv;
-                sub_scaled(&mut dense[r * nd..r * nd + r + 1], lr, bk);
-            }
-            scale(&mut col[1..], inv);
-            scale(bk, inv);
         }
-        if !factor_dense(dense, nd, &mut inertia) {
+        for r in 0..nd {
+            for i in 0..ns {
+                s[(ns + r) * m + i] = top_piece[top.band_len + (top.elim + i) * nd + r]
+                    + bottom_piece[bottom.band_len + (bottom.elim + ns - 1 - i) * nd + r];
+            }
+            for c in 0..=r {
+                let v = dense(top, top_piece, r, c);
+                s[(ns + r) * m + ns + c] = if bottom.len > 0 {
+                    v + dense(bottom, bottom_piece, r, c)
+                } else {
+                    v
+                };
+            }
+        }
+        if !factor_dense(s, m, &mut inertia) {
             return Ok(ZERO_PIVOT);
         }
         self.factored = true;
@@ -328,61 +590,97 @@ impl SymmetricFactorization for BandLdlt {
                 got: rhs.len(),
             });
         }
-        let (nb, nd) = (self.nb, self.nbord);
-        let (band_len, border_len) = (self.band_len, self.border_len);
-        let (band, tail) = self.store.split_at(band_len);
-        let (border, dense) = tail.split_at(border_len);
-        let start = &self.start;
-        let y = &mut self.work;
-        for (k, &p) in self.perm.iter().enumerate() {
-            y[k] = rhs[p];
+        let (nb, nd, ns) = (self.nb, self.nbord, self.sep);
+        let m = ns + nd;
+        let (top, bottom, perm) = (&self.top, &self.bottom, &self.perm);
+        let (top_piece, bottom_piece) = self.store.split_at(top.store_len(nd));
+        let (yt, yb) = self.work.split_at_mut(top.len);
+        let (z, zb) = self.work_tail.split_at_mut(m);
+        // The right-hand side in each segment's order; the separator's rows are the top's, and
+        // the bottom collects its contributions to the separator and the border from zero.
+        for (i, v) in yt.iter_mut().enumerate() {
+            *v = rhs[perm[i]];
         }
-        let (yb, yd) = y.split_at_mut(nb);
-        // Forward: L z = P b.
-        for k in 0..nb {
-            let (s, e) = (start[k], start[k + 1]);
-            let yk = yb[k];
-            if yk == 0.0 {
-                continue;
+        for (t, v) in yb.iter_mut().enumerate() {
+            *v = if t < bottom.elim {
+                rhs[perm[nb - 1 - t]]
+            } else {
+                0.0
+            };
+        }
+        for r in 0..nd {
+            z[ns + r] = rhs[perm[nb + r]];
+        }
+        zb.fill(0.0);
+        // Forward: L z = P b, and D, in the segments.
+        let (z_head, z_border) = z.split_at_mut(ns);
+        if bottom.len > 0 {
+            rayon::join(
+                || top.forward(top_piece, nd, yt, z_border),
+                || bottom.forward(bottom_piece, nd, yb, zb),
+            );
+        } else {
+            top.forward(top_piece, nd, yt, z_border);
+        }
+        for i in 0..ns {
+            z_head[i] = yt[top.elim + i] + yb[bottom.elim + ns - 1 - i];
+        }
+        if bottom.len > 0 {
+            for (v, b) in z_border.iter_mut().zip(zb.iter()) {
+                *v += b;
             }
-            sub_scaled(&mut yb[k + 1..k + (e - s)], yk, &band[s + 1..e]);
-            sub_scaled(yd, yk, &border[k * nd..(k + 1) * nd]);
         }
-        for j in 0..nd {
-            let yj = yd[j];
-            for i in j + 1..nd {
-                yd[i] -= dense[i * nd + j] * yj;
+        // The separator and border block: forward, D, backward.
+        let s = &self.schur;
+        for j in 0..m {
+            let zj = z[j];
+            for i in j + 1..m {
+                z[i] -= s[i * m + j] * zj;
             }
         }
-        // D.
-        for (k, v) in yb.iter_mut().enumerate() {
-            *v /= band[start[k]];
+        for (j, v) in z.iter_mut().enumerate() {
+            *v /= s[j * m + j];
         }
-        for (j, v) in yd.iter_mut().enumerate() {
-            *v /= dense[j * nd + j];
-        }
-        // Backward: L^T x = z.
-        for j in (0..nd).rev() {
-            let mut v = yd[j];
-            for i in j + 1..nd {
-                v -= dense[i * nd + j] * yd[i];
+        for j in (0..m).rev() {
+            let mut v = z[j];
+            for i in j + 1..m {
+                v -= s[i * m + j] * z[i];
             }
-            yd[j] = v;
+            z[j] = v;
         }
-        for k in (0..nb).rev() {
-            let (s, e) = (start[k], start[k + 1]);
-            let below = dot(&yb[k + 1..k + (e - s)], &band[s + 1..e]);
-            let border = dot(yd, &border[k * nd..(k + 1) * nd]);
-            yb[k] -= below + border;
+        // Backward: L^T x = z, in the segments, from the separator's and border's solution.
+        for i in 0..ns {
+            yt[top.elim + i] = z[i];
+            yb[bottom.elim + ns - 1 - i] = z[i];
         }
-        for (k, &p) in self.perm.iter().enumerate() {
-            rhs[p] = y[k];
+        let xd = &z[ns..];
+        if bottom.len > 0 {
+            rayon::join(
+                || top.backward(top_piece, nd, yt, xd),
+                || bottom.backward(bottom_piece, nd, yb, xd),
+            );
+        } else {
+            top.backward(top_piece, nd, yt, xd);
+        }
+        for (i, &v) in yt.iter().enumerate() {
+            rhs[perm[i]] = v;
+        }
+        for (t, &v) in yb[..bottom.elim].iter().enumerate() {
+            rhs[perm[nb - 1 - t]] = v;
+        }
+        for r in 0..nd {
+            rhs[perm[nb + r]] = z[ns + r];
         }
         Ok(())
     }
 
     fn factor_nnz(&self) -> usize {
-        self.band_len + self.border_len + self.nbord * (self.nbord + 1) / 2
+        let m = self.sep + self.nbord;
+        [&self.top, &self.bottom]
+            .iter()
+            .map(|s| s.start.get(s.elim).copied().unwrap_or(0) + s.elim * self.nbord)
+            .sum::<usize>()
+            + m * (m + 1) / 2
     }
 }
 
@@ -487,6 +785,7 @@ mod tests {
     fn inertia_and_residual_match_the_dense_oracle_and_faer() {
         let mut rng = ChaCha8Rng::seed_from_u64(17);
         let mut compared = 0;
+        let mut split_cases = 0;
         for case in 0..40 {
             let n = rng.random_range(5..120);
             let b = rng.random_range(1..6);
@@ -512,9 +811,68 @@ mod tests {
             assert_eq!(inertia, faer_inertia, "case {case}");
             let res = residual(&mut f, &pattern, &values, case);
             assert!(res <= 1e-10, "case {case}: residual {res:e}");
+            // The same matrix in two segments.
+            let mut split = BandLdlt::with_split_min_rows(2);
+            split.analyze(&pattern, &Ordering::Amd).expect("analysis");
+            if split.segments() == 2 {
+                assert_eq!(split.factor(&values), Ok(inertia), "case {case}");
+                let res = residual(&mut split, &pattern, &values, case);
+                assert!(res <= 1e-10, "case {case}: split residual {res:e}");
+                assert_eq!(split.permutation(), f.permutation());
+                split_cases += 1;
+            }
             compared += 1;
         }
         assert!(compared >= 30, "only {compared} cases without a zero pivot");
+        assert!(split_cases >= 20, "only {split_cases} cases split");
+    }
+
+    /// A band long enough to be split by default: the two segments give the inertia of the
+    /// single sweep and a residual as small, and the same bits on one thread as on four.
+    #[test]
+    fn long_bands_split_in_two_segments_whatever_the_threads() {
+        let mut rng = ChaCha8Rng::seed_from_u64(23);
+        for definite in [true, false] {
+            let (dim, e) = banded_plus_border(&mut rng, 30_000, 4, 2, definite);
+            let (pattern, values) = setup(dim, &e);
+            let mut single = BandLdlt::with_split_min_rows(usize::MAX);
+            single.analyze(&pattern, &Ordering::Amd).expect("analysis");
+            assert_eq!(single.segments(), 1);
+            let expected = single.factor(&values).expect("factor");
+            let run = |threads: usize| {
+                let pool = rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .build()
+                    .expect("a thread pool");
+                pool.install(|| {
+                    let mut f = BandLdlt::new();
+                    f.analyze(&pattern, &Ordering::Amd).expect("analysis");
+                    assert_eq!(f.segments(), 2);
+                    assert!(f.bandwidth() <= 16, "bandwidth {}", f.bandwidth());
+                    let inertia = f.factor(&values).expect("factor");
+                    let mut x: Vec<f64> = (0..dim).map(|i| (i as f64 * 0.37).sin()).collect();
+                    f.solve_in_place(&mut x).expect("factored");
+                    let res = residual(&mut f, &pattern, &values, 7);
+                    (inertia, x, res, f.factor_nnz())
+                })
+            };
+            let (inertia, x1, res, nnz) = run(1);
+            assert_eq!(inertia, expected, "definite {definite}");
+            if inertia.zero == 0 {
+                let single_res = residual(&mut single, &pattern, &values, 7);
+                assert!(
+                    res <= 1e-9 && res <= 100.0 * single_res.max(1e-14),
+                    "residual {res:e} (single sweep {single_res:e})"
+                );
+            }
+            let diff = nnz.abs_diff(single.factor_nnz());
+            assert!(diff <= 200, "nnz(L) {nnz} against {}", single.factor_nnz());
+            let (_, x4, _, _) = run(4);
+            assert!(
+                x1.iter().zip(&x4).all(|(a, b)| a.to_bits() == b.to_bits()),
+                "the solution depends on the threads"
+            );
+        }
     }
 
     #[test]

@@ -25,14 +25,14 @@ use crate::linsolve::{
 #[derive(Debug)]
 enum Backend {
     Faer(Box<FaerLdlt>),
-    Banded(BandLdlt),
+    Banded(Box<BandLdlt>),
 }
 
 impl Backend {
     fn get(&mut self) -> &mut dyn SymmetricFactorization {
         match self {
             Backend::Faer(f) => f.as_mut(),
-            Backend::Banded(b) => b,
+            Backend::Banded(b) => b.as_mut(),
         }
     }
 
@@ -69,6 +69,17 @@ pub struct SolveReport {
     pub residual_ratio: f64,
     /// Refinement steps done.
     pub refinement_steps: usize,
+}
+
+/// The shape of a band factorisation of the KKT matrix.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct BandShape {
+    /// The largest number of subdiagonal entries of a band column.
+    pub bandwidth: usize,
+    /// Dense rows eliminated last (the shared gain's).
+    pub border: usize,
+    /// Band segments factored in parallel (2 on long bands, else 1).
+    pub segments: usize,
 }
 
 /// The KKT matrix of an NLP with `n` variables and `m` equality constraints.
@@ -214,7 +225,7 @@ impl KktSystem {
         let solver = if try_band {
             let mut band = BandLdlt::new();
             match band.analyze(&pattern, ordering) {
-                Ok(()) => Some(Backend::Banded(band)),
+                Ok(()) => Some(Backend::Banded(Box::new(band))),
                 // Asked for by name, the refusal is reported; under `Auto` it is the choice.
                 Err(LinsolveError::NoBandStructure(why)) => {
                     if choice == LinearSolver::Banded {
@@ -284,10 +295,14 @@ impl KktSystem {
         self.fallback.as_deref()
     }
 
-    /// Half-bandwidth and border size of the band factorisation (`None` on the faer path).
-    pub fn band_shape(&self) -> Option<(usize, usize)> {
+    /// The shape of the band factorisation (`None` on the faer path).
+    pub fn band_shape(&self) -> Option<BandShape> {
         match &self.solver {
-            Backend::Banded(b) => Some((b.bandwidth(), b.border())),
+            Backend::Banded(b) => Some(BandShape {
+                bandwidth: b.bandwidth(),
+                border: b.border(),
+                segments: b.segments(),
+            }),
             Backend::Faer(_) => None,
         }
     }
@@ -296,9 +311,16 @@ impl KktSystem {
     pub fn describe(&self) -> String {
         let (_, lnz) = self.fill();
         match self.band_shape() {
-            Some((bandwidth, border)) => format!(
-                "KKT factorisation.................: band L D L^T (half-bandwidth {bandwidth}, \
-                 {border} border rows), {lnz} entries in L"
+            Some(shape) => format!(
+                "KKT factorisation.................: band L D L^T (half-bandwidth {}, \
+                 {} border rows{}), {lnz} entries in L",
+                shape.bandwidth,
+                shape.border,
+                if shape.segments > 1 {
+                    ", two segments in parallel"
+                } else {
+                    ""
+                }
             ),
             None => format!(
                 "KKT factorisation.................: faer sparse L D L^T, {lnz} entries in L"

@@ -298,8 +298,8 @@ fn kkt_figures() {
             let (nnz, lnnz) = k.fill();
             let (bandwidth, border) = k
                 .band_shape()
-                .map_or(("-".to_string(), "-".to_string()), |(b, d)| {
-                    (b.to_string(), d.to_string())
+                .map_or(("-".to_string(), "-".to_string()), |s| {
+                    (s.bandwidth.to_string(), s.border.to_string())
                 });
             println!(
                 "| {horizon} | {solver:?} | {} | {nnz} | {lnnz} | {bandwidth} | {border} | {:.1} | {:.2} | {:.2} | {:.1e} |",

@@ -4,9 +4,11 @@
 //!
 //! In: problems whose callbacks do not allocate (the paper's robust pendulum at a short horizon,
 //! with the exact and the Gauss-Newton Hessian; the acrobot's swing-up, whose line search runs
-//! the watchdog; Hock-Schittkowski 71). Out: the number of heap
-//! allocations between consecutive iteration records, counted by dhat's global allocator,
-//! must be zero from iteration 1 to iteration 2 onwards.
+//! the watchdog; Hock-Schittkowski 71; the pendulum at 4,200 stages, where the stage loops and
+//! the band factorisation's two segments run on rayon). Out: the number of heap allocations
+//! between consecutive iteration records, counted by dhat's global allocator, must be zero from
+//! iteration 1 to iteration 2 onwards; at 4,200 stages at most the single block that rayon's
+//! own bookkeeping takes now and then.
 
 use std::ops::ControlFlow;
 
@@ -98,6 +100,34 @@ fn iterations_after_the_first_do_not_allocate() {
         );
         assert!(bad.is_empty(), "{hessian:?}: (iteration, blocks) {bad:?}");
     }
+
+    // A horizon long enough for the band factorisation in two segments on rayon's threads.
+    let mut scenario = default_scenario("pendulum").expect("pendulum scenario");
+    scenario.horizon = 4200;
+    let resolved = scenario
+        .resolve::<2, 1>(Pendulum::info())
+        .expect("valid scenario");
+    let mut nlp = TrajectoryProblem::new(Pendulum::default(), resolved);
+    let mut counter = Counter::new();
+    let sol = ipm::solve_with(&mut nlp, &Settings::default(), &mut counter).expect("solve");
+    assert_eq!(sol.status, Status::Optimal);
+    assert_eq!(
+        sol.stats.linear_solver,
+        robust_core::linsolve::LinearSolver::Banded
+    );
+    let (bad, checked) = counter.allocating_iterations();
+    assert!(
+        checked >= 10,
+        "4200 stages: only {checked} iterations checked"
+    );
+    // rayon's own bookkeeping allocates a block now and then (one in every 4 to 9 iterations
+    // here, with one thread as with two; none when the same solve runs without rayon); an
+    // allocation per stage, per solve or per factorisation would show as many blocks in every
+    // iteration.
+    assert!(
+        bad.iter().all(|&(_, blocks)| blocks <= 1) && 3 * bad.len() <= checked,
+        "4200 stages: (iteration, blocks) {bad:?} of {checked} iterations"
+    );
 
     let resolved = default_scenario("acrobot")
         .expect("acrobot scenario")
