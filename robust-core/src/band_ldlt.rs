@@ -224,17 +224,30 @@ impl Segment {
 
     /// Forward substitution and the diagonal over the eliminated columns: `y` is the segment's
     /// right-hand side in local order, `yd` receives the border's part.
+    ///
+    /// Row by row (each row's entries sit in the few band columns to its left), so that every
+    /// value is summed in registers and written once.
     fn forward(&self, piece: &[f64], nd: usize, y: &mut [f64], yd: &mut [f64]) {
         let (band, border) = piece.split_at(self.band_len);
         let start = &self.start;
-        for k in 0..self.elim {
-            let (s, e) = (start[k], start[k + 1]);
-            let yk = y[k];
-            if yk == 0.0 {
-                continue;
+        // The first column whose envelope reaches row k (non-decreasing in k).
+        let mut first = 0;
+        for k in 1..self.len {
+            while start[first + 1] - start[first] <= k - first {
+                first += 1;
             }
-            sub_scaled(&mut y[k + 1..k + (e - s)], yk, &band[s + 1..e]);
-            sub_scaled(yd, yk, &border[k * nd..(k + 1) * nd]);
+            let mut sum = 0.0;
+            for j in first..k.min(self.elim) {
+                sum += band[start[j] + (k - j)] * y[j];
+            }
+            y[k] -= sum;
+        }
+        for (r, v) in yd.iter_mut().enumerate() {
+            let mut sum = 0.0;
+            for k in 0..self.elim {
+                sum += border[k * nd + r] * y[k];
+            }
+            *v -= sum;
         }
         for k in 0..self.elim {
             y[k] /= band[start[k]];
