@@ -76,10 +76,13 @@ pub struct BandLdlt {
     /// Rows between the two segments' eliminated rows: the last rows of both segments,
     /// eliminated with the border.
     sep: usize,
-    /// For each slot of the pattern, its index in `store`.
-    place: Vec<usize>,
-    /// Both segments' pieces, the top's first (one array, so the values scatter without
-    /// branches).
+    /// Entries of the pattern (the values a factorisation takes).
+    slots: usize,
+    /// `(slot, index in the segment's piece)` for every slot of the pattern that lands in the
+    /// top segment's piece (the border block included), then in the bottom's: each segment
+    /// writes its own piece on its own thread.
+    scatter: [Vec<(u32, u32)>; 2],
+    /// Both segments' pieces, the top's first.
     store: Vec<f64>,
     /// The separator and border block, `(sep + nbord)^2` row-major (lower triangle): the sum
     /// of both segments' Schur complements, factored last as a small dense matrix.
@@ -105,7 +108,8 @@ impl Default for BandLdlt {
             top: Segment::default(),
             bottom: Segment::default(),
             sep: 0,
-            place: Vec::new(),
+            slots: 0,
+            scatter: [Vec::new(), Vec::new()],
             store: Vec::new(),
             schur: Vec::new(),
             work: Vec::new(),
@@ -311,6 +315,20 @@ impl BandLdlt {
     }
 }
 
+/// Runs `top` and `bottom`, one per segment, on two threads when the band is split, else in
+/// turn (the bottom segment is then empty and its work nothing).
+fn per_segment<A: Send, B: Send>(
+    split: bool,
+    top: impl FnOnce() -> A + Send,
+    bottom: impl FnOnce() -> B + Send,
+) -> (A, B) {
+    if split {
+        rayon::join(top, bottom)
+    } else {
+        (top(), bottom())
+    }
+}
+
 /// The lowest row of each of the `len` columns, from `(row, col)` pairs in local order
 /// (`row >= col`), made non-decreasing: the envelope of the fill.
 fn envelope(len: usize, entries: impl Iterator<Item = (usize, usize)>) -> Vec<usize> {
@@ -480,25 +498,40 @@ impl SymmetricFactorization for BandLdlt {
                     .unwrap_or(0)
             )));
         }
-        let place = entries()
-            .map(|(row, col)| {
-                if row < nb {
-                    if row < top.len {
-                        top.band_at(row, col)
-                    } else {
-                        bottom.band_at(nb - 1 - col, nb - 1 - row)
-                    }
-                } else if col < nb {
-                    if col < top.len {
-                        top.border_at(nbord, col, row - nb)
-                    } else {
-                        bottom.border_at(nbord, nb - 1 - col, row - nb)
-                    }
+        if pattern.nnz() > u32::MAX as usize || total > u32::MAX as usize {
+            return Err(LinsolveError::NoBandStructure(format!(
+                "{} entries and a factor of {total}: more than 32-bit indices hold",
+                pattern.nnz()
+            )));
+        }
+        let place = entries().map(|(row, col)| {
+            if row < nb {
+                if row < top.len {
+                    top.band_at(row, col)
                 } else {
-                    top.offset + top.band_len + top.len * nbord + (row - nb) * nbord + (col - nb)
+                    bottom.band_at(nb - 1 - col, nb - 1 - row)
                 }
-            })
-            .collect();
+            } else if col < nb {
+                if col < top.len {
+                    top.border_at(nbord, col, row - nb)
+                } else {
+                    bottom.border_at(nbord, nb - 1 - col, row - nb)
+                }
+            } else {
+                top.offset + top.band_len + top.len * nbord + (row - nb) * nbord + (col - nb)
+            }
+        });
+        let top_len = top.store_len(nbord);
+        let mut scatter = [Vec::new(), Vec::new()];
+        for (slot, p) in place.enumerate() {
+            // Both fit in 32 bits (checked above).
+            let (side, at) = if p < top_len {
+                (0, p)
+            } else {
+                (1, p - top_len)
+            };
+            scatter[side].push((slot as u32, at as u32));
+        }
         self.n = n;
         self.nb = nb;
         self.nbord = nbord;
@@ -508,7 +541,8 @@ impl SymmetricFactorization for BandLdlt {
         self.top = top;
         self.bottom = bottom;
         self.sep = sep;
-        self.place = place;
+        self.slots = pattern.nnz();
+        self.scatter = scatter;
         self.store = vec![0.0; total];
         self.schur = vec![0.0; tail * tail];
         self.work_tail = vec![0.0; tail + nbord];
@@ -520,9 +554,9 @@ impl SymmetricFactorization for BandLdlt {
         if self.top.start.len() != self.top.len + 1 || self.perm.len() != self.n {
             return Err(LinsolveError::NotFactored);
         }
-        if values.len() != self.place.len() {
+        if values.len() != self.slots {
             return Err(LinsolveError::WrongLength {
-                expected: self.place.len(),
+                expected: self.slots,
                 got: values.len(),
             });
         }
@@ -533,21 +567,27 @@ impl SymmetricFactorization for BandLdlt {
                 .saturating_sub(1);
             return Err(LinsolveError::NonFinite { index, col });
         }
-        self.store.fill(0.0);
-        for (&p, &v) in self.place.iter().zip(values) {
-            self.store[p] = v;
-        }
         let nd = self.nbord;
         let (top, bottom) = (&self.top, &self.bottom);
         let (top_piece, bottom_piece) = self.store.split_at_mut(top.store_len(nd));
-        let (a, b) = if bottom.len > 0 {
-            rayon::join(
-                || top.factor(top_piece, nd),
-                || bottom.factor(bottom_piece, nd),
-            )
-        } else {
-            (top.factor(top_piece, nd), Some(Inertia::default()))
+        let [top_scatter, bottom_scatter] = &self.scatter;
+        let load = |piece: &mut [f64], scatter: &[(u32, u32)]| {
+            piece.fill(0.0);
+            for &(slot, at) in scatter {
+                piece[at as usize] = values[slot as usize];
+            }
         };
+        let (a, b) = per_segment(
+            bottom.len > 0,
+            || {
+                load(top_piece, top_scatter);
+                top.factor(top_piece, nd)
+            },
+            || {
+                load(bottom_piece, bottom_scatter);
+                bottom.factor(bottom_piece, nd)
+            },
+        );
         let (Some(a), Some(b)) = (a, b) else {
             return Ok(ZERO_PIVOT);
         };
@@ -627,14 +667,11 @@ impl SymmetricFactorization for BandLdlt {
         zb.fill(0.0);
         // Forward: L z = P b, and D, in the segments.
         let (z_head, z_border) = z.split_at_mut(ns);
-        if bottom.len > 0 {
-            rayon::join(
-                || top.forward(top_piece, nd, yt, z_border),
-                || bottom.forward(bottom_piece, nd, yb, zb),
-            );
-        } else {
-            top.forward(top_piece, nd, yt, z_border);
-        }
+        per_segment(
+            bottom.len > 0,
+            || top.forward(top_piece, nd, yt, z_border),
+            || bottom.forward(bottom_piece, nd, yb, zb),
+        );
         for i in 0..ns {
             z_head[i] = yt[top.elim + i] + yb[bottom.elim + ns - 1 - i];
         }
@@ -667,14 +704,11 @@ impl SymmetricFactorization for BandLdlt {
             yb[bottom.elim + ns - 1 - i] = z[i];
         }
         let xd = &z[ns..];
-        if bottom.len > 0 {
-            rayon::join(
-                || top.backward(top_piece, nd, yt, xd),
-                || bottom.backward(bottom_piece, nd, yb, xd),
-            );
-        } else {
-            top.backward(top_piece, nd, yt, xd);
-        }
+        per_segment(
+            bottom.len > 0,
+            || top.backward(top_piece, nd, yt, xd),
+            || bottom.backward(bottom_piece, nd, yb, xd),
+        );
         for (i, &v) in yt.iter().enumerate() {
             rhs[perm[i]] = v;
         }

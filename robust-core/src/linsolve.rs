@@ -159,14 +159,20 @@ impl SymmetricPattern {
     pub fn sym_matvec(&self, values: &[f64], x: &[f64], y: &mut [f64]) {
         y.iter_mut().for_each(|v| *v = 0.0);
         for j in 0..self.n {
+            let xj = x[j];
+            // Column j's contributions to y[j], summed in a register and written once.
+            let mut yj = 0.0;
             for k in self.col_ptr[j]..self.col_ptr[j + 1] {
                 let i = self.row_idx[k];
                 let a = values[k];
-                y[i] += a * x[j];
                 if i != j {
-                    y[j] += a * x[i];
+                    y[i] += a * xj;
+                    yj += a * x[i];
+                } else {
+                    yj += a * xj;
                 }
             }
+            y[j] += yj;
         }
     }
 }

@@ -14,6 +14,7 @@ use std::ops::ControlFlow;
 
 use robust_core::Model;
 use robust_core::ipm::{self, IterationRecord, Observer, Settings, Status};
+use robust_core::nlp::NlpProblem;
 use robust_core::transcription::{HessianMode, TrajectoryProblem};
 use robust_models::scenarios::default_scenario;
 use robust_models::{Acrobot, Pendulum};
@@ -71,6 +72,13 @@ impl Observer for Counter {
     }
 }
 
+/// Solves `nlp` with the default settings, counting the allocations of each iteration.
+fn solve_counting<P: NlpProblem + ?Sized>(nlp: &mut P) -> (ipm::Solution, Counter) {
+    let mut counter = Counter::new();
+    let sol = ipm::solve_with(nlp, &Settings::default(), &mut counter).expect("solve");
+    (sol, counter)
+}
+
 #[test]
 fn iterations_after_the_first_do_not_allocate() {
     let _profiler = dhat::Profiler::builder().testing().build();
@@ -82,8 +90,7 @@ fn iterations_after_the_first_do_not_allocate() {
             .resolve::<2, 1>(Pendulum::info())
             .expect("valid scenario");
         let mut nlp = TrajectoryProblem::new(Pendulum::default(), resolved);
-        let mut counter = Counter::new();
-        let sol = ipm::solve_with(&mut nlp, &Settings::default(), &mut counter).expect("solve");
+        let (sol, counter) = solve_counting(&mut nlp);
         // Gauss-Newton converges linearly and may stop at the acceptable level.
         assert!(
             matches!(
@@ -108,8 +115,7 @@ fn iterations_after_the_first_do_not_allocate() {
         .resolve::<2, 1>(Pendulum::info())
         .expect("valid scenario");
     let mut nlp = TrajectoryProblem::new(Pendulum::default(), resolved);
-    let mut counter = Counter::new();
-    let sol = ipm::solve_with(&mut nlp, &Settings::default(), &mut counter).expect("solve");
+    let (sol, counter) = solve_counting(&mut nlp);
     assert_eq!(sol.status, Status::Optimal);
     assert_eq!(
         sol.stats.linear_solver,
@@ -134,8 +140,7 @@ fn iterations_after_the_first_do_not_allocate() {
         .resolve::<4, 1>(Acrobot::info())
         .expect("valid scenario");
     let mut nlp = TrajectoryProblem::new(Acrobot::default(), resolved);
-    let mut counter = Counter::new();
-    let sol = ipm::solve_with(&mut nlp, &Settings::default(), &mut counter).expect("solve");
+    let (sol, counter) = solve_counting(&mut nlp);
     assert_eq!(sol.status, Status::Optimal);
     assert!(
         counter.watchdog,
@@ -146,8 +151,7 @@ fn iterations_after_the_first_do_not_allocate() {
     assert!(bad.is_empty(), "acrobot: (iteration, blocks) {bad:?}");
 
     let mut hs71 = robust_tests::hs::find(71).expect("HS 71").problem();
-    let mut counter = Counter::new();
-    let sol = ipm::solve_with(&mut *hs71, &Settings::default(), &mut counter).expect("solve");
+    let (sol, counter) = solve_counting(&mut *hs71);
     assert_eq!(sol.status, Status::Optimal);
     let (bad, checked) = counter.allocating_iterations();
     assert!(checked >= 4, "HS 71: only {checked} iterations checked");
