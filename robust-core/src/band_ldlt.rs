@@ -33,9 +33,9 @@
 //! before its neighbours: on a KKT matrix whose order ends at a constraint of one variable (the
 //! trajectory problems' initial state) that pivot is `-delta_c`, zero until the solver
 //! regularises the constraints, just as the single sweep's first row at the other end (the
-//! terminal state's constraint) already is. The split depends only on the matrix, never on the number of threads: one thread gives the
-//! same bits as two. Below 20,000 band rows the single sweep runs, bit for bit as before the
-//! split existed.
+//! terminal state's constraint) already is. The split depends only on the matrix, never on
+//! the number of threads: one thread gives the same bits as two. Below 20,000 band rows one
+//! sweep eliminates the whole band.
 
 use crate::banded::{band_ordering, check_permutation};
 use crate::linsolve::{Inertia, LinsolveError, Ordering, SymmetricFactorization, SymmetricPattern};
@@ -48,8 +48,7 @@ const MAX_BORDER: usize = 256;
 const MAX_FILL: usize = 12;
 
 /// Band rows from which the factorisation runs in two segments, one per thread (below, one
-/// segment: the second thread would cost more than it saves, and the results stay those of
-/// the single sweep).
+/// segment: the second thread would cost more than it saves).
 const SPLIT_MIN_ROWS: usize = 20_000;
 
 /// A separator wider than this and the two-segment split is not used.
@@ -157,9 +156,13 @@ impl Segment {
         }
     }
 
-    /// Entries of this segment's piece of the store.
+    /// Entries of this segment's piece of the store (none for an empty segment).
     fn store_len(&self, nd: usize) -> usize {
-        self.band_len + self.len * nd + nd * nd
+        if self.len == 0 {
+            0
+        } else {
+            self.band_len + self.len * nd + nd * nd
+        }
     }
 
     /// Index in the store of the band entry at local `(row, col)`, `row >= col`.
@@ -457,8 +460,7 @@ impl SymmetricFactorization for BandLdlt {
         let last = envelope(nb, band());
         // Two segments meeting in the middle: the top eliminates positions 0..p forward, the
         // bottom positions q..nb backward, and the rows p..q that the top's last column reaches
-        // (the separator) go with the border. Both segments' first and last rows are then
-        // those of the single sweep, so they pivot alike.
+        // (the separator) go with the border.
         let p = nb / 2;
         let q = if nb >= self.split_min_rows.max(2) {
             last[p - 1] + 1
@@ -480,12 +482,7 @@ impl SymmetricFactorization for BandLdlt {
             (Segment::new(&last, nb, 0), Segment::default(), 0)
         };
         let tail = sep + nbord;
-        let total = top.store_len(nbord)
-            + if bottom.len > 0 {
-                bottom.store_len(nbord)
-            } else {
-                0
-            };
+        let total = top.store_len(nbord) + bottom.store_len(nbord);
         let limit = MAX_FILL.saturating_mul(pattern.nnz() + n);
         if total + tail * tail > limit {
             return Err(LinsolveError::NoBandStructure(format!(
