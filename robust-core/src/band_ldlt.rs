@@ -31,9 +31,9 @@
 //! complements and is factored last. The bottom segment is the band of the reversed order, so
 //! it has no more fill than the top. Its first pivot is the single sweep's last row, taken
 //! before its neighbours: on a KKT matrix whose order ends at a constraint of one variable (the
-//! trajectory problems' initial state) that pivot is `-delta_c`, zero until the solver
-//! regularises the constraints, just as the single sweep's first row at the other end (the
-//! terminal state's constraint) already is. The split depends only on the matrix, never on
+//! trajectory problems' initial state) that pivot is `-delta_c`, just as the single sweep's
+//! first row at the other end (the terminal state's constraint) is: the reason the solver
+//! regularises the constraints in every factorisation (`Settings::perturb_always_cd`). The split depends only on the matrix, never on
 //! the number of threads: one thread gives the same bits as two. Below 20,000 band rows one
 //! sweep eliminates the whole band.
 
@@ -468,7 +468,9 @@ impl SymmetricFactorization for BandLdlt {
             nb
         };
         let (top, bottom, sep) = if q < nb && q - p <= MAX_SEPARATOR {
-            let top_last = envelope(q, band().filter(|&(row, _)| row < q));
+            // The top's columns before p reach no further than q - 1, and from p on the
+            // running maximum is q - 1: the whole band's envelope, clipped.
+            let top_last: Vec<usize> = last[..q].iter().map(|&l| l.min(q - 1)).collect();
             let bottom_last = envelope(
                 nb - p,
                 band()

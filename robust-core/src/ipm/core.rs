@@ -629,8 +629,9 @@ impl<'a, 's> Solver<'a, 's> {
             .unwrap_or_default();
         let st = self.st;
         let mut dw = 0.0;
-        // Once the Jacobian has needed delta_c in a row of iterations, start with it (IPOPT's
-        // "Jacobian degenerate" state), saving a factorisation per iteration.
+        // With `perturb_always_cd`, or once the Jacobian has needed delta_c in a row of
+        // iterations (IPOPT's "Jacobian degenerate" state), start with it, saving a
+        // factorisation per iteration.
         let dc_value =
             st.jacobian_regularization_value * self.mu.powf(st.jacobian_regularization_exponent);
         let mut dc = if self.jac_degenerate { dc_value } else { 0.0 };
@@ -1093,7 +1094,7 @@ pub(crate) fn run(
         theta_min: 0.0,
         dw_last: 0.0,
         dc_streak: 0,
-        jac_degenerate: false,
+        jac_degenerate: st.perturb_always_cd,
         jac_t,
         restoration: start.restoration,
         unscale,

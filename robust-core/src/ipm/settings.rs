@@ -210,6 +210,12 @@ pub struct Settings {
     pub jacobian_regularization_value: f64,
     /// Exponent of mu in the Jacobian regularisation.
     pub jacobian_regularization_exponent: f64,
+    /// Regularise the constraints (`delta_c` above) in every factorisation, not only after a
+    /// singular one. On by default, unlike IPOPT: IPOPT's factorisations pivot, ours do not, so
+    /// a constraint row eliminated before its variables has the pivot `-delta_c`, which at
+    /// `delta_c = 0` costs a factorisation (the band ordering of a trajectory starts and ends
+    /// at constraint rows; docs/decisions/linear-solver.md, "Constraint regularisation").
+    pub perturb_always_cd: bool,
     /// Reduction of the violation that ends the restoration phase.
     pub required_infeasibility_reduction: f64,
     /// Hessian source.
@@ -317,6 +323,7 @@ impl Default for Settings {
             perturb_dec_fact: 1.0 / 3.0,
             jacobian_regularization_value: 1e-8,
             jacobian_regularization_exponent: 0.25,
+            perturb_always_cd: true,
             required_infeasibility_reduction: 0.9,
             hessian_approximation: HessianApproximation::Exact,
             limited_memory_max_history: 6,

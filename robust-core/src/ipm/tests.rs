@@ -763,6 +763,37 @@ fn custom_ordering_is_used_and_checked() {
 }
 
 #[test]
+fn constraint_regularisation_saves_the_zero_pivot_of_a_constraint_row_first() {
+    // hs071 reversed: the last multiplier row is eliminated first, on its own diagonal
+    // `-delta_c`. Without `perturb_always_cd` each iteration until the "Jacobian degenerate"
+    // state pays one factorisation for that zero pivot.
+    let reversed = crate::linsolve::Ordering::Custom((0..7).rev().collect());
+    let solve_with = |always: bool| {
+        let s = Settings {
+            ordering: reversed.clone(),
+            perturb_always_cd: always,
+            ..Settings::default()
+        };
+        let sol = solve(&mut hs071(), &s).unwrap();
+        assert_eq!(sol.status, Status::Optimal);
+        sol
+    };
+    let (on, off) = (solve_with(true), solve_with(false));
+    assert!(
+        (on.objective - off.objective).abs() < 1e-7,
+        "{} {}",
+        on.objective,
+        off.objective
+    );
+    assert!(
+        off.stats.factorizations >= on.stats.factorizations + 3,
+        "off {} on {}",
+        off.stats.factorizations,
+        on.stats.factorizations
+    );
+}
+
+#[test]
 fn wall_time_limit_is_respected() {
     let s = Settings {
         max_wall_time: 1e-12,
