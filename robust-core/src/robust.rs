@@ -16,7 +16,7 @@
 //! the gap and the cluster size. The value stays `lambda_1`. Nothing here returns NaN: non-finite
 //! input is an error.
 
-use crate::derivatives::{Discretization, SecondDerivatives, dual2, hyper};
+use crate::derivatives::{Discretization, Jacobians, SecondDerivatives, dual2, hyper};
 use crate::model::Model;
 use nalgebra::{Const, DMatrix, SMatrix, SVector, SymmetricEigen};
 use num_dual::{Dual, Dual2SVec64, HyperDualSVec64};
@@ -549,52 +549,117 @@ impl<const NX: usize, const NU: usize> RobustHessian<NX, NU> {
     }
 }
 
-/// `grad^2_{(x,u)} [c^T (dF/dx w + dF/du W w)]` for fixed `c`, `w`: the third derivatives of `F`
-/// contracted with a direction, from nested dual numbers (a first-order dual carrying the
-/// direction over second-order duals carrying the Hessian).
-fn contracted_third<M: Model<NX, NU>, const NX: usize, const NU: usize>(
+/// The curvature term of the exact Hessian of `d_max`: `grad^2_{(x,u)} [c^T (dF/dx w + dF/du W
+/// w)]` with `w` the top eigenvector of a simple top eigenvalue and `c = 2 P (A + B W) w`, in
+/// the blocks `(x, x)`, `(x, u)`, `(u, u)`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Curvature<const NX: usize, const NU: usize> {
+    /// The `(x, x)` block.
+    pub hxx: SMatrix<f64, NX, NX>,
+    /// The `(x, u)` block.
+    pub hxu: SMatrix<f64, NX, NU>,
+    /// The `(u, u)` block.
+    pub huu: SMatrix<f64, NU, NU>,
+}
+
+/// The second derivatives of `F` at `(x, u)` and the [`Curvature`] along `w`, from the three
+/// passes of [`second_derivatives`](crate::derivatives::second_derivatives) nested inside
+/// first-order duals carrying the direction `(w, W w)`: the real parts are those passes, bit for
+/// bit, and the dual parts the third derivatives contracted with the direction. `first` holds
+/// `F`, `A`, `B` at the same point (the values pass's): its `F` is the result's, and `A`, `B`
+/// give `c`.
+fn second_with_curvature<M: Model<NX, NU>, const NX: usize, const NU: usize>(
     model: &M,
     disc: &Discretization,
     x: &[f64; NX],
     u: &[f64; NU],
-    dx: &SVector<f64, NX>,
-    du: &SVector<f64, NU>,
-    c: &SVector<f64, NX>,
-) -> (
-    SMatrix<f64, NX, NX>,
-    SMatrix<f64, NX, NU>,
-    SMatrix<f64, NU, NU>,
-) {
+    first: &Jacobians<NX, NU>,
+    gain: &SMatrix<f64, NU, NX>,
+    weights: &StageWeights<NX>,
+    w: &SVector<f64, NX>,
+) -> (SecondDerivatives<NX, NU>, Curvature<NX, NU>) {
+    let c = weights.p * (closed_loop(&first.a, &first.b, gain) * w) * 2.0;
+    let (dx, du) = (w, gain * w);
+    let mut sd = SecondDerivatives {
+        first: *first,
+        fxx: [SMatrix::zeros(); NX],
+        fxu: [SMatrix::zeros(); NX],
+        fuu: [SMatrix::zeros(); NX],
+    };
+    let mut curv = Curvature {
+        hxx: SMatrix::zeros(),
+        hxu: SMatrix::zeros(),
+        huu: SMatrix::zeros(),
+    };
     // Every part stored, zeros included: absent parts make num-dual branch on each operation
     // (see `derivatives`).
     let xs: [Dual<Dual2SVec64<NX>>; NX] =
         std::array::from_fn(|i| Dual::new(dual2(x[i], Some(i)), dual2(dx[i], None)));
     let us: [Dual<Dual2SVec64<NX>>; NU] =
         std::array::from_fn(|a| Dual::new(dual2(u[a], None), dual2(du[a], None)));
-    let fx = disc.step(model, &xs, &us);
-    let mut hxx = SMatrix::<f64, NX, NX>::zeros();
-    for i in 0..NX {
-        hxx += fx[i].eps.v2.unwrap_generic(Const::<NX>, Const::<NX>) * c[i];
-    }
-    let xs: [Dual<Dual2SVec64<NU>>; NX] =
-        std::array::from_fn(|i| Dual::new(dual2(x[i], None), dual2(dx[i], None)));
-    let us: [Dual<Dual2SVec64<NU>>; NU] =
-        std::array::from_fn(|a| Dual::new(dual2(u[a], Some(a)), dual2(du[a], None)));
-    let fu = disc.step(model, &xs, &us);
-    let mut huu = SMatrix::<f64, NU, NU>::zeros();
-    for i in 0..NX {
-        huu += fu[i].eps.v2.unwrap_generic(Const::<NU>, Const::<NU>) * c[i];
+    for (i, fi) in disc.step(model, &xs, &us).iter().enumerate() {
+        sd.first
+            .a
+            .set_row(i, &fi.re.v1.unwrap_generic(Const::<1>, Const::<NX>));
+        sd.fxx[i] = fi.re.v2.unwrap_generic(Const::<NX>, Const::<NX>);
+        curv.hxx += fi.eps.v2.unwrap_generic(Const::<NX>, Const::<NX>) * c[i];
     }
     let xs: [Dual<HyperDualSVec64<NX, NU>>; NX] =
         std::array::from_fn(|i| Dual::new(hyper(x[i], Some(i), None), hyper(dx[i], None, None)));
     let us: [Dual<HyperDualSVec64<NX, NU>>; NU] =
         std::array::from_fn(|a| Dual::new(hyper(u[a], None, Some(a)), hyper(du[a], None, None)));
-    let fxu = disc.step(model, &xs, &us);
-    let mut hxu = SMatrix::<f64, NX, NU>::zeros();
-    for i in 0..NX {
-        hxu += fxu[i].eps.eps1eps2.unwrap_generic(Const::<NX>, Const::<NU>) * c[i];
+    for (i, fi) in disc.step(model, &xs, &us).iter().enumerate() {
+        sd.first
+            .b
+            .set_row(i, &fi.re.eps2.unwrap_generic(Const::<1>, Const::<NU>));
+        sd.fxu[i] = fi.re.eps1eps2.unwrap_generic(Const::<NX>, Const::<NU>);
+        curv.hxu += fi.eps.eps1eps2.unwrap_generic(Const::<NX>, Const::<NU>) * c[i];
     }
-    (hxx, hxu, huu)
+    let xs: [Dual<Dual2SVec64<NU>>; NX] =
+        std::array::from_fn(|i| Dual::new(dual2(x[i], None), dual2(dx[i], None)));
+    let us: [Dual<Dual2SVec64<NU>>; NU] =
+        std::array::from_fn(|a| Dual::new(dual2(u[a], Some(a)), dual2(du[a], None)));
+    for (i, fi) in disc.step(model, &xs, &us).iter().enumerate() {
+        sd.fuu[i] = fi.re.v2.unwrap_generic(Const::<NU>, Const::<NU>);
+        curv.huu += fi.eps.v2.unwrap_generic(Const::<NU>, Const::<NU>) * c[i];
+    }
+    (sd, curv)
+}
+
+/// The second derivatives of `F` at `(x, u)` and, where the top eigenvalue of `spectrum` is
+/// simple, the [`Curvature`] the exact Hessian of `d_max` needs, in one set of passes (about
+/// the cost of the curvature alone). At a repeated top eigenvalue the exact Hessian falls back
+/// to Gauss-Newton, so only the second derivatives are computed. `first` holds `F`, `A`, `B`
+/// at the same point, from [`jacobians`](crate::derivatives::jacobians), and `spectrum` comes
+/// from [`spectrum`] there with `gain`.
+#[allow(clippy::too_many_arguments)]
+pub fn second_derivatives_with_curvature<M: Model<NX, NU>, const NX: usize, const NU: usize>(
+    model: &M,
+    disc: &Discretization,
+    x: &[f64; NX],
+    u: &[f64; NU],
+    first: &Jacobians<NX, NU>,
+    gain: &SMatrix<f64, NU, NX>,
+    weights: &StageWeights<NX>,
+    spectrum: &Spectrum<NX>,
+) -> (SecondDerivatives<NX, NU>, Option<Curvature<NX, NU>>) {
+    if spectrum.cluster > 1 {
+        return (
+            crate::derivatives::second_derivatives(model, disc, x, u),
+            None,
+        );
+    }
+    let (sd, curv) = second_with_curvature(
+        model,
+        disc,
+        x,
+        u,
+        first,
+        gain,
+        weights,
+        &spectrum.directions[0],
+    );
+    (sd, Some(curv))
 }
 
 /// The exact Hessian of `d_max` at `(x_k, u_k, W)` where the top eigenvalue is simple.
@@ -602,6 +667,7 @@ fn contracted_third<M: Model<NX, NU>, const NX: usize, const NU: usize>(
 /// `rd` must come from [`derivatives`] at the same point, with `sd` its second derivatives.
 /// At a top cluster of more than one eigenvalue `d_max` has no Hessian; the Gauss-Newton
 /// Hessian of the cluster average is returned instead (and [`RobustHessian::is_exact`] says so).
+#[allow(clippy::too_many_arguments)]
 pub fn exact_hessian<M: Model<NX, NU>, const NX: usize, const NU: usize>(
     model: &M,
     disc: &Discretization,
@@ -612,13 +678,27 @@ pub fn exact_hessian<M: Model<NX, NU>, const NX: usize, const NU: usize>(
     weights: &StageWeights<NX>,
     rd: &RobustDerivatives<NX, NU>,
 ) -> Result<RobustHessian<NX, NU>, RobustError> {
-    if rd.spectrum.cluster > 1 {
-        return Ok(RobustHessian::gauss_newton(&rd.gauss_newton));
+    let curv = (rd.spectrum.cluster == 1).then(|| {
+        let w = rd.spectrum.directions[0];
+        second_with_curvature(model, disc, x, u, &sd.first, gain, weights, &w).1
+    });
+    exact_hessian_with_curvature(sd, gain, weights, rd, curv.as_ref())
+}
+
+/// [`exact_hessian`] with the [`Curvature`] already computed, as
+/// [`second_derivatives_with_curvature`] gives it (`None` at a repeated top eigenvalue, where
+/// the result is the Gauss-Newton Hessian of the cluster average).
+pub fn exact_hessian_with_curvature<const NX: usize, const NU: usize>(
+    sd: &SecondDerivatives<NX, NU>,
+    gain: &SMatrix<f64, NU, NX>,
+    weights: &StageWeights<NX>,
+    rd: &RobustDerivatives<NX, NU>,
+    curvature: Option<&Curvature<NX, NU>>,
+) -> Result<RobustHessian<NX, NU>, RobustError> {
+    match curvature {
+        Some(c) if rd.spectrum.cluster == 1 => assemble(sd, gain, weights, rd, Some(c)),
+        _ => Ok(RobustHessian::gauss_newton(&rd.gauss_newton)),
     }
-    let w = rd.spectrum.directions[0];
-    let py = weights.p * (closed_loop(&sd.first.a, &sd.first.b, gain) * w);
-    let third = contracted_third(model, disc, x, u, &w, &(gain * w), &(py * 2.0));
-    assemble(sd, gain, weights, rd, Some(third))
 }
 
 /// The Hessian of `||P^1/2 M_lin(z) S^-1/2||_2^2` with `M` linearised at the current point: the
@@ -647,11 +727,7 @@ fn assemble<const NX: usize, const NU: usize>(
     gain: &SMatrix<f64, NU, NX>,
     weights: &StageWeights<NX>,
     rd: &RobustDerivatives<NX, NU>,
-    third: Option<(
-        SMatrix<f64, NX, NX>,
-        SMatrix<f64, NX, NU>,
-        SMatrix<f64, NU, NU>,
-    )>,
+    third: Option<&Curvature<NX, NU>>,
 ) -> Result<RobustHessian<NX, NU>, RobustError> {
     let mut h = RobustHessian::gauss_newton(&rd.gauss_newton);
     let sp = &rd.spectrum;
@@ -663,7 +739,7 @@ fn assemble<const NX: usize, const NU: usize>(
     let mut hxx = h.hxx;
     let mut hxu = h.hxu;
     let mut huu = h.huu;
-    if let Some((txx, txu, tuu)) = third {
+    if let Some(t) = third {
         // Curvature of M w: third derivatives of F in the (x, u) block, and dB/dz in the
         // (z, W) rows: 2 w_b (P y)^T dB/dz_j e_a.
         let c2 = py * 2.0;
@@ -673,9 +749,9 @@ fn assemble<const NX: usize, const NU: usize>(
             cx += sd.fxu[i].transpose() * c2[i];
             cu += sd.fuu[i].transpose() * c2[i];
         }
-        hxx += txx;
-        hxu += txu;
-        huu += tuu;
+        hxx += t.hxx;
+        hxu += t.hxu;
+        huu += t.huu;
         h.w = w;
         h.cx = cx;
         h.cu = cu;

@@ -140,6 +140,52 @@ fn random_point<const NX: usize, const NU: usize>(rng: &mut ChaCha8Rng) -> Vec<f
         .collect()
 }
 
+/// The second derivatives and exact Hessian from the fused passes
+/// (`second_derivatives_with_curvature`, the transcription's path) against the separate ones.
+fn check_fused_passes<M: Model<NX, NU>, const NX: usize, const NU: usize>(
+    model: &M,
+    disc: &Discretization,
+    weights: &StageWeights<NX>,
+    z: &[f64],
+    first: &derivatives::Jacobians<NX, NU>,
+    sp: &robust::Spectrum<NX>,
+) {
+    let (x, u, w) = split::<NX, NU>(z);
+    let sd = derivatives::second_derivatives(model, disc, &x, &u);
+    let (fused, curvature) =
+        robust::second_derivatives_with_curvature(model, disc, &x, &u, first, &w, weights, sp);
+    let close = |a: &[f64], b: &[f64], what: &str| {
+        for (p, q) in a.iter().zip(b) {
+            assert!(
+                (p - q).abs() <= 1e-13 * p.abs().max(1.0),
+                "{what}: {p} vs {q}"
+            );
+        }
+    };
+    close(fused.first.f.as_slice(), sd.first.f.as_slice(), "F");
+    close(fused.first.a.as_slice(), sd.first.a.as_slice(), "A");
+    close(fused.first.b.as_slice(), sd.first.b.as_slice(), "B");
+    for i in 0..NX {
+        close(fused.fxx[i].as_slice(), sd.fxx[i].as_slice(), "fxx");
+        close(fused.fxu[i].as_slice(), sd.fxu[i].as_slice(), "fxu");
+        close(fused.fuu[i].as_slice(), sd.fuu[i].as_slice(), "fuu");
+    }
+    assert!(
+        curvature.is_some(),
+        "simple top eigenvalue: the curvature is computed"
+    );
+    let rd = robust::derivatives(&sd, &w, weights, robust::DEFAULT_EIGENGAP_TOL).expect("finite");
+    let separate =
+        robust::exact_hessian(model, disc, &x, &u, &sd, &w, weights, &rd).expect("finite");
+    let fused_h =
+        robust::exact_hessian_with_curvature(&fused, &w, weights, &rd, curvature.as_ref())
+            .expect("finite");
+    assert!(fused_h.is_exact());
+    close(fused_h.hxx.as_slice(), separate.hxx.as_slice(), "hxx");
+    close(fused_h.hxu.as_slice(), separate.hxu.as_slice(), "hxu");
+    close(fused_h.huu.as_slice(), separate.huu.as_slice(), "huu");
+}
+
 /// Value, gradient, exact Hessian and Gauss-Newton Hessian at a few random points.
 fn check_model<M: Model<NX, NU>, const NX: usize, const NU: usize>(model: M, seed: u64) {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
@@ -167,6 +213,7 @@ fn check_model<M: Model<NX, NU>, const NX: usize, const NU: usize>(model: M, see
                 sp.eigengap > 1e-6,
                 "random point with a repeated eigenvalue"
             );
+            check_fused_passes(&model, &disc, &weights, &z, &j, &sp);
 
             let g = gradient(&model, &disc, &weights, &z);
             let h = 1e-6;

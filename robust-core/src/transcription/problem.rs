@@ -183,6 +183,25 @@ fn for_each_stage<T: Send>(
     }
 }
 
+/// [`for_each_stage`] over two slices of per-stage slots at once.
+fn for_each_stage_pair<A: Send, B: Send>(
+    a: &mut [A],
+    b: &mut [B],
+    eval: impl Fn(usize, &mut A, &mut B) -> Result<(), EvalError> + Sync,
+) -> Result<(), EvalError> {
+    if a.len() >= PARALLEL_MIN_STAGES {
+        a.par_iter_mut()
+            .zip(b.par_iter_mut())
+            .enumerate()
+            .try_for_each(|(k, (sa, sb))| eval(k, sa, sb))
+    } else {
+        a.iter_mut()
+            .zip(b.iter_mut())
+            .enumerate()
+            .try_for_each(|(k, (sa, sb))| eval(k, sa, sb))
+    }
+}
+
 /// Stages per task when a stage loop is split over threads.
 const PARALLEL_GRAIN: usize = 256;
 
@@ -364,6 +383,9 @@ pub struct TrajectoryProblem<M, const NX: usize, const NU: usize, C = NoCost, G 
     jac: Vec<Jacobians<NX, NU>>,
     spec: Vec<Spectrum<NX>>,
     second: Vec<SecondDerivatives<NX, NU>>,
+    /// The curvature term of each stage's exact robust Hessian, computed with `second` (exact
+    /// Hessian only; `None` elsewhere and at a repeated top eigenvalue).
+    curvature: Vec<Option<robust::Curvature<NX, NU>>>,
     rob: Vec<RobustDerivatives<NX, NU>>,
     /// Per-stage partial sums into the `W` entries of the gradient and the Hessian, reduced in
     /// stage order (allocated once).
@@ -428,6 +450,7 @@ where
             jac: vec![zero_jac; n_stages],
             spec: vec![zero_spectrum(); nr],
             second: vec![zero_second; n_stages],
+            curvature: vec![None; n_stages],
             rob: vec![zero_rob; nr],
             parts: vec![0.0; n_stages * lay.nw * (lay.nw + 1) / 2],
             lay,
@@ -721,14 +744,35 @@ where
         }
         let gains = self.gains();
         let (model, res, stride) = (&self.model, &self.res, self.lay.stride);
-        for_each_stage(&mut self.second, |k, slot| {
+        let (jac, spec, start) = (&self.jac, &self.spec, res.robust_stages.start);
+        // The exact Hessian's curvature comes from the second derivatives' own passes.
+        let exact = self.lay.paper && res.hessian == HessianMode::Exact;
+        for_each_stage_pair(&mut self.second, &mut self.curvature, |k, slot, curv| {
             let (xk, uk) = point::<NX, NU>(x, k, stride);
-            let s = derivatives::second_derivatives(model, &res.disc, &xk, &uk);
+            let (s, c) = if exact && res.robust_stages.contains(&k) {
+                let i = k - start;
+                robust::second_derivatives_with_curvature(
+                    model,
+                    &res.disc,
+                    &xk,
+                    &uk,
+                    &jac[k],
+                    &gains.at(x, k),
+                    &res.weights[i],
+                    &spec[i],
+                )
+            } else {
+                (
+                    derivatives::second_derivatives(model, &res.disc, &xk, &uk),
+                    None,
+                )
+            };
             let ok = s.fxx.iter().all(|m| all_finite(m.iter()))
                 && s.fxu.iter().all(|m| all_finite(m.iter()))
                 && s.fuu.iter().all(|m| all_finite(m.iter()));
             check(ok, || format!("non-finite second derivatives at stage {k}"))?;
             *slot = s;
+            *curv = c;
             Ok(())
         })?;
         let (second, spec, start) = (&self.second, &self.spec, res.robust_stages.start);
@@ -1022,15 +1066,12 @@ where
                     &self.rob[i],
                 )
                 .map_err(|e| EvalError::new(format!("robust Hessian at stage {k}: {e}")))?,
-                HessianMode::Exact => robust::exact_hessian(
-                    &self.model,
-                    &r.disc,
-                    &xk,
-                    &uk,
+                HessianMode::Exact => robust::exact_hessian_with_curvature(
                     &self.second[k],
                     gain,
                     &r.weights[i],
                     &self.rob[i],
+                    self.curvature[k].as_ref(),
                 )
                 .map_err(|e| EvalError::new(format!("robust Hessian at stage {k}: {e}")))?,
             };
