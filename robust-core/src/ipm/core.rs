@@ -559,7 +559,14 @@ impl<'a, 's> Solver<'a, 's> {
         }
         let ones = vec![1.0; self.n];
         // The low-rank block is zero here (empty history): it does not change the solution.
-        for dc in [0.0, 1e-8] {
+        // With `perturb_always_cd` the first try is regularised too: the band ordering's
+        // constraint-row ends would pivot on zero.
+        let tries: &[f64] = if self.st.perturb_always_cd {
+            &[1e-8]
+        } else {
+            &[0.0, 1e-8]
+        };
+        for &dc in tries {
             let inertia = match self.assemble_factor(sh, true, &ones, 0.0, dc) {
                 Ok(i) => i,
                 Err(_) => break,
