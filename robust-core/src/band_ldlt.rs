@@ -33,9 +33,9 @@
 //! before its neighbours: on a KKT matrix whose order ends at a constraint of one variable (the
 //! trajectory problems' initial state) that pivot is `-delta_c`, just as the single sweep's
 //! first row at the other end (the terminal state's constraint) is: the reason the solver
-//! regularises the constraints in every factorisation (`Settings::perturb_always_cd`). The split depends only on the matrix, never on
-//! the number of threads: one thread gives the same bits as two. Below 20,000 band rows one
-//! sweep eliminates the whole band.
+//! regularises the constraints in every factorisation (`Settings::perturb_always_cd`). The
+//! split depends only on the matrix, never on the number of threads: one thread gives the same
+//! bits as two. Below 20,000 band rows one sweep eliminates the whole band.
 
 use crate::banded::{band_ordering, check_permutation};
 use crate::linsolve::{Inertia, LinsolveError, Ordering, SymmetricFactorization, SymmetricPattern};
