@@ -160,17 +160,18 @@ impl SymmetricPattern {
         y.iter_mut().for_each(|v| *v = 0.0);
         for j in 0..self.n {
             let xj = x[j];
+            let (start, end) = (self.col_ptr[j], self.col_ptr[j + 1]);
+            // Rows are sorted and at most j: the diagonal, when stored, is the last entry.
+            let diag = end > start && self.row_idx[end - 1] == j;
+            let off = if diag { end - 1 } else { end };
             // Column j's contributions to y[j], summed in a register and written once.
             let mut yj = 0.0;
-            for k in self.col_ptr[j]..self.col_ptr[j + 1] {
-                let i = self.row_idx[k];
-                let a = values[k];
-                if i != j {
-                    y[i] += a * xj;
-                    yj += a * x[i];
-                } else {
-                    yj += a * xj;
-                }
+            for (&i, &a) in self.row_idx[start..off].iter().zip(&values[start..off]) {
+                y[i] += a * xj;
+                yj += a * x[i];
+            }
+            if diag {
+                yj += values[off] * xj;
             }
             y[j] += yj;
         }

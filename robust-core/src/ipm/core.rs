@@ -132,8 +132,8 @@ struct Work {
     diag: Vec<f64>,
     /// Barrier gradient (length `n`).
     gp: Vec<f64>,
-    /// `J^T lambda` or the Lagrangian gradient (length `n`).
-    jtl: Vec<f64>,
+    /// The Lagrangian gradient (length `n`).
+    gl: Vec<f64>,
     /// Newton right-hand side, kept across inertia corrections.
     rhs0: Vec<f64>,
     /// Right-hand side overwritten by the solve.
@@ -205,7 +205,7 @@ impl Work {
         Self {
             diag: vec![0.0; n],
             gp: vec![0.0; n],
-            jtl: vec![0.0; n],
+            gl: vec![0.0; n],
             rhs0: vec![0.0; k],
             rhs: vec![0.0; k],
             grad_new: vec![0.0; n],
@@ -255,6 +255,10 @@ pub(crate) struct Solver<'a, 's> {
     dc_streak: usize,
     jac_degenerate: bool,
     jac_t: Vec<(usize, usize)>,
+    /// `J^T lambda` at the iterate, valid while `jtl_fresh` (cleared wherever `jac` or
+    /// `lam` change): the measures, the log and the step read it several times an iteration.
+    jtl: Vec<f64>,
+    jtl_fresh: bool,
     restoration: bool,
     unscale: Option<Unscale>,
     work: Work,
@@ -369,27 +373,36 @@ impl<'a, 's> Solver<'a, 's> {
         }
     }
 
+    /// Brings [`Self::jtl`] (`J^T lambda` at the iterate) up to date.
+    fn refresh_jtl(&mut self) {
+        if !self.jtl_fresh {
+            let mut jtl = std::mem::take(&mut self.jtl);
+            self.jt_mul_into(&self.jac, &self.lam, &mut jtl);
+            self.jtl = jtl;
+            self.jtl_fresh = true;
+        }
+    }
+
     /// `grad f + J^T lambda - z_L + z_U`.
-    pub fn grad_lag(&self) -> Vec<f64> {
+    pub fn grad_lag(&mut self) -> Vec<f64> {
         let mut gl = Vec::new();
         self.grad_lag_into(&mut gl);
         gl
     }
 
     /// `grad f + J^T lambda - z_L + z_U` into `gl`.
-    fn grad_lag_into(&self, gl: &mut Vec<f64>) {
-        self.jt_mul_into(&self.jac, &self.lam, gl);
-        for i in 0..self.n {
-            gl[i] += self.grad[i] - self.zl[i] + self.zu[i];
-        }
+    fn grad_lag_into(&mut self, gl: &mut Vec<f64>) {
+        self.refresh_jtl();
+        gl.clear();
+        gl.extend((0..self.n).map(|i| self.jtl[i] + (self.grad[i] - self.zl[i] + self.zu[i])));
     }
 
     /// Max norm of the Lagrangian gradient, through the scratch buffer.
     fn dual_inf(&mut self) -> f64 {
-        let mut gl = std::mem::take(&mut self.work.jtl);
+        let mut gl = std::mem::take(&mut self.work.gl);
         self.grad_lag_into(&mut gl);
         let v = norm_inf(&gl);
-        self.work.jtl = gl;
+        self.work.gl = gl;
         v
     }
 
@@ -437,10 +450,10 @@ impl<'a, 's> Solver<'a, 's> {
     /// IPOPT's primal-dual quality measure of the adaptive update (squared 2-norms of the dual
     /// and primal infeasibility and of the complementarity, each over its dimension).
     fn pd_quality(&mut self) -> f64 {
-        let mut gl = std::mem::take(&mut self.work.jtl);
+        let mut gl = std::mem::take(&mut self.work.gl);
         self.grad_lag_into(&mut gl);
         let dual = dot(&gl, &gl) / self.n.max(1) as f64;
-        self.work.jtl = gl;
+        self.work.gl = gl;
         let primal = dot(&self.g, &self.g) / self.m.max(1) as f64;
         let (compl, count) = self
             .bound_products()
@@ -450,10 +463,10 @@ impl<'a, 's> Solver<'a, 's> {
 
     /// Unscaled dual infeasibility, constraint violation and complementarity (max norms).
     pub fn unscaled(&mut self) -> (f64, f64, f64) {
-        let mut gl = std::mem::take(&mut self.work.jtl);
+        let mut gl = std::mem::take(&mut self.work.gl);
         self.grad_lag_into(&mut gl);
         let r = self.unscaled_with(&gl);
-        self.work.jtl = gl;
+        self.work.gl = gl;
         r
     }
 
@@ -586,6 +599,7 @@ impl<'a, 's> Solver<'a, 's> {
                 } else {
                     self.lam.iter_mut().for_each(|v| *v = 0.0);
                 }
+                self.jtl_fresh = false;
             }
             return;
         }
@@ -620,8 +634,8 @@ impl<'a, 's> Solver<'a, 's> {
             diag.iter_mut().for_each(|d| *d += s);
         }
         self.grad_barrier_into(&mut wk.gp);
-        self.jt_mul_into(&self.jac, &self.lam, &mut wk.jtl);
-        let (gp, jtl, rhs0) = (&wk.gp, &wk.jtl, &mut wk.rhs0);
+        self.refresh_jtl();
+        let (gp, jtl, rhs0) = (&wk.gp, &self.jtl, &mut wk.rhs0);
         zero(rhs0, self.rhs_len());
         for i in 0..self.n {
             rhs0[i] = -(gp[i] + jtl[i]);
@@ -860,6 +874,7 @@ impl<'a, 's> Solver<'a, 's> {
         self.f = self.inner.f(&self.w)?;
         self.inner.grad(&self.w, &mut self.grad)?;
         self.inner.g(&self.w, &mut self.g)?;
+        self.jtl_fresh = false;
         self.inner.jac(&self.w, &mut self.jac)?;
         Ok(())
     }
@@ -923,6 +938,7 @@ impl<'a, 's> Solver<'a, 's> {
         self.work.grad_new = std::mem::replace(&mut self.grad, grad);
         self.work.jac_new = std::mem::replace(&mut self.jac, jac);
         self.work.lam_new = std::mem::replace(&mut self.lam, lam_new);
+        self.jtl_fresh = false;
         self.safeguard_z();
         Ok(())
     }
@@ -972,6 +988,7 @@ impl<'a, 's> Solver<'a, 's> {
         std::mem::swap(&mut self.g, &mut saved.g);
         std::mem::swap(&mut self.grad, &mut saved.grad);
         std::mem::swap(&mut self.jac, &mut saved.jac);
+        self.jtl_fresh = false;
     }
 
     /// Resets the iterate after restoration: bound multipliers by a Newton step on the
@@ -1010,6 +1027,7 @@ impl<'a, 's> Solver<'a, 's> {
         self.zu = zu;
         self.evaluate_start()?;
         self.lam.iter_mut().for_each(|v| *v = 0.0);
+        self.jtl_fresh = false;
         self.least_squares_lambda(sh);
         if let Some(l) = self.lbfgs.as_mut() {
             l.reset();
@@ -1103,6 +1121,8 @@ pub(crate) fn run(
         dc_streak: 0,
         jac_degenerate: st.perturb_always_cd,
         jac_t,
+        jtl: vec![0.0; n],
+        jtl_fresh: false,
         restoration: start.restoration,
         unscale,
         work: Work::new(n, m, jac_len, n + m + rank),
@@ -1872,7 +1892,8 @@ fn second_order_correction(
         rhs,
     } = soc;
     s.grad_barrier_into(gp);
-    s.jt_mul_into(&s.jac, &s.lam, jtl);
+    s.refresh_jtl();
+    jtl.clone_from(&s.jtl);
     c_soc.clear();
     c_soc.extend((0..s.m).map(|i| alpha * s.g[i] + first.g[i]));
     let mut theta_old = first.theta;
