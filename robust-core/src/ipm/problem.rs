@@ -121,9 +121,14 @@ pub(crate) struct Prepared<'a, P: NlpProblem + ?Sized> {
     /// Internal Jacobian entry -> original entry (None for the slacks' -1).
     jac_src: Vec<Option<usize>>,
     jac_int: Vec<(usize, usize)>,
+    /// The internal Jacobian is the original one, entry for entry and unscaled (no fixed
+    /// variables, no slacks, every `con_scale` 1): its values are copied as they are.
+    jac_direct: bool,
     hess_orig: Vec<(usize, usize)>,
     hess_src: Vec<usize>,
     hess_int: Vec<(usize, usize)>,
+    /// The internal Hessian is the original one, entry for entry (no fixed variables).
+    hess_direct: bool,
     exact: bool,
     jac_buf: Vec<f64>,
     hess_buf: Vec<f64>,
@@ -252,6 +257,10 @@ impl<'a, P: NlpProblem + ?Sized> Prepared<'a, P> {
                 hess_int.push((pr, pc));
             }
         }
+        let jac_direct = jac_src.len() == jac_orig.len()
+            && jac_src.iter().enumerate().all(|(k, &s)| s == Some(k));
+        let hess_direct =
+            hess_src.len() == hess_orig.len() && hess_src.iter().enumerate().all(|(k, &s)| s == k);
         let mut x_full = x0.clone();
         for i in 0..n {
             if pos[i].is_none() {
@@ -281,9 +290,11 @@ impl<'a, P: NlpProblem + ?Sized> Prepared<'a, P> {
             jac_orig,
             jac_src,
             jac_int,
+            jac_direct,
             hess_orig,
             hess_src,
             hess_int,
+            hess_direct,
             exact,
             c_buf: vec![0.0; m],
             lam_buf: vec![0.0; m],
@@ -328,6 +339,7 @@ impl<'a, P: NlpProblem + ?Sized> Prepared<'a, P> {
                 1.0
             };
         }
+        self.jac_direct &= self.con_scale.iter().all(|&s| s == 1.0);
         self.set_bounds(settings.bound_relax_factor);
         Ok(())
     }
@@ -520,6 +532,10 @@ impl<P: NlpProblem + ?Sized> Inner for Prepared<'_, P> {
         self.x_full = x;
         self.jac_buf = j;
         r?;
+        if self.jac_direct {
+            out.copy_from_slice(&self.jac_buf);
+            return Ok(());
+        }
         for (k, src) in self.jac_src.iter().enumerate() {
             out[k] = match src {
                 Some(s) => self.jac_buf[*s] * self.con_scale[self.jac_int[k].0],
@@ -555,6 +571,10 @@ impl<P: NlpProblem + ?Sized> Inner for Prepared<'_, P> {
                 "Hessian entry {k} (row {r}, column {c}) is {}",
                 self.hess_buf[k]
             )));
+        }
+        if self.hess_direct {
+            out.copy_from_slice(&self.hess_buf);
+            return Ok(());
         }
         for (k, &s) in self.hess_src.iter().enumerate() {
             out[k] = self.hess_buf[s];
