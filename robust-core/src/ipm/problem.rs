@@ -560,20 +560,24 @@ impl<P: NlpProblem + ?Sized> Inner for Prepared<'_, P> {
         let p = &mut *self.problem;
         let x = &self.x_full;
         let lb = &self.lam_buf;
-        let hb = &mut self.hess_buf;
+        // Entry for entry the internal Hessian: the values go straight to `out`.
+        let hb: &mut [f64] = if self.hess_direct {
+            out
+        } else {
+            &mut self.hess_buf
+        };
         let sigma = obj_factor * self.obj_scale;
         guarded(&mut self.stats.function_seconds, "Hessian", || {
             p.hessian_values(x, sigma, lb, hb)
         })?;
-        if let Some(k) = first_non_finite(&self.hess_buf) {
+        if let Some(k) = first_non_finite(hb) {
             let (r, c) = self.hess_orig[k];
             return Err(EvalFail::Invalid(format!(
                 "Hessian entry {k} (row {r}, column {c}) is {}",
-                self.hess_buf[k]
+                hb[k]
             )));
         }
         if self.hess_direct {
-            out.copy_from_slice(&self.hess_buf);
             return Ok(());
         }
         for (k, &s) in self.hess_src.iter().enumerate() {
