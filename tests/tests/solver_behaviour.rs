@@ -10,7 +10,7 @@ use std::rc::Rc;
 
 use robust_core::ipm::{
     self, AdaptiveMuGlobalization, DerivativeTest, HessianApproximation, IterationRecord,
-    LogWriter, MuStrategy, Observer, Settings, Solution, SolveError, Status, WarmStart,
+    LogWriter, MuOracle, MuStrategy, Observer, Settings, Solution, SolveError, Status, WarmStart,
 };
 use robust_core::nlp::{EvalError, NlpProblem};
 use robust_tests::hs::{WithoutHessian, constraint_violation, find};
@@ -705,34 +705,38 @@ fn limited_memory_solves_hs_problems() {
     }
 }
 
-/// The adaptive barrier update reaches the optimum of HS problems with and without bounds, and
-/// in free mode mu follows the complementarity instead of the monotone staircase: it rises
+/// The adaptive barrier update, with either oracle, reaches the optimum of HS problems with and
+/// without bounds, and in free mode mu follows the complementarity instead of the monotone staircase: it rises
 /// between some iterations, which the monotone rule never does.
 #[test]
 fn adaptive_barrier_update_solves_hs_problems() {
-    for globalization in [
-        AdaptiveMuGlobalization::ObjConstrFilter,
-        AdaptiveMuGlobalization::KktError,
-    ] {
+    for oracle in [MuOracle::QualityFunction, MuOracle::Loqo] {
+        for globalization in [
+            AdaptiveMuGlobalization::ObjConstrFilter,
+            AdaptiveMuGlobalization::KktError,
+        ] {
+            let settings = Settings {
+                mu_strategy: MuStrategy::Adaptive,
+                mu_oracle: oracle,
+                adaptive_mu_globalization: globalization,
+                ..Settings::default()
+            };
+            for number in [6, 12, 43, 71, 100] {
+                assert_solves_hs(number, &settings, false);
+            }
+        }
         let settings = Settings {
             mu_strategy: MuStrategy::Adaptive,
-            adaptive_mu_globalization: globalization,
+            mu_oracle: oracle,
             ..Settings::default()
         };
-        for number in [6, 12, 43, 71, 100] {
-            assert_solves_hs(number, &settings, false);
-        }
+        let s = assert_solves_hs(71, &settings, false);
+        let mus: Vec<f64> = s.records.iter().map(|r| r.lg_mu).collect();
+        assert!(
+            mus.windows(2).any(|w| w[1] > w[0]),
+            "{oracle:?}: mu never rose: {mus:?}"
+        );
     }
-    let settings = Settings {
-        mu_strategy: MuStrategy::Adaptive,
-        ..Settings::default()
-    };
-    let s = assert_solves_hs(71, &settings, false);
-    let mus: Vec<f64> = s.records.iter().map(|r| r.lg_mu).collect();
-    assert!(
-        mus.windows(2).any(|w| w[1] > w[0]),
-        "mu never rose: {mus:?}"
-    );
     let monotone = assert_solves_hs(71, &Settings::default(), false);
     assert!(
         monotone

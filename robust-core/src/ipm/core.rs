@@ -16,7 +16,7 @@ use super::lbfgs::Lbfgs;
 use super::log::Observer;
 use super::problem::{EvalFail, Inner};
 use super::restoration;
-use super::settings::{AdaptiveMuGlobalization, MuStrategy, Settings};
+use super::settings::{AdaptiveMuGlobalization, MuOracle, MuStrategy, Settings};
 use super::solution::{IterationRecord, StepTag as Tag};
 use super::status::Status;
 use crate::kkt::{KktSystem, KktValues, Refinement};
@@ -138,6 +138,10 @@ struct Work {
     rhs0: Vec<f64>,
     /// Right-hand side overwritten by the solve.
     rhs: Vec<f64>,
+    /// The quality-function oracle's centring step (empty unless it runs).
+    rhs_cen: Vec<f64>,
+    /// The quality-function oracle's values per bound (empty unless it runs).
+    qf: BoundSteps,
     /// Derivatives and multipliers at an accepted point, swapped with the current ones.
     grad_new: Vec<f64>,
     jac_new: Vec<f64>,
@@ -201,13 +205,16 @@ impl Direction {
 impl Work {
     /// Buffers for `n` variables, `m` constraints, `nnz_j` Jacobian entries and right-hand
     /// sides of length `k`.
-    fn new(n: usize, m: usize, nnz_j: usize, k: usize) -> Self {
+    /// With `qf_bounds`, also the quality-function oracle's buffers for that many bounds.
+    fn new(n: usize, m: usize, nnz_j: usize, k: usize, qf_bounds: Option<usize>) -> Self {
         Self {
             diag: vec![0.0; n],
             gp: vec![0.0; n],
             gl: vec![0.0; n],
             rhs0: vec![0.0; k],
             rhs: vec![0.0; k],
+            rhs_cen: Vec::with_capacity(qf_bounds.map_or(0, |_| k)),
+            qf: BoundSteps::with_capacity(qf_bounds.unwrap_or(0)),
             grad_new: vec![0.0; n],
             jac_new: vec![0.0; nnz_j],
             lam_new: vec![0.0; m],
@@ -329,19 +336,19 @@ impl<'a, 's> Solver<'a, 's> {
     }
 
     /// The barrier gradient into `gp`.
-    fn grad_barrier_into(&self, gp: &mut Vec<f64>) {
-        let kd = self.st.kappa_d * self.mu;
+    fn grad_barrier_into(&self, mu: f64, gp: &mut Vec<f64>) {
+        let kd = self.st.kappa_d * mu;
         gp.clear();
         gp.extend_from_slice(&self.grad);
         for i in 0..self.n {
             if self.has_lo[i] {
-                gp[i] -= self.mu / (self.w[i] - self.lo[i]);
+                gp[i] -= mu / (self.w[i] - self.lo[i]);
                 if !self.has_hi[i] {
                     gp[i] += kd;
                 }
             }
             if self.has_hi[i] {
-                gp[i] += self.mu / (self.hi[i] - self.w[i]);
+                gp[i] += mu / (self.hi[i] - self.w[i]);
                 if !self.has_lo[i] {
                     gp[i] -= kd;
                 }
@@ -352,7 +359,7 @@ impl<'a, 's> Solver<'a, 's> {
     /// `grad phi_mu^T d`, the barrier function's directional derivative.
     fn barrier_slope(&mut self, d: &[f64]) -> f64 {
         let mut gp = std::mem::take(&mut self.work.gp);
-        self.grad_barrier_into(&mut gp);
+        self.grad_barrier_into(self.mu, &mut gp);
         let v = dot(&gp, d);
         self.work.gp = gp;
         v
@@ -605,12 +612,33 @@ impl<'a, 's> Solver<'a, 's> {
         }
     }
 
-    /// The Newton step with IPOPT's inertia correction into `dir`. Returns `delta_w`.
-    fn direction(&mut self, sh: &mut Shared<'_>, dir: &mut Direction) -> Result<f64, StepFail> {
+    /// The Newton step with IPOPT's inertia correction into `dir`. Returns `delta_w`. With an
+    /// `oracle`, the quality-function oracle sets `mu` from the factorised matrix first.
+    fn direction(
+        &mut self,
+        sh: &mut Shared<'_>,
+        dir: &mut Direction,
+        oracle: Option<OracleRange>,
+    ) -> Result<f64, StepFail> {
         let mut wk = std::mem::take(&mut self.work);
-        let r = self.direction_with(sh, dir, &mut wk);
+        let r = self.direction_with(sh, dir, &mut wk, oracle);
         self.work = wk;
         r
+    }
+
+    /// The Newton system's right-hand side for barrier parameter `mu` into `wk.rhs0` (it is
+    /// affine in `mu`, which the quality-function oracle uses).
+    fn newton_rhs(&mut self, mu: f64, wk: &mut Work) {
+        self.grad_barrier_into(mu, &mut wk.gp);
+        self.refresh_jtl();
+        let (gp, jtl, rhs0) = (&wk.gp, &self.jtl, &mut wk.rhs0);
+        zero(rhs0, self.rhs_len());
+        for i in 0..self.n {
+            rhs0[i] = -(gp[i] + jtl[i]);
+        }
+        for i in 0..self.m {
+            rhs0[self.n + i] = -self.g[i];
+        }
     }
 
     fn direction_with(
@@ -618,6 +646,7 @@ impl<'a, 's> Solver<'a, 's> {
         sh: &mut Shared<'_>,
         dir: &mut Direction,
         wk: &mut Work,
+        oracle: Option<OracleRange>,
     ) -> Result<f64, StepFail> {
         let diag = &mut wk.diag;
         zero(diag, self.n);
@@ -633,16 +662,9 @@ impl<'a, 's> Solver<'a, 's> {
             let s = l.sigma();
             diag.iter_mut().for_each(|d| *d += s);
         }
-        self.grad_barrier_into(&mut wk.gp);
-        self.refresh_jtl();
-        let (gp, jtl, rhs0) = (&wk.gp, &self.jtl, &mut wk.rhs0);
-        zero(rhs0, self.rhs_len());
-        for i in 0..self.n {
-            rhs0[i] = -(gp[i] + jtl[i]);
-        }
-        for i in 0..self.m {
-            rhs0[self.n + i] = -self.g[i];
-        }
+        // The oracle's first solve is the affine-scaling step (mu = 0).
+        let mu = if oracle.is_some() { 0.0 } else { self.mu };
+        self.newton_rhs(mu, wk);
         let expected = self
             .kkt
             .as_ref()
@@ -700,8 +722,74 @@ impl<'a, 's> Solver<'a, 's> {
         if dw > 0.0 {
             self.dw_last = dw;
         }
+        if let Some(range) = oracle {
+            self.quality_function_mu(sh, wk, range)?;
+        }
         self.split_step(&wk.rhs, dir);
         Ok(dw)
+    }
+
+    /// IPOPT's quality-function oracle. `wk.rhs` holds the affine-scaling step (the Newton
+    /// step for `mu = 0`) of the factorised matrix; one more solve gives the step for
+    /// `mu = avg(s z)`, and the step for `mu = sigma avg(s z)` is affine in `sigma`. The
+    /// `sigma` that minimises the quality function of that step (a golden-section search)
+    /// sets `mu`, and `wk.rhs` becomes its step.
+    fn quality_function_mu(
+        &mut self,
+        sh: &mut Shared<'_>,
+        wk: &mut Work,
+        range: OracleRange,
+    ) -> Result<(), StepFail> {
+        let avg = range.avg;
+        self.newton_rhs(avg, wk);
+        wk.rhs_cen.clone_from(&wk.rhs0);
+        self.kkt_solve(sh, &mut wk.rhs_cen)
+            .map_err(|e| StepFail::Linear(e.to_string()))?;
+        // The centring step: the change of the step per unit of sigma.
+        for (c, a) in wk.rhs_cen.iter_mut().zip(&wk.rhs) {
+            *c -= a;
+        }
+        let (aff, cen) = (&wk.rhs[..self.n], &wk.rhs_cen[..self.n]);
+        let q = &mut wk.qf;
+        q.clear();
+        for i in 0..self.n {
+            // The slack's step is dx at a lower bound and -dx at an upper one; the
+            // multiplier's step follows from it (`bound_steps`), affine in sigma as well.
+            for (has, sign) in [(self.has_lo[i], 1.0), (self.has_hi[i], -1.0)] {
+                if !has {
+                    continue;
+                }
+                let (sl, z) = if sign > 0.0 {
+                    (self.slack_lo(&self.w, i), self.zl[i])
+                } else {
+                    (self.slack_hi(&self.w, i), self.zu[i])
+                };
+                let (ds_a, ds_c) = (sign * aff[i], sign * cen[i]);
+                q.push(
+                    sl,
+                    z,
+                    [ds_a, ds_c],
+                    [-z - z / sl * ds_a, avg / sl - z / sl * ds_c],
+                );
+            }
+        }
+        let mut gl = std::mem::take(&mut wk.gl);
+        self.grad_lag_into(&mut gl);
+        let dual = dot(&gl, &gl) / self.n.max(1) as f64;
+        wk.gl = gl;
+        let primal = if self.m > 0 {
+            dot(&self.g, &self.g) / self.m as f64
+        } else {
+            0.0
+        };
+        let quality = |sigma: f64| q.quality(sigma, self.tau, dual, primal);
+        let sigma = choose_sigma(self.st, &quality, avg, range.mu_min, range.mu_max);
+        self.mu = (sigma * avg).max(range.mu_min).min(range.mu_max);
+        let sigma = self.mu / avg;
+        for (r, c) in wk.rhs.iter_mut().zip(&wk.rhs_cen) {
+            *r += sigma * c;
+        }
+        Ok(())
     }
 
     /// The direction from a KKT solution `sol`: `dx`, `dlam`, then the bound multipliers' steps.
@@ -1090,6 +1178,11 @@ pub(crate) fn run(
     let hess_len = inner.hess_structure().len();
     let jac_len = jac_t.len();
     let kkt = analyse_kkt(&*inner, st, &jac_t, rank, start.restoration, sh);
+    // The quality-function oracle's buffers, allocated here only when it can run.
+    let qf_bounds = (st.mu_strategy == MuStrategy::Adaptive
+        && st.mu_oracle == MuOracle::QualityFunction
+        && !start.restoration)
+        .then(|| has_lo.iter().chain(&has_hi).filter(|&&b| b).count());
     let mut s = Solver {
         st,
         inner,
@@ -1125,7 +1218,7 @@ pub(crate) fn run(
         jtl_fresh: false,
         restoration: start.restoration,
         unscale,
-        work: Work::new(n, m, jac_len, n + m + rank),
+        work: Work::new(n, m, jac_len, n + m + rank, qf_bounds),
     };
     // The loop's buffers, allocated once.
     let mut dir = Direction::new(n, m);
@@ -1266,12 +1359,12 @@ pub(crate) fn run(
 
         // The adaptive update sets mu in free mode; in its monotone mode, and always under
         // the monotone strategy, mu falls by the Fiacco-McCormick rule.
-        let mu_set = match adaptive.as_mut() {
+        let update = match adaptive.as_mut() {
             Some(a) => a.update(&mut s, st, e0, mu_floor, &mut tiny_step),
-            None => false,
+            None => MuUpdate::Monotone,
         };
         // Monotone barrier update; several decreases may happen at once.
-        if !mu_set {
+        if matches!(update, MuUpdate::Monotone) {
             loop {
                 let (emu, _, _, _) = s.errors(s.mu);
                 if (emu <= st.barrier_tol_factor * s.mu || tiny_step) && s.mu > mu_floor {
@@ -1299,12 +1392,15 @@ pub(crate) fn run(
         if let Err(e) = s.eval_hessian() {
             return s.outcome(End::Status(fail_status(&e)), e.message().to_string());
         }
-        // IPOPT's watchdog forgets everything when mu changed since the last line search.
-        if watchdog.last_mu != s.mu {
-            watchdog.reset();
-            watchdog.last_mu = s.mu;
-        }
-        let step = s.direction(sh, &mut dir);
+        // IPOPT's watchdog forgets everything when mu changed since the last line search
+        // (checked again once the quality-function oracle has set it).
+        watchdog.follow_mu(s.mu);
+        let oracle = match update {
+            MuUpdate::Oracle(range) => Some(range),
+            _ => None,
+        };
+        let step = s.direction(sh, &mut dir, oracle);
+        watchdog.follow_mu(s.mu);
         let mut back_to_reference = false;
         let dw = match step {
             Ok(d) => d,
@@ -1657,8 +1753,8 @@ impl AdaptiveMu {
         }
     }
 
-    /// Sets mu and tau for this iteration and returns true, or returns false when the
-    /// monotone rule decides (monotone mode without the progress to leave it).
+    /// Sets mu and tau for this iteration, or leaves mu to the monotone rule (monotone mode
+    /// without the progress to leave it) or to the quality-function oracle.
     fn update(
         &mut self,
         s: &mut Solver<'_, '_>,
@@ -1666,12 +1762,12 @@ impl AdaptiveMu {
         nlp_error: f64,
         mu_floor: f64,
         tiny_step: &mut bool,
-    ) -> bool {
+    ) -> MuUpdate {
         let Some((avg, min)) = s.complementarity().filter(|&(avg, _)| avg > 0.0) else {
             // No bounds: nothing for a barrier to do (IPOPT takes its smallest mu).
             s.mu = mu_floor;
             s.tau = st.tau_min;
-            return true;
+            return MuUpdate::Set;
         };
         if self.mu_max.is_nan() {
             self.mu_max = st.mu_max_fact * avg;
@@ -1691,23 +1787,191 @@ impl AdaptiveMu {
                     .max(mu_floor);
                 s.tau = st.tau_min.max(1.0 - s.mu);
                 s.filter.clear();
-                return true;
+                return MuUpdate::Set;
             }
             self.remember(st, theta, f, quality);
         } else if progress {
             self.free = true;
             self.remember(st, theta, f, quality);
         } else {
-            return false;
+            return MuUpdate::Monotone;
         }
-        // LOQO: sigma from the centrality xi = min / average complementarity.
-        let xi = min / avg;
-        let sigma = 0.1 * (0.05 * (1.0 - xi) / xi).min(2.0).powi(3);
-        s.mu = (sigma * avg).min(self.mu_max).max(mu_floor);
         s.tau = st.tau_min.max(1.0 - nlp_error);
         s.filter.clear();
-        true
+        match st.mu_oracle {
+            MuOracle::QualityFunction => MuUpdate::Oracle(OracleRange {
+                avg,
+                mu_min: mu_floor,
+                mu_max: self.mu_max,
+            }),
+            MuOracle::Loqo => {
+                // sigma from the centrality xi = min / average complementarity.
+                let xi = min / avg;
+                let sigma = 0.1 * (0.05 * (1.0 - xi) / xi).min(2.0).powi(3);
+                s.mu = (sigma * avg).min(self.mu_max).max(mu_floor);
+                MuUpdate::Set
+            }
+        }
     }
+}
+
+/// What the adaptive update decided about mu for this iteration.
+enum MuUpdate {
+    /// Left to the monotone rule.
+    Monotone,
+    /// Set.
+    Set,
+    /// Left to the quality-function oracle, which needs the factorised matrix.
+    Oracle(OracleRange),
+}
+
+/// What the quality-function oracle needs from the adaptive update: the average
+/// complementarity and the range `mu` must stay in.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct OracleRange {
+    avg: f64,
+    mu_min: f64,
+    mu_max: f64,
+}
+
+/// Per bound of the iterate: the slack and multiplier, and their steps as `[affine, centring]`
+/// (the step for centring parameter `sigma` is `affine + sigma centring`).
+#[derive(Default)]
+struct BoundSteps {
+    slack: Vec<f64>,
+    z: Vec<f64>,
+    ds: Vec<[f64; 2]>,
+    dz: Vec<[f64; 2]>,
+}
+
+impl BoundSteps {
+    fn with_capacity(k: usize) -> Self {
+        BoundSteps {
+            slack: Vec::with_capacity(k),
+            z: Vec::with_capacity(k),
+            ds: Vec::with_capacity(k),
+            dz: Vec::with_capacity(k),
+        }
+    }
+
+    fn clear(&mut self) {
+        self.slack.clear();
+        self.z.clear();
+        self.ds.clear();
+        self.dz.clear();
+    }
+
+    fn push(&mut self, slack: f64, z: f64, ds: [f64; 2], dz: [f64; 2]) {
+        self.slack.push(slack);
+        self.z.push(z);
+        self.ds.push(ds);
+        self.dz.push(dz);
+    }
+
+    /// IPOPT's quality function (squared 2-norms, each over its dimension) of the step for
+    /// `sigma`: the dual and primal infeasibility `dual`, `primal` shrink with the fraction of
+    /// the step the boundary allows (`tau`), the complementarity is that of the new point.
+    fn quality(&self, sigma: f64, tau: f64, dual: f64, primal: f64) -> f64 {
+        let step = |d: &[f64; 2]| d[0] + sigma * d[1];
+        let ftb = |v: &[f64], d: &[[f64; 2]]| {
+            v.iter().zip(d).fold(1.0_f64, |a, (&v, d)| {
+                let d = step(d);
+                if d < 0.0 { a.min(-tau * v / d) } else { a }
+            })
+        };
+        let alpha_p = ftb(&self.slack, &self.ds);
+        let alpha_d = ftb(&self.z, &self.dz);
+        let mut compl = 0.0;
+        for j in 0..self.slack.len() {
+            let c = (self.slack[j] + alpha_p * step(&self.ds[j]))
+                * (self.z[j] + alpha_d * step(&self.dz[j]));
+            compl += c * c;
+        }
+        (1.0 - alpha_d).powi(2) * dual
+            + (1.0 - alpha_p).powi(2) * primal
+            + compl / self.slack.len().max(1) as f64
+    }
+}
+
+/// The centring parameter of IPOPT's quality-function oracle: the slope at `sigma = 1`
+/// decides whether the minimiser of `quality` is sought above 1 (up to `sigma_max`) or below
+/// (down to `sigma_min`), within the range that keeps `sigma avg` in `[mu_min, mu_max]`.
+fn choose_sigma(
+    st: &Settings,
+    quality: &dyn Fn(f64) -> f64,
+    avg: f64,
+    mu_min: f64,
+    mu_max: f64,
+) -> f64 {
+    let tol = st.quality_function_section_sigma_tol;
+    let q_1 = quality(1.0);
+    let sigma_1minus = 1.0 - tol.max(1e-4);
+    let q_1minus = quality(sigma_1minus);
+    if q_1minus > q_1 {
+        let up = st.sigma_max.min(mu_max / avg);
+        if 1.0 >= up {
+            return up;
+        }
+        golden_section(quality, (up, None), (1.0, Some(q_1)), st)
+    } else {
+        let lo = st.sigma_min.max(mu_min / avg);
+        let up = lo.max(sigma_1minus).min(mu_max / avg);
+        if lo >= up {
+            return lo;
+        }
+        golden_section(quality, (up, Some(q_1minus)), (lo, None), st)
+    }
+}
+
+/// IPOPT's golden-section search for the minimiser of `quality` between `up` and `lo`, each
+/// with its value if known: at most `quality_function_max_section_steps` sections, until the
+/// interval is shorter than `quality_function_section_sigma_tol` times its upper end. An end
+/// of the original interval is taken when it is better than the inner points.
+fn golden_section(
+    quality: &dyn Fn(f64) -> f64,
+    (up0, q_up0): (f64, Option<f64>),
+    (lo0, q_lo0): (f64, Option<f64>),
+    st: &Settings,
+) -> f64 {
+    let g = (3.0 - 5f64.sqrt()) / 2.0;
+    let (mut lo, mut up) = (lo0, up0);
+    let (mut q_lo, mut q_up) = (q_lo0, q_up0);
+    let mut mid1 = lo + g * (up - lo);
+    let mut mid2 = lo + (1.0 - g) * (up - lo);
+    let mut q1 = quality(mid1);
+    let mut q2 = quality(mid2);
+    let mut sections = 0;
+    while up - lo >= st.quality_function_section_sigma_tol * up
+        && sections < st.quality_function_max_section_steps
+    {
+        sections += 1;
+        if q1 > q2 {
+            (lo, q_lo) = (mid1, Some(q1));
+            (mid1, q1) = (mid2, q2);
+            mid2 = lo + (1.0 - g) * (up - lo);
+            q2 = quality(mid2);
+        } else {
+            (up, q_up) = (mid2, Some(q2));
+            (mid2, q2) = (mid1, q1);
+            mid1 = lo + g * (up - lo);
+            q1 = quality(mid1);
+        }
+    }
+    let (mut sigma, q) = if q1 < q2 { (mid1, q1) } else { (mid2, q2) };
+    // Only an end that is still the original one can beat the inner points.
+    let end = if up == up0 {
+        Some((up, q_up))
+    } else if lo == lo0 {
+        Some((lo, q_lo))
+    } else {
+        None
+    };
+    if let Some((e, q_e)) = end
+        && q_e.unwrap_or_else(|| quality(e)) < q
+    {
+        sigma = e;
+    }
+    sigma
 }
 
 /// At most this many iteration records and filter entries are reserved up front (more grow
@@ -1836,6 +2100,14 @@ impl Watchdog {
         self.active = false;
     }
 
+    /// Resets when `mu` differs from the one of the last check.
+    fn follow_mu(&mut self, mu: f64) {
+        if self.last_mu != mu {
+            self.reset();
+            self.last_mu = mu;
+        }
+    }
+
     /// Remembers the current iterate, its direction `dir` and its values `reference`.
     fn start(&mut self, s: &Solver<'_, '_>, dir: &Direction, reference: Reference) {
         s.save_iterate(&mut self.saved);
@@ -1891,7 +2163,7 @@ fn second_order_correction(
         c_soc,
         rhs,
     } = soc;
-    s.grad_barrier_into(gp);
+    s.grad_barrier_into(s.mu, gp);
     s.refresh_jtl();
     jtl.clone_from(&s.jtl);
     c_soc.clear();
@@ -2023,5 +2295,45 @@ mod tests {
         assert_eq!(norm_inf(&[1.0, -3.0]), 3.0);
         assert_eq!(norm_1(&[1.0, -3.0]), 4.0);
         assert_eq!(dot(&[1.0, 2.0], &[3.0, 4.0]), 11.0);
+    }
+
+    #[test]
+    fn quality_function_search_finds_the_minimiser_below_and_above_one() {
+        let st = Settings::default();
+        // Eight sections shrink the interval to 0.618^8 = 2.1% of its length.
+        let below = |s: f64| (s - 0.3) * (s - 0.3);
+        let sigma = choose_sigma(&st, &below, 1.0, 1e-11, 1e3);
+        assert!((sigma - 0.3).abs() < 0.03, "{sigma}");
+        let above = |s: f64| (s - 5.0) * (s - 5.0);
+        let sigma = choose_sigma(&st, &above, 1.0, 1e-11, 1e3);
+        assert!((sigma - 5.0).abs() < 0.021 * 99.0, "{sigma}");
+    }
+
+    #[test]
+    fn quality_function_search_stays_in_the_range_of_mu() {
+        let st = Settings::default();
+        // Falling everywhere: the upper end, sigma_max or mu_max / avg.
+        let falling = |s: f64| -s;
+        assert_eq!(choose_sigma(&st, &falling, 1.0, 1e-11, 1e3), 100.0);
+        assert_eq!(choose_sigma(&st, &falling, 2.0, 1e-11, 6.0), 3.0);
+        // Rising everywhere: the lower end, sigma_min or mu_min / avg.
+        let rising = |s: f64| s;
+        assert_eq!(choose_sigma(&st, &rising, 1.0, 1e-11, 1e3), 1e-6);
+        assert_eq!(choose_sigma(&st, &rising, 1e-3, 1e-6, 1e3), 1e-3);
+    }
+
+    #[test]
+    fn quality_function_of_a_step_cut_by_the_boundary() {
+        let mut q = BoundSteps::default();
+        // The slack would go from 1 to -1: the fraction to the boundary (tau = 0.99) takes
+        // 0.495 of the step, leaving the slack at 0.01 and the multiplier at 1.
+        q.push(1.0, 1.0, [-2.0, 0.0], [0.0, 0.0]);
+        let value = q.quality(0.7, 0.99, 2.0, 3.0);
+        let expected = 0.0 * 2.0 + 0.505f64.powi(2) * 3.0 + 0.01f64.powi(2);
+        assert!((value - expected).abs() < 1e-15, "{value} {expected}");
+        // The centring part moves with sigma: at sigma = 1 the slack's step is zero.
+        q.clear();
+        q.push(1.0, 1.0, [-2.0, 2.0], [0.0, 0.0]);
+        assert!((q.quality(1.0, 0.99, 2.0, 3.0) - 1.0).abs() < 1e-15);
     }
 }

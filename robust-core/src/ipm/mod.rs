@@ -23,8 +23,8 @@ mod status;
 
 pub use log::{LogWriter, Observer, Silent};
 pub use settings::{
-    AdaptiveMuGlobalization, DerivativeTest, HessianApproximation, MuStrategy, OptionError,
-    Settings, SettingsError, WarmStart,
+    AdaptiveMuGlobalization, DerivativeTest, HessianApproximation, MuOracle, MuStrategy,
+    OptionError, Settings, SettingsError, WarmStart,
 };
 pub use solution::{
     DerivativeMismatch, DerivativeReport, IterationRecord, Solution, SolveStats, StepTag,

@@ -27,12 +27,27 @@ pub enum MuStrategy {
     /// mu` (IPOPT's default).
     #[default]
     Monotone,
-    /// IPOPT's adaptive update: in free mode `mu` is set every iteration by the LOQO rule
-    /// (IPOPT's `mu_oracle = loqo`) from the complementarity and its centrality; when free mode
+    /// IPOPT's adaptive update: in free mode `mu` is set every iteration by an oracle
+    /// (`mu_oracle`: the quality function, IPOPT's default, or LOQO's rule); when free mode
     /// stops making progress (`adaptive_mu_globalization`) the solver switches to monotone
-    /// decreases until it does again. IPOPT's other oracles (its default is the quality
-    /// function) are not implemented.
+    /// decreases until it does again.
     Adaptive,
+}
+
+/// How the adaptive update sets `mu` in free mode (IPOPT's `mu_oracle`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum MuOracle {
+    /// IPOPT's default: `mu = sigma avg(s z)` with the centring parameter `sigma` that
+    /// minimises a quality function of the step it gives (the linearised dual and primal
+    /// infeasibility and the complementarity after the fraction-to-the-boundary step), found by
+    /// a golden-section search over the affine-scaling and centring steps. Costs one solve per
+    /// iteration more than the other rules, no factorisation.
+    #[default]
+    QualityFunction,
+    /// LOQO's rule: `sigma = 0.1 min(0.05 (1 - xi) / xi, 2)^3` from the centrality
+    /// `xi = min(s z) / avg(s z)`.
+    Loqo,
 }
 
 /// When the adaptive barrier update leaves free mode (IPOPT's `adaptive_mu_globalization`).
@@ -115,6 +130,17 @@ pub struct Settings {
     /// Adaptive update: `mu` stays below this factor times the average complementarity at the
     /// first update.
     pub mu_max_fact: f64,
+    /// Adaptive update: the rule that sets `mu` in free mode.
+    pub mu_oracle: MuOracle,
+    /// Quality-function oracle: the largest centring parameter `sigma`.
+    pub sigma_max: f64,
+    /// Quality-function oracle: the smallest centring parameter `sigma`.
+    pub sigma_min: f64,
+    /// Quality-function oracle: at most this many golden-section steps.
+    pub quality_function_max_section_steps: usize,
+    /// Quality-function oracle: the search stops once its interval is shorter than this
+    /// fraction of its upper end.
+    pub quality_function_section_sigma_tol: f64,
     /// Adaptive update: the test that keeps free mode.
     pub adaptive_mu_globalization: AdaptiveMuGlobalization,
     /// Adaptive update, filter globalisation: the margin is this factor times the optimality
@@ -278,6 +304,11 @@ impl Default for Settings {
             mu_init: 0.1,
             mu_strategy: MuStrategy::Monotone,
             mu_max_fact: 1000.0,
+            mu_oracle: MuOracle::QualityFunction,
+            sigma_max: 100.0,
+            sigma_min: 1e-6,
+            quality_function_max_section_steps: 8,
+            quality_function_section_sigma_tol: 1e-2,
             adaptive_mu_globalization: AdaptiveMuGlobalization::ObjConstrFilter,
             filter_margin_fact: 1e-5,
             filter_max_margin: 1.0,
@@ -501,6 +532,15 @@ impl Settings {
         positive("diverging_iterates_tol", self.diverging_iterates_tol)?;
         positive("mu_init", self.mu_init)?;
         positive("mu_max_fact", self.mu_max_fact)?;
+        positive("sigma_max", self.sigma_max)?;
+        nonnegative("sigma_min", self.sigma_min)?;
+        if !(0.0..1.0).contains(&self.quality_function_section_sigma_tol) {
+            return Err(SettingsError {
+                field: "quality_function_section_sigma_tol",
+                requirement: "must lie in [0, 1)",
+                value: format!("{}", self.quality_function_section_sigma_tol),
+            });
+        }
         open_unit("filter_margin_fact", self.filter_margin_fact)?;
         positive("filter_max_margin", self.filter_max_margin)?;
         positive(
