@@ -345,7 +345,12 @@ fn render(path: &Path, size: (u32, u32), figure: &impl Draw) -> Result<(), PlotE
 }
 
 /// Smallest and largest finite value, padded by 5 % (a unit-wide range when flat or empty).
+///
+/// The ends stay within a quarter of `f64::MAX` (values beyond are clipped), so the span is
+/// finite even for a diverged simulation: plotters' tick placement never ends on an infinite
+/// span.
 fn padded_range(values: impl IntoIterator<Item = f64>) -> Range<f64> {
+    const LIMIT: f64 = f64::MAX / 4.0;
     let (lo, hi) = values
         .into_iter()
         .filter(|v| v.is_finite())
@@ -355,6 +360,7 @@ fn padded_range(values: impl IntoIterator<Item = f64>) -> Range<f64> {
     if lo > hi {
         return -1.0..1.0;
     }
+    let (lo, hi) = (lo.clamp(-LIMIT, LIMIT), hi.clamp(-LIMIT, LIMIT));
     let span = hi - lo;
     if span <= 1e-12 * (1.0 + lo.abs().max(hi.abs())) {
         let half = 0.5 * (1.0 + lo.abs() * 0.1);
@@ -1091,4 +1097,32 @@ pub fn bars(figure: &BarFigure, path: impl AsRef<Path>) -> Result<(), PlotError>
         ));
     }
     render(path.as_ref(), (WIDTH, 800), &Bars(figure))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn padded_range_is_finite_for_values_near_the_largest_float() {
+        for values in [
+            vec![-1.7e308, 1.7e308],
+            vec![0.0, 1.7e308],
+            vec![-1.7e308, -1.6e308],
+            vec![1.7e308],
+            vec![f64::NAN, -3e307, f64::INFINITY, 5.0],
+        ] {
+            let r = padded_range(values.iter().copied());
+            assert!(
+                r.start.is_finite() && r.end.is_finite(),
+                "{values:?}: {r:?}"
+            );
+            assert!(
+                (r.end - r.start).is_finite() && r.end > r.start,
+                "{values:?}: {r:?}"
+            );
+        }
+        assert_eq!(padded_range([0.0, 1.0]), -0.05..1.05);
+        assert_eq!(padded_range([]), -1.0..1.0);
+    }
 }

@@ -239,6 +239,30 @@ fn figures_are_written_as_png_and_svg() {
     }
 }
 
+/// A closed loop that diverged to values near the largest float (a gain of an unconverged solve
+/// on a long horizon) still gives its figures, with the nominal trajectory in them.
+#[test]
+fn figures_of_a_diverged_closed_loop_are_written() {
+    let e = evaluate();
+    let mut data = figure_data(&e);
+    for run in &mut data.closed_loop_states {
+        for (k, x) in run.iter_mut().enumerate() {
+            x[0] = if k % 2 == 0 { 1.7e308 } else { -1.7e308 };
+        }
+    }
+    for run in &mut data.closed_loop_controls {
+        for (k, u) in run.iter_mut().enumerate() {
+            u[0] = if k % 2 == 0 { 1.7e308 } else { -1.7e308 };
+        }
+    }
+    let dir = scratch("diverged");
+    let written = plot::write_all(&data, &dir).unwrap();
+    assert_eq!(written.len(), 6);
+    let controls = std::fs::read_to_string(dir.join("controls.svg")).unwrap();
+    assert!(controls.contains("nominal torque"));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 /// A policy class other than the constant gain is named in every legend that shows the closed
 /// loop, and the constant gain's default label is gone.
 #[test]
