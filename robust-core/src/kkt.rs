@@ -396,28 +396,62 @@ impl KktSystem {
         rhs: &mut [f64],
         refine: Refinement,
     ) -> Result<SolveReport, LinsolveError> {
-        if rhs.len() != self.rhs.len() {
-            return Err(LinsolveError::WrongLength {
-                expected: self.rhs.len(),
-                got: rhs.len(),
-            });
-        }
+        self.check_len(rhs.len())?;
         // The right-hand side is kept for the residuals (a buffer of the analysis: no allocation).
-        let b = &mut self.rhs;
-        b.copy_from_slice(rhs);
+        self.rhs.copy_from_slice(rhs);
+        self.solver.get().solve_in_place(rhs)?;
+        self.refine_in_place(rhs, refine)
+    }
+
+    /// Solves `A x = rhs` in place with the factor alone: no residual, no refinement (an
+    /// inexact solution, e.g. one of several that [`Self::improve`] refines once combined).
+    pub fn solve_unrefined(&mut self, rhs: &mut [f64]) -> Result<(), LinsolveError> {
+        self.check_len(rhs.len())?;
+        self.solver.get().solve_in_place(rhs)
+    }
+
+    /// Iterative refinement of `x` as a solution of `A x = b`, from `x` as it is.
+    pub fn improve(
+        &mut self,
+        b: &[f64],
+        x: &mut [f64],
+        refine: Refinement,
+    ) -> Result<SolveReport, LinsolveError> {
+        self.check_len(b.len())?;
+        self.check_len(x.len())?;
+        self.rhs.copy_from_slice(b);
+        self.refine_in_place(x, refine)
+    }
+
+    fn check_len(&self, got: usize) -> Result<(), LinsolveError> {
+        if got == self.rhs.len() {
+            Ok(())
+        } else {
+            Err(LinsolveError::WrongLength {
+                expected: self.rhs.len(),
+                got,
+            })
+        }
+    }
+
+    /// Refinement of `x` against the right-hand side held in `self.rhs`.
+    fn refine_in_place(
+        &mut self,
+        x: &mut [f64],
+        refine: Refinement,
+    ) -> Result<SolveReport, LinsolveError> {
+        let b = &self.rhs;
         let solver = self.solver.get();
-        solver.solve_in_place(rhs)?;
-        let norm_b = b.iter().fold(0.0_f64, |a, x| a.max(x.abs()));
+        let norm_b = b.iter().fold(0.0_f64, |a, v| a.max(v.abs()));
         let mut steps = 0;
         let mut ratio;
         loop {
-            self.pattern
-                .sym_matvec(&self.values, rhs, &mut self.residual);
+            self.pattern.sym_matvec(&self.values, x, &mut self.residual);
             for i in 0..b.len() {
                 self.residual[i] = b[i] - self.residual[i];
             }
-            let norm_r = self.residual.iter().fold(0.0_f64, |a, x| a.max(x.abs()));
-            let norm_x = rhs.iter().fold(0.0_f64, |a, x| a.max(x.abs()));
+            let norm_r = self.residual.iter().fold(0.0_f64, |a, v| a.max(v.abs()));
+            let norm_x = x.iter().fold(0.0_f64, |a, v| a.max(v.abs()));
             let denom = self.max_abs * norm_x + norm_b;
             ratio = if denom > 0.0 { norm_r / denom } else { norm_r };
             if !ratio.is_finite() {
@@ -431,7 +465,7 @@ impl KktSystem {
             self.correction.copy_from_slice(&self.residual);
             solver.solve_in_place(&mut self.correction)?;
             for i in 0..b.len() {
-                rhs[i] += self.correction[i];
+                x[i] += self.correction[i];
             }
             steps += 1;
         }

@@ -568,6 +568,40 @@ impl<'a, 's> Solver<'a, 's> {
         r.map(|x| x.residual_ratio)
     }
 
+    /// [`KktSystem::solve_unrefined`] with the solver's counts.
+    fn kkt_solve_unrefined(
+        &mut self,
+        sh: &mut Shared<'_>,
+        rhs: &mut [f64],
+    ) -> Result<(), LinsolveError> {
+        let t = Instant::now();
+        let kkt = self.kkt.as_mut().ok_or(LinsolveError::NotFactored)?;
+        let r = kkt.solve_unrefined(rhs);
+        sh.linear_solves += 1;
+        sh.la_seconds += t.elapsed().as_secs_f64();
+        r
+    }
+
+    /// [`KktSystem::improve`] with the solver's counts; without `min_refinement_steps`: the
+    /// residual decides.
+    fn kkt_improve(
+        &mut self,
+        sh: &mut Shared<'_>,
+        b: &[f64],
+        x: &mut [f64],
+    ) -> Result<f64, LinsolveError> {
+        let t = Instant::now();
+        let refine = Refinement {
+            min_steps: 0,
+            ..self.refinement()
+        };
+        let kkt = self.kkt.as_mut().ok_or(LinsolveError::NotFactored)?;
+        let r = kkt.improve(b, x, refine);
+        sh.linear_solves += r.as_ref().map_or(0, |x| x.refinement_steps);
+        sh.la_seconds += t.elapsed().as_secs_f64();
+        r.map(|x| x.residual_ratio)
+    }
+
     fn rhs_len(&self) -> usize {
         self.n + self.m + self.lbfgs.as_ref().map_or(0, |l| l.rank())
     }
@@ -733,7 +767,8 @@ impl<'a, 's> Solver<'a, 's> {
     /// step for `mu = 0`) of the factorised matrix; one more solve gives the step for
     /// `mu = avg(s z)`, and the step for `mu = sigma avg(s z)` is affine in `sigma`. The
     /// `sigma` that minimises the quality function of that step (a golden-section search)
-    /// sets `mu`, and `wk.rhs` becomes its step.
+    /// sets `mu`, and `wk.rhs` becomes its step. As in IPOPT, the second solve is not refined;
+    /// the combined step is, against the right-hand side of the chosen `mu`.
     fn quality_function_mu(
         &mut self,
         sh: &mut Shared<'_>,
@@ -743,7 +778,7 @@ impl<'a, 's> Solver<'a, 's> {
         let avg = range.avg;
         self.newton_rhs(avg, wk);
         wk.rhs_cen.clone_from(&wk.rhs0);
-        self.kkt_solve(sh, &mut wk.rhs_cen)
+        self.kkt_solve_unrefined(sh, &mut wk.rhs_cen)
             .map_err(|e| StepFail::Linear(e.to_string()))?;
         // The centring step: the change of the step per unit of sigma.
         for (c, a) in wk.rhs_cen.iter_mut().zip(&wk.rhs) {
@@ -788,6 +823,16 @@ impl<'a, 's> Solver<'a, 's> {
         let sigma = self.mu / avg;
         for (r, c) in wk.rhs.iter_mut().zip(&wk.rhs_cen) {
             *r += sigma * c;
+        }
+        let mu = self.mu;
+        self.newton_rhs(mu, wk);
+        let ratio = self
+            .kkt_improve(sh, &wk.rhs0, &mut wk.rhs)
+            .map_err(|e| StepFail::Linear(e.to_string()))?;
+        if ratio > self.st.residual_ratio_singular {
+            return Err(StepFail::Linear(format!(
+                "the step of the quality-function oracle has a relative residual of {ratio:.1e}"
+            )));
         }
         Ok(())
     }
