@@ -559,34 +559,36 @@ impl SymmetricFactorization for BandLdlt {
                 got: values.len(),
             });
         }
-        if let Some(index) = values.iter().position(|v| !v.is_finite()) {
+        let nd = self.nbord;
+        let (top, bottom) = (&self.top, &self.bottom);
+        let (top_piece, bottom_piece) = self.store.split_at_mut(top.store_len(nd));
+        let [top_scatter, bottom_scatter] = &self.scatter;
+        // Every slot lands in one of the pieces, so loading them also checks that all values
+        // are finite (false: some value is not).
+        let load = |piece: &mut [f64], scatter: &[(u32, u32)]| {
+            piece.fill(0.0);
+            let mut finite = true;
+            for &(slot, at) in scatter {
+                let v = values[slot as usize];
+                finite &= v.is_finite();
+                piece[at as usize] = v;
+            }
+            finite
+        };
+        let (a, b) = per_segment(
+            bottom.len > 0,
+            || load(top_piece, top_scatter).then(|| top.factor(top_piece, nd)),
+            || load(bottom_piece, bottom_scatter).then(|| bottom.factor(bottom_piece, nd)),
+        );
+        let (Some(a), Some(b)) = (a, b) else {
+            // Found again for the error: the first such value and its column.
+            let index = values.iter().position(|v| !v.is_finite()).unwrap_or(0);
             let col = self
                 .col_ptr
                 .partition_point(|&p| p <= index)
                 .saturating_sub(1);
             return Err(LinsolveError::NonFinite { index, col });
-        }
-        let nd = self.nbord;
-        let (top, bottom) = (&self.top, &self.bottom);
-        let (top_piece, bottom_piece) = self.store.split_at_mut(top.store_len(nd));
-        let [top_scatter, bottom_scatter] = &self.scatter;
-        let load = |piece: &mut [f64], scatter: &[(u32, u32)]| {
-            piece.fill(0.0);
-            for &(slot, at) in scatter {
-                piece[at as usize] = values[slot as usize];
-            }
         };
-        let (a, b) = per_segment(
-            bottom.len > 0,
-            || {
-                load(top_piece, top_scatter);
-                top.factor(top_piece, nd)
-            },
-            || {
-                load(bottom_piece, bottom_scatter);
-                bottom.factor(bottom_piece, nd)
-            },
-        );
         let (Some(a), Some(b)) = (a, b) else {
             return Ok(ZERO_PIVOT);
         };
@@ -998,6 +1000,20 @@ mod tests {
             f.factor(&values),
             Err(LinsolveError::NonFinite { index: 0, .. })
         ));
+        // Found in either segment of a split factorisation, with its column.
+        let last = values.len() - 1;
+        values[0] = 1.0;
+        values[last] = f64::INFINITY;
+        for mut g in [BandLdlt::with_split_min_rows(2), BandLdlt::new()] {
+            g.analyze(&pattern, &Ordering::Amd).expect("analysis");
+            assert_eq!(
+                g.factor(&values),
+                Err(LinsolveError::NonFinite {
+                    index: last,
+                    col: dim - 1
+                })
+            );
+        }
         assert!(f.solve_in_place(&mut vec![0.0; dim]).is_err());
         assert!(f.factor(&values[..3]).is_err());
         assert!(
