@@ -81,6 +81,9 @@ pub struct BandLdlt {
     /// top segment's piece (the border block included), then in the bottom's: each segment
     /// writes its own piece on its own thread.
     scatter: [Vec<(u32, u32)>; 2],
+    /// Per piece, the runs `(start, length)` of positions no slot writes (the fill and the
+    /// envelope's structural zeros): the only ones a load must zero.
+    unwritten: [Vec<(u32, u32)>; 2],
     /// Both segments' pieces, the top's first.
     store: Vec<f64>,
     /// The separator and border block, `(sep + nbord)^2` row-major (lower triangle): the sum
@@ -109,6 +112,7 @@ impl Default for BandLdlt {
             sep: 0,
             slots: 0,
             scatter: [Vec::new(), Vec::new()],
+            unwritten: [Vec::new(), Vec::new()],
             store: Vec::new(),
             schur: Vec::new(),
             work: Vec::new(),
@@ -316,6 +320,29 @@ impl BandLdlt {
             .max()
             .unwrap_or(0)
     }
+}
+
+/// The runs `(start, length)` of the positions in `0..len` that `scatter` does not write.
+fn unwritten_runs(len: usize, scatter: &[(u32, u32)]) -> Vec<(u32, u32)> {
+    let mut written = vec![false; len];
+    for &(_, at) in scatter {
+        written[at as usize] = true;
+    }
+    let mut runs = Vec::new();
+    let mut k = 0;
+    while k < len {
+        if written[k] {
+            k += 1;
+            continue;
+        }
+        let start = k;
+        while k < len && !written[k] {
+            k += 1;
+        }
+        // Positions fit in 32 bits (checked with the factor's size).
+        runs.push((start as u32, (k - start) as u32));
+    }
+    runs
 }
 
 /// Runs `top` and `bottom`, one per segment, on two threads when the band is split, else in
@@ -531,6 +558,8 @@ impl SymmetricFactorization for BandLdlt {
             };
             scatter[side].push((slot as u32, at as u32));
         }
+        let lens = [top_len, total - top_len];
+        let unwritten = [0, 1].map(|side| unwritten_runs(lens[side], &scatter[side]));
         self.n = n;
         self.nb = nb;
         self.nbord = nbord;
@@ -542,6 +571,7 @@ impl SymmetricFactorization for BandLdlt {
         self.sep = sep;
         self.slots = pattern.nnz();
         self.scatter = scatter;
+        self.unwritten = unwritten;
         self.store = vec![0.0; total];
         self.schur = vec![0.0; tail * tail];
         self.work_tail = vec![0.0; tail + nbord];
@@ -563,10 +593,13 @@ impl SymmetricFactorization for BandLdlt {
         let (top, bottom) = (&self.top, &self.bottom);
         let (top_piece, bottom_piece) = self.store.split_at_mut(top.store_len(nd));
         let [top_scatter, bottom_scatter] = &self.scatter;
+        let [top_zero, bottom_zero] = &self.unwritten;
         // Every slot lands in one of the pieces, so loading them also checks that all values
         // are finite (false: some value is not).
-        let load = |piece: &mut [f64], scatter: &[(u32, u32)]| {
-            piece.fill(0.0);
+        let load = |piece: &mut [f64], scatter: &[(u32, u32)], zero: &[(u32, u32)]| {
+            for &(start, len) in zero {
+                piece[start as usize..(start + len) as usize].fill(0.0);
+            }
             let mut finite = true;
             for &(slot, at) in scatter {
                 let v = values[slot as usize];
@@ -577,8 +610,11 @@ impl SymmetricFactorization for BandLdlt {
         };
         let (a, b) = per_segment(
             bottom.len > 0,
-            || load(top_piece, top_scatter).then(|| top.factor(top_piece, nd)),
-            || load(bottom_piece, bottom_scatter).then(|| bottom.factor(bottom_piece, nd)),
+            || load(top_piece, top_scatter, top_zero).then(|| top.factor(top_piece, nd)),
+            || {
+                load(bottom_piece, bottom_scatter, bottom_zero)
+                    .then(|| bottom.factor(bottom_piece, nd))
+            },
         );
         let (Some(a), Some(b)) = (a, b) else {
             // Found again for the error: the first such value and its column.
