@@ -616,6 +616,7 @@ impl SymmetricFactorization for BandLdlt {
                     .then(|| bottom.factor(bottom_piece, nd))
             },
         );
+        // Per segment: `None` when a value was not finite, `Some(None)` at a zero pivot.
         let (Some(a), Some(b)) = (a, b) else {
             // Found again for the error: the first such value and its column.
             let index = values.iter().position(|v| !v.is_finite()).unwrap_or(0);
