@@ -787,25 +787,18 @@ impl<'a, 's> Solver<'a, 's> {
         let (aff, cen) = (&wk.rhs[..self.n], &wk.rhs_cen[..self.n]);
         let q = &mut wk.qf;
         q.clear();
+        // The slack's step is dx at a lower bound and -dx at an upper one; the multiplier's
+        // step `bound_step(sigma avg, s, z, ds)` is affine in sigma as well.
+        let mut push = |s: f64, z: f64, ds_a: f64, ds_c: f64| {
+            let dz_a = bound_step(0.0, s, z, ds_a);
+            q.push(s, z, [ds_a, ds_c], [dz_a, avg / s - z / s * ds_c]);
+        };
         for i in 0..self.n {
-            // The slack's step is dx at a lower bound and -dx at an upper one; the
-            // multiplier's step follows from it (`bound_steps`), affine in sigma as well.
-            for (has, sign) in [(self.has_lo[i], 1.0), (self.has_hi[i], -1.0)] {
-                if !has {
-                    continue;
-                }
-                let (sl, z) = if sign > 0.0 {
-                    (self.slack_lo(&self.w, i), self.zl[i])
-                } else {
-                    (self.slack_hi(&self.w, i), self.zu[i])
-                };
-                let (ds_a, ds_c) = (sign * aff[i], sign * cen[i]);
-                q.push(
-                    sl,
-                    z,
-                    [ds_a, ds_c],
-                    [-z - z / sl * ds_a, avg / sl - z / sl * ds_c],
-                );
+            if self.has_lo[i] {
+                push(self.slack_lo(&self.w, i), self.zl[i], aff[i], cen[i]);
+            }
+            if self.has_hi[i] {
+                push(self.slack_hi(&self.w, i), self.zu[i], -aff[i], -cen[i]);
             }
         }
         let mut gl = std::mem::take(&mut wk.gl);
@@ -851,12 +844,10 @@ impl<'a, 's> Solver<'a, 's> {
         zero(dzu, self.n);
         for i in 0..self.n {
             if self.has_lo[i] {
-                let sl = self.slack_lo(&self.w, i);
-                dzl[i] = self.mu / sl - self.zl[i] - self.zl[i] / sl * dx[i];
+                dzl[i] = bound_step(self.mu, self.slack_lo(&self.w, i), self.zl[i], dx[i]);
             }
             if self.has_hi[i] {
-                let su = self.slack_hi(&self.w, i);
-                dzu[i] = self.mu / su - self.zu[i] + self.zu[i] / su * dx[i];
+                dzu[i] = bound_step(self.mu, self.slack_hi(&self.w, i), self.zu[i], -dx[i]);
             }
         }
     }
@@ -865,11 +856,11 @@ impl<'a, 's> Solver<'a, 's> {
     fn primal_ftb(&self, dx: &[f64]) -> f64 {
         let mut a = 1.0_f64;
         for i in 0..self.n {
-            if self.has_lo[i] && dx[i] < 0.0 {
-                a = a.min(-self.tau * self.slack_lo(&self.w, i) / dx[i]);
+            if self.has_lo[i] {
+                a = ftb(a, self.tau, self.slack_lo(&self.w, i), dx[i]);
             }
-            if self.has_hi[i] && dx[i] > 0.0 {
-                a = a.min(self.tau * self.slack_hi(&self.w, i) / dx[i]);
+            if self.has_hi[i] {
+                a = ftb(a, self.tau, self.slack_hi(&self.w, i), -dx[i]);
             }
         }
         a
@@ -878,11 +869,11 @@ impl<'a, 's> Solver<'a, 's> {
     fn dual_ftb(&self, dzl: &[f64], dzu: &[f64]) -> f64 {
         let mut a = 1.0_f64;
         for i in 0..self.n {
-            if self.has_lo[i] && dzl[i] < 0.0 {
-                a = a.min(-self.tau * self.zl[i] / dzl[i]);
+            if self.has_lo[i] {
+                a = ftb(a, self.tau, self.zl[i], dzl[i]);
             }
-            if self.has_hi[i] && dzu[i] < 0.0 {
-                a = a.min(-self.tau * self.zu[i] / dzu[i]);
+            if self.has_hi[i] {
+                a = ftb(a, self.tau, self.zu[i], dzu[i]);
             }
         }
         a
@@ -1918,14 +1909,13 @@ impl BoundSteps {
     /// the step the boundary allows (`tau`), the complementarity is that of the new point.
     fn quality(&self, sigma: f64, tau: f64, dual: f64, primal: f64) -> f64 {
         let step = |d: &[f64; 2]| d[0] + sigma * d[1];
-        let ftb = |v: &[f64], d: &[[f64; 2]]| {
-            v.iter().zip(d).fold(1.0_f64, |a, (&v, d)| {
-                let d = step(d);
-                if d < 0.0 { a.min(-tau * v / d) } else { a }
-            })
+        let largest = |v: &[f64], d: &[[f64; 2]]| {
+            v.iter()
+                .zip(d)
+                .fold(1.0_f64, |a, (&v, d)| ftb(a, tau, v, step(d)))
         };
-        let alpha_p = ftb(&self.slack, &self.ds);
-        let alpha_d = ftb(&self.z, &self.dz);
+        let alpha_p = largest(&self.slack, &self.ds);
+        let alpha_d = largest(&self.z, &self.dz);
         let mut compl = 0.0;
         for j in 0..self.slack.len() {
             let c = (self.slack[j] + alpha_p * step(&self.ds[j]))
@@ -1935,6 +1925,22 @@ impl BoundSteps {
         (1.0 - alpha_d).powi(2) * dual
             + (1.0 - alpha_p).powi(2) * primal
             + compl / self.slack.len().max(1) as f64
+    }
+}
+
+/// The step of a bound multiplier `z` from the linearised complementarity `s z = mu`, for the
+/// slack `s` and its step `ds`.
+fn bound_step(mu: f64, s: f64, z: f64, ds: f64) -> f64 {
+    mu / s - z - z / s * ds
+}
+
+/// The fraction-to-the-boundary rule for one positive value `v` and its step `d`: `alpha`,
+/// cut to keep `v + alpha d >= (1 - tau) v`.
+fn ftb(alpha: f64, tau: f64, v: f64, d: f64) -> f64 {
+    if d < 0.0 {
+        alpha.min(-tau * v / d)
+    } else {
+        alpha
     }
 }
 
