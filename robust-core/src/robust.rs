@@ -97,9 +97,9 @@ pub fn symmetric_eigen_2x2(a: f64, b: f64, c: f64) -> Option<([f64; 2], [[f64; 2
     }
     let mean = 0.5 * (a + c);
     let d = 0.5 * (a - c);
-    let r = d.hypot(b);
+    let r = hypot(d, b);
     let (vx, vy) = if d >= 0.0 { (d + r, b) } else { (b, r - d) };
-    let norm = vx.hypot(vy);
+    let norm = hypot(vx, vy);
     let v = if norm > 0.0 {
         [vx / norm, vy / norm]
     } else {
@@ -107,6 +107,18 @@ pub fn symmetric_eigen_2x2(a: f64, b: f64, c: f64) -> Option<([f64; 2], [[f64; 2
         [1.0, 0.0]
     };
     Some(([mean + r, mean - r], [v, [-v[1], v[0]]]))
+}
+
+/// `sqrt(x^2 + y^2)`: the plain formula (within 2 ulps) when the squares neither overflow nor
+/// underflow, else the library's `hypot`, which scales. The plain one is several times faster,
+/// and the robust term takes two per stage and evaluation.
+fn hypot(x: f64, y: f64) -> f64 {
+    let s = x * x + y * y;
+    if (1e-290..1e290).contains(&s) {
+        s.sqrt()
+    } else {
+        x.hypot(y)
+    }
 }
 
 /// Checks that `m` is symmetric (to a relative 1e-10) and positive definite; returns its
@@ -800,6 +812,36 @@ mod tests {
     use super::*;
     use nalgebra::Matrix2;
 
+    /// The fast `hypot` within 2 ulps of the library's, across the range where it takes the
+    /// plain formula and at both ends where it falls back.
+    #[test]
+    fn hypot_matches_the_library_to_two_ulps() {
+        let mut cases = vec![
+            (0.0, 0.0),
+            (3.0, 4.0),
+            (-1e-300, 0.0),
+            (1e300, 1e300),
+            (5e-150, 0.0),
+        ];
+        let mut x = 0.7_f64;
+        for k in 0..2000_i32 {
+            // A deterministic spread over 600 orders of magnitude and both signs.
+            x = (x * 3.7 + 0.1).fract();
+            let e = k % 600 - 300;
+            cases.push((
+                x * 10f64.powi(e),
+                (1.0 - x) * 10f64.powi(-e / 2) * if k % 3 == 0 { -1.0 } else { 1.0 },
+            ));
+        }
+        for (a, b) in cases {
+            let (fast, lib) = (hypot(a, b), a.hypot(b));
+            assert!(
+                (fast - lib).abs() <= 2.0 * f64::EPSILON * lib,
+                "{a:e} {b:e}: {fast:e} {lib:e}"
+            );
+        }
+    }
+
     /// The closed form against its definition: `H v = lambda v` to rounding, orthonormal
     /// vectors, the larger eigenvalue first, and the eigenvalues of nalgebra's solver, over
     /// ordinary, nearly repeated, repeated, diagonal and badly scaled matrices.
@@ -816,6 +858,9 @@ mod tests {
             (1e8, 3e3, 1e-4),
             (1e-6, -2e-7, 3e-6),
             (-2.0, 5.0, -2.0),
+            // Squares that overflow and underflow: the scaled `hypot`.
+            (1e200, 1e199, 1e-200),
+            (1e-200, 3e-201, 2e-200),
         ];
         for (a, b, c) in cases {
             let (values, vectors) = symmetric_eigen_2x2(a, b, c).unwrap();
