@@ -17,7 +17,7 @@
 
 use crate::band_ldlt::BandLdlt;
 use crate::linsolve::{
-    AUTO_BAND_MIN_DIM, FaerLdlt, Inertia, LinearSolver, LinsolveError, Ordering,
+    AUTO_BAND_MIN_DIM, FaerLdlt, Inertia, LinearSolver, LinsolveError, Ordering, RowMatvec,
     SymmetricFactorization, SymmetricPattern, Variant, pattern_from_entries,
 };
 
@@ -89,6 +89,8 @@ pub struct KktSystem {
     m: usize,
     r: usize,
     pattern: SymmetricPattern,
+    /// The row index for the refinement's product on long matrices (`None`: the serial one).
+    matvec: Option<RowMatvec>,
     hess_slot: Vec<usize>,
     jac_slot: Vec<usize>,
     diag_slot: Vec<usize>,
@@ -251,6 +253,7 @@ impl KktSystem {
             n,
             m,
             r: low_rank,
+            matvec: RowMatvec::new(&pattern),
             pattern,
             hess_slot,
             jac_slot,
@@ -446,7 +449,10 @@ impl KktSystem {
         let mut steps = 0;
         let mut ratio;
         loop {
-            self.pattern.sym_matvec(&self.values, x, &mut self.residual);
+            match &self.matvec {
+                Some(mv) => mv.apply(&self.pattern, &self.values, x, &mut self.residual),
+                None => self.pattern.sym_matvec(&self.values, x, &mut self.residual),
+            }
             for i in 0..b.len() {
                 self.residual[i] = b[i] - self.residual[i];
             }

@@ -178,6 +178,115 @@ impl SymmetricPattern {
     }
 }
 
+/// Rows from which [`RowMatvec`] splits its product over threads.
+const MATVEC_PARALLEL_ROWS: usize = 20_000;
+
+/// Rows per parallel task of [`RowMatvec::apply`].
+const MATVEC_CHUNK: usize = 4096;
+
+/// `y = A x` for a symmetric matrix in a [`SymmetricPattern`], row by row: each row's value is
+/// summed in the order [`SymmetricPattern::sym_matvec`] adds into it (its column's entries and
+/// diagonal, then the entries to its right in column order), so the bits are the same, and
+/// the rows are independent, so long matrices are split over threads (in fixed chunks: the
+/// same bits on any number of threads).
+#[derive(Debug, Clone)]
+pub struct RowMatvec {
+    /// Where row `r`'s entries to the right of the diagonal start in `right_col` / `right_pos`.
+    row_ptr: Vec<usize>,
+    /// Their columns, increasing within a row.
+    right_col: Vec<u32>,
+    /// Their positions in the pattern's values.
+    right_pos: Vec<u32>,
+    /// Rows per task (`usize::MAX`: one task).
+    chunk: usize,
+}
+
+impl RowMatvec {
+    /// The row index of `pattern`; `None` below 20,000 rows, where threads do not pay and
+    /// [`SymmetricPattern::sym_matvec`] gives the same bits without an index, or when its
+    /// entries do not fit 32-bit positions.
+    pub fn new(pattern: &SymmetricPattern) -> Option<Self> {
+        if pattern.n < MATVEC_PARALLEL_ROWS {
+            return None;
+        }
+        Self::with_chunk(pattern, MATVEC_CHUNK)
+    }
+
+    /// The row index of `pattern` with `chunk` rows per task.
+    fn with_chunk(pattern: &SymmetricPattern, chunk: usize) -> Option<Self> {
+        u32::try_from(pattern.nnz()).ok()?;
+        let n = pattern.n;
+        let mut row_ptr = vec![0usize; n + 1];
+        for j in 0..n {
+            for &i in &pattern.row_idx[pattern.col_ptr[j]..pattern.col_ptr[j + 1]] {
+                if i < j {
+                    row_ptr[i + 1] += 1;
+                }
+            }
+        }
+        for r in 0..n {
+            row_ptr[r + 1] += row_ptr[r];
+        }
+        let mut next = row_ptr.clone();
+        let mut right_col = vec![0u32; row_ptr[n]];
+        let mut right_pos = vec![0u32; row_ptr[n]];
+        // Columns in increasing order, so each row's entries come out in column order.
+        for j in 0..n {
+            for pos in pattern.col_ptr[j]..pattern.col_ptr[j + 1] {
+                let i = pattern.row_idx[pos];
+                if i < j {
+                    right_col[next[i]] = j as u32;
+                    right_pos[next[i]] = pos as u32;
+                    next[i] += 1;
+                }
+            }
+        }
+        Some(Self {
+            row_ptr,
+            right_col,
+            right_pos,
+            chunk,
+        })
+    }
+
+    /// `y = A x` for the values of `pattern` (the one this index was built from).
+    pub fn apply(&self, pattern: &SymmetricPattern, values: &[f64], x: &[f64], y: &mut [f64]) {
+        let row = |r: usize| {
+            let (start, end) = (pattern.col_ptr[r], pattern.col_ptr[r + 1]);
+            let diag = end > start && pattern.row_idx[end - 1] == r;
+            let off = if diag { end - 1 } else { end };
+            let mut col = 0.0;
+            for (&i, &a) in pattern.row_idx[start..off].iter().zip(&values[start..off]) {
+                col += a * x[i];
+            }
+            if diag {
+                col += values[off] * x[r];
+            }
+            let mut v = 0.0;
+            v += col;
+            let (a, b) = (self.row_ptr[r], self.row_ptr[r + 1]);
+            for (&j, &pos) in self.right_col[a..b].iter().zip(&self.right_pos[a..b]) {
+                v += values[pos as usize] * x[j as usize];
+            }
+            v
+        };
+        if self.chunk >= y.len() {
+            for (r, v) in y.iter_mut().enumerate() {
+                *v = row(r);
+            }
+        } else {
+            use rayon::prelude::*;
+            y.par_chunks_mut(self.chunk)
+                .enumerate()
+                .for_each(|(c, ys)| {
+                    for (t, v) in ys.iter_mut().enumerate() {
+                        *v = row(c * self.chunk + t);
+                    }
+                });
+        }
+    }
+}
+
 /// A symmetric factorisation: symbolic analysis once per pattern, numeric factorisation per
 /// set of values, then any number of solves.
 pub trait SymmetricFactorization {
@@ -498,6 +607,42 @@ mod tests {
     use super::*;
     use rand::{RngExt, SeedableRng};
     use rand_chacha::ChaCha8Rng;
+
+    /// The row-wise product gives the bits of `sym_matvec`, serial and in parallel chunks,
+    /// on random patterns with and without diagonal entries and with empty columns.
+    #[test]
+    fn row_matvec_gives_the_bits_of_sym_matvec() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        for case in 0..30 {
+            let n = rng.random_range(1..300);
+            let density = rng.random_range(0.0..0.2);
+            let mut entries = Vec::new();
+            for j in 0..n {
+                if rng.random_bool(0.7) {
+                    entries.push((j, j));
+                }
+                for i in 0..j {
+                    if rng.random_bool(density) {
+                        entries.push((i, j));
+                    }
+                }
+            }
+            let (pattern, _) = pattern_from_entries(n, &entries).unwrap();
+            let values: Vec<f64> = (0..pattern.nnz())
+                .map(|_| rng.random_range(-1.0..1.0) * 10f64.powi(rng.random_range(-8..8)))
+                .collect();
+            let x: Vec<f64> = (0..n).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let mut expected = vec![0.0; n];
+            pattern.sym_matvec(&values, &x, &mut expected);
+            for chunk in [usize::MAX, 1, 7, 64] {
+                let mv = RowMatvec::with_chunk(&pattern, chunk).unwrap();
+                let mut y = vec![f64::NAN; n];
+                mv.apply(&pattern, &values, &x, &mut y);
+                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&y), bits(&expected), "case {case}, chunk {chunk}");
+            }
+        }
+    }
 
     /// A random sparse symmetric matrix with a full diagonal: dense entries as (row, col, value).
     fn random_kkt(
