@@ -262,6 +262,7 @@ impl RowMatvec {
             if diag {
                 col += values[off] * x[r];
             }
+            // From zero, as the column-wise product's `y[r]` (a `-0.0` sum becomes `0.0`).
             let mut v = 0.0;
             v += col;
             let (a, b) = (self.row_ptr[r], self.row_ptr[r + 1]);
