@@ -28,7 +28,9 @@ impl EvalError {
 /// once per solve; the value callbacks then fill `values` in exactly that order. Duplicate
 /// entries in a structure are allowed and summed. The Hessian structure lists the lower triangle
 /// only (`row >= col`).
-pub trait NlpProblem {
+///
+/// `Send`, because the solver runs on a thread of rayon's pool ([`crate::ipm::solve_with`]).
+pub trait NlpProblem: Send {
     /// Number of variables `n`.
     fn num_variables(&self) -> usize;
     /// Number of general constraints `m`.

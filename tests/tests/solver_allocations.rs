@@ -7,8 +7,7 @@
 //! the watchdog; Hock-Schittkowski 71; the pendulum at 4,200 stages, where the stage loops and
 //! the band factorisation's two segments run on rayon). Out: the number of heap allocations
 //! between consecutive iteration records, counted by dhat's global allocator, must be zero from
-//! iteration 1 to iteration 2 onwards; at 4,200 stages at most the single block that rayon's
-//! own bookkeeping takes now and then.
+//! iteration 1 to iteration 2 onwards, at 4,200 stages as well.
 
 use std::ops::ControlFlow;
 
@@ -126,12 +125,11 @@ fn iterations_after_the_first_do_not_allocate() {
         checked >= 10,
         "4200 stages: only {checked} iterations checked"
     );
-    // rayon's own bookkeeping allocates a block now and then (one in every 4 to 9 iterations
-    // here, with one thread as with two; none when the same solve runs without rayon); an
-    // allocation per stage, per solve or per factorisation would show as many blocks in every
-    // iteration.
+    // The solve runs on a thread of rayon's pool, so its splits go to that worker's own queue:
+    // none of rayon's shared-queue blocks either (from outside the pool they came in one
+    // iteration in 4 to 9).
     assert!(
-        bad.iter().all(|&(_, blocks)| blocks <= 1) && 3 * bad.len() <= checked,
+        bad.is_empty(),
         "4200 stages: (iteration, blocks) {bad:?} of {checked} iterations"
     );
 

@@ -4,9 +4,9 @@
 //! In: small problems built here to have one known property each (and a few Hock-Schittkowski
 //! problems). Out: the status (or typed error) each must end with.
 
-use std::cell::Cell;
 use std::ops::ControlFlow;
-use std::rc::Rc;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering::Relaxed};
 
 use robust_core::ipm::{
     self, AdaptiveMuGlobalization, DerivativeTest, HessianApproximation, IterationRecord,
@@ -17,9 +17,9 @@ use robust_tests::hs::{WithoutHessian, constraint_violation, find};
 
 const INF: f64 = f64::INFINITY;
 
-type Scalar = Box<dyn Fn(&[f64]) -> Result<f64, EvalError>>;
-type Vector = Box<dyn Fn(&[f64], &mut [f64]) -> Result<(), EvalError>>;
-type Hessian = Box<dyn Fn(&[f64], f64, &[f64], &mut [f64]) -> Result<(), EvalError>>;
+type Scalar = Box<dyn Fn(&[f64]) -> Result<f64, EvalError> + Send>;
+type Vector = Box<dyn Fn(&[f64], &mut [f64]) -> Result<(), EvalError> + Send>;
+type Hessian = Box<dyn Fn(&[f64], f64, &[f64], &mut [f64]) -> Result<(), EvalError> + Send>;
 
 /// A small problem with dense derivatives: the Jacobian row-major `m x n`, the Hessian the
 /// row-major lower triangle. Structures can be overridden to make them malformed.
@@ -548,14 +548,14 @@ fn invalid_setting_names_the_field() {
 // ---------------------------------------------------------------- evaluation errors, panics
 
 /// `min x - 2 ln x` from `x = 10`: the full Newton step lands at `x = -30`, where `ln` is NaN.
-fn log_barrier_toy(start: f64, probes: Rc<Cell<usize>>) -> Toy {
+fn log_barrier_toy(start: f64, probes: Arc<AtomicUsize>) -> Toy {
     let count = probes.clone();
     Toy::unconstrained(
         1,
         vec![start],
         Box::new(move |x| {
             if x[0] <= 0.0 {
-                count.set(count.get() + 1);
+                count.fetch_add(1, Relaxed);
             }
             Ok(x[0] - 2.0 * x[0].ln())
         }),
@@ -572,12 +572,12 @@ fn log_barrier_toy(start: f64, probes: Rc<Cell<usize>>) -> Toy {
 
 #[test]
 fn nan_where_the_line_search_probes_is_backed_off() {
-    let probes = Rc::new(Cell::new(0));
+    let probes = Arc::new(AtomicUsize::new(0));
     let mut p = log_barrier_toy(10.0, probes.clone());
     let s = expect_status(&mut p, &defaults(), Status::Optimal).unwrap();
     assert!((s.x[0] - 2.0).abs() <= 1e-6, "{:?}", s.x);
     assert!(
-        probes.get() > 0,
+        probes.load(Relaxed) > 0,
         "the line search never tried the invalid region"
     );
 }
@@ -585,14 +585,14 @@ fn nan_where_the_line_search_probes_is_backed_off() {
 /// The same with the domain refused by an `EvalError` instead of a NaN.
 #[test]
 fn evaluation_error_where_the_line_search_probes_is_backed_off() {
-    let probes = Rc::new(Cell::new(0));
+    let probes = Arc::new(AtomicUsize::new(0));
     let count = probes.clone();
     let mut p = Toy::unconstrained(
         1,
         vec![10.0],
         Box::new(move |x| {
             if x[0] <= 0.0 {
-                count.set(count.get() + 1);
+                count.fetch_add(1, Relaxed);
                 Err(EvalError::new("ln of a non-positive number"))
             } else {
                 Ok(x[0] - 2.0 * x[0].ln())
@@ -610,14 +610,14 @@ fn evaluation_error_where_the_line_search_probes_is_backed_off() {
     let s = expect_status(&mut p, &defaults(), Status::Optimal).unwrap();
     assert!((s.x[0] - 2.0).abs() <= 1e-6, "{:?}", s.x);
     assert!(
-        probes.get() > 0,
+        probes.load(Relaxed) > 0,
         "the line search never tried the invalid region"
     );
 }
 
 #[test]
 fn nan_at_the_start_is_an_invalid_number() {
-    let mut p = log_barrier_toy(-1.0, Rc::new(Cell::new(0)));
+    let mut p = log_barrier_toy(-1.0, Arc::new(AtomicUsize::new(0)));
     let s = expect_status(&mut p, &defaults(), Status::InvalidNumberDetected).unwrap();
     assert!(
         s.message.to_lowercase().contains("objective"),

@@ -10,8 +10,9 @@ use std::ops::ControlFlow;
 use super::solution::IterationRecord;
 
 /// Receives the solver's progress. Every method has a default, so an observer implements only
-/// what it needs.
-pub trait Observer {
+/// what it needs. `Send`, because the solve runs on a thread of rayon's pool
+/// ([`super::solve_with`]).
+pub trait Observer: Send {
     /// Called once per iteration (the starting point is iteration 0); `Break` stops the solve
     /// with [`super::Status::UserRequestedStop`].
     fn iteration(&mut self, record: &IterationRecord) -> ControlFlow<()> {
@@ -97,7 +98,7 @@ pub fn format_record(r: &IterationRecord) -> String {
     )
 }
 
-impl<W: Write> Observer for LogWriter<W> {
+impl<W: Write + Send> Observer for LogWriter<W> {
     fn iteration(&mut self, record: &IterationRecord) -> ControlFlow<()> {
         if self.lines.is_multiple_of(10) {
             let _ = writeln!(self.out, "{HEADER}");

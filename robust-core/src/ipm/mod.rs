@@ -95,7 +95,20 @@ fn fail_status(e: &EvalFail) -> Status {
 }
 
 /// Solves `problem`, reporting each iteration and the log lines to `observer`.
+///
+/// The solve runs on a thread of rayon's pool (the calling thread waits), so that the problem's
+/// parallel stage loops and the KKT solves split their work from a worker's own queue: from
+/// outside the pool every split is injected through rayon's shared queue, which allocates now
+/// and then and wakes a thread each time.
 pub fn solve_with<P: NlpProblem + ?Sized>(
+    problem: &mut P,
+    settings: &Settings,
+    observer: &mut dyn Observer,
+) -> Result<Solution, SolveError> {
+    rayon::scope(|_| solve_on_pool(problem, settings, observer))
+}
+
+fn solve_on_pool<P: NlpProblem + ?Sized>(
     problem: &mut P,
     settings: &Settings,
     observer: &mut dyn Observer,
