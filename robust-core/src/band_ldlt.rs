@@ -38,7 +38,9 @@
 //! bits as two. Below 20,000 band rows one sweep eliminates the whole band.
 
 use crate::banded::{band_ordering, check_permutation};
-use crate::linsolve::{Inertia, LinsolveError, Ordering, SymmetricFactorization, SymmetricPattern};
+use crate::linsolve::{
+    Inertia, LinsolveError, Ordering, SymmetricFactorization, SymmetricPattern, non_finite,
+};
 
 /// More border rows than this and the dense border block costs more than it saves.
 const MAX_BORDER: usize = 256;
@@ -619,12 +621,7 @@ impl SymmetricFactorization for BandLdlt {
         // Per segment: `None` when a value was not finite, `Some(None)` at a zero pivot.
         let (Some(a), Some(b)) = (a, b) else {
             // Found again for the error: the first such value and its column.
-            let index = values.iter().position(|v| !v.is_finite()).unwrap_or(0);
-            let col = self
-                .col_ptr
-                .partition_point(|&p| p <= index)
-                .saturating_sub(1);
-            return Err(LinsolveError::NonFinite { index, col });
+            return Err(non_finite(values, &self.col_ptr));
         };
         let (Some(a), Some(b)) = (a, b) else {
             return Ok(ZERO_PIVOT);

@@ -16,7 +16,9 @@
 //! [`band_ordering`] and is faster per entry; this row-by-row version stays as a second
 //! implementation to test against.
 
-use crate::linsolve::{Inertia, LinsolveError, Ordering, SymmetricFactorization, SymmetricPattern};
+use crate::linsolve::{
+    Inertia, LinsolveError, Ordering, SymmetricFactorization, SymmetricPattern, non_finite,
+};
 
 /// A row is in the dense border when its degree exceeds this many times the average (and 16).
 const DENSE_FACTOR: usize = 8;
@@ -238,12 +240,8 @@ impl SymmetricFactorization for ProfileLdlt {
                 got: values.len(),
             });
         }
-        if let Some(index) = values.iter().position(|v| !v.is_finite()) {
-            let col = self
-                .col_ptr
-                .partition_point(|&p| p <= index)
-                .saturating_sub(1);
-            return Err(LinsolveError::NonFinite { index, col });
+        if values.iter().any(|v| !v.is_finite()) {
+            return Err(non_finite(values, &self.col_ptr));
         }
         self.l.fill(0.0);
         self.d.fill(0.0);

@@ -160,22 +160,38 @@ impl SymmetricPattern {
         y.iter_mut().for_each(|v| *v = 0.0);
         for j in 0..self.n {
             let xj = x[j];
-            let (start, end) = (self.col_ptr[j], self.col_ptr[j + 1]);
-            // Rows are sorted and at most j: the diagonal, when stored, is the last entry.
-            let diag = end > start && self.row_idx[end - 1] == j;
-            let off = if diag { end - 1 } else { end };
+            let (above, diag) = self.column_split(j);
             // Column j's contributions to y[j], summed in a register and written once.
             let mut yj = 0.0;
-            for (&i, &a) in self.row_idx[start..off].iter().zip(&values[start..off]) {
+            for (&i, &a) in self.row_idx[above.clone()].iter().zip(&values[above]) {
                 y[i] += a * xj;
                 yj += a * x[i];
             }
-            if diag {
-                yj += values[off] * xj;
+            if let Some(d) = diag {
+                yj += values[d] * xj;
             }
             y[j] += yj;
         }
     }
+
+    /// Column `j`'s entries above the diagonal (positions in the values) and the diagonal's
+    /// position when it is stored: rows are sorted and at most `j`, so it is the last entry.
+    fn column_split(&self, j: usize) -> (std::ops::Range<usize>, Option<usize>) {
+        let (start, end) = (self.col_ptr[j], self.col_ptr[j + 1]);
+        if end > start && self.row_idx[end - 1] == j {
+            (start..end - 1, Some(end - 1))
+        } else {
+            (start..end, None)
+        }
+    }
+}
+
+/// The error for `values` (in the order of a pattern with column starts `col_ptr`) holding a
+/// NaN or an infinity: the first one and its column.
+pub(crate) fn non_finite(values: &[f64], col_ptr: &[usize]) -> LinsolveError {
+    let index = values.iter().position(|v| !v.is_finite()).unwrap_or(0);
+    let col = col_ptr.partition_point(|&p| p <= index).saturating_sub(1);
+    LinsolveError::NonFinite { index, col }
 }
 
 /// Rows from which [`RowMatvec`] splits its product over threads.
@@ -252,15 +268,13 @@ impl RowMatvec {
     /// `y = A x` for the values of `pattern` (the one this index was built from).
     pub fn apply(&self, pattern: &SymmetricPattern, values: &[f64], x: &[f64], y: &mut [f64]) {
         let row = |r: usize| {
-            let (start, end) = (pattern.col_ptr[r], pattern.col_ptr[r + 1]);
-            let diag = end > start && pattern.row_idx[end - 1] == r;
-            let off = if diag { end - 1 } else { end };
+            let (above, diag) = pattern.column_split(r);
             let mut col = 0.0;
-            for (&i, &a) in pattern.row_idx[start..off].iter().zip(&values[start..off]) {
+            for (&i, &a) in pattern.row_idx[above.clone()].iter().zip(&values[above]) {
                 col += a * x[i];
             }
-            if diag {
-                col += values[off] * x[r];
+            if let Some(d) = diag {
+                col += values[d] * x[r];
             }
             // From zero, as the column-wise product's `y[r]` (a `-0.0` sum becomes `0.0`).
             let mut v = 0.0;
@@ -471,12 +485,8 @@ impl SymmetricFactorization for FaerLdlt {
                     got: values.len(),
                 });
             }
-            if let Some(index) = values.iter().position(|v| !v.is_finite()) {
-                let col = self
-                    .col_ptr
-                    .partition_point(|&p| p <= index)
-                    .saturating_sub(1);
-                return Err(LinsolveError::NonFinite { index, col });
+            if values.iter().any(|v| !v.is_finite()) {
+                return Err(non_finite(values, &self.col_ptr));
             }
             let a = SymbolicSparseColMatRef::new_checked(
                 self.n,
