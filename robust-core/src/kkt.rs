@@ -91,9 +91,11 @@ pub struct KktSystem {
     pattern: SymmetricPattern,
     /// The row index for the refinement's product on long matrices (`None`: the serial one).
     matvec: Option<RowMatvec>,
-    hess_slot: Vec<usize>,
-    jac_slot: Vec<usize>,
-    diag_slot: Vec<usize>,
+    /// Entries of the Hessian and of the Jacobian.
+    nnz_h: usize,
+    nnz_j: usize,
+    /// Where the diagonal, Hessian and Jacobian values of each slot come from.
+    gather: Gather,
     v_slot: Vec<usize>,
     k_slot: Vec<usize>,
     values: Vec<f64>,
@@ -103,6 +105,80 @@ pub struct KktSystem {
     rhs: Vec<f64>,
     residual: Vec<f64>,
     correction: Vec<f64>,
+}
+
+/// Slots per task of a parallel [`Gather::fill`] (fixed: the same bits on any number of
+/// threads).
+const GATHER_CHUNK: usize = 16_384;
+
+/// Assembly as a gather: slot `p` of the matrix is the sum of the entries
+/// `entry[start[p]..start[p + 1]]`, indices into the list of entries the pattern was built from
+/// (diagonal, Hessian, Jacobian), in increasing order. That is the order in which adding the
+/// entries one by one into zeroed slots reaches each slot, so the gather gives the same bits
+/// as that scatter, and its slots can be filled in parallel.
+#[derive(Debug)]
+struct Gather {
+    start: Vec<u32>,
+    entry: Vec<u32>,
+}
+
+impl Gather {
+    /// The gather for `slot[k]`, the slot of entry `k`, over the entries `gathered` keeps.
+    fn new(
+        nnz: usize,
+        slot: &[usize],
+        gathered: impl Fn(usize) -> bool,
+    ) -> Result<Self, LinsolveError> {
+        let too_many = || {
+            LinsolveError::InvalidPattern(format!("{} entries exceed 32-bit indices", slot.len()))
+        };
+        u32::try_from(slot.len()).map_err(|_| too_many())?;
+        let mut start = vec![0u32; nnz + 1];
+        for (k, &s) in slot.iter().enumerate() {
+            if gathered(k) {
+                start[s + 1] += 1;
+            }
+        }
+        for p in 0..nnz {
+            start[p + 1] += start[p];
+        }
+        let mut next = start.clone();
+        let mut entry = vec![0u32; start[nnz] as usize];
+        for (k, &s) in slot.iter().enumerate() {
+            if gathered(k) {
+                entry[next[s] as usize] = k as u32;
+                next[s] += 1;
+            }
+        }
+        Ok(Self { start, entry })
+    }
+
+    /// Writes every slot of `values` from `entry(k)`, the value of entry `k`, and returns the
+    /// largest magnitude written. In parallel on long matrices, with the same bits.
+    fn fill(&self, values: &mut [f64], entry: impl Fn(usize) -> f64 + Sync) -> f64 {
+        let fill_from = |first: usize, out: &mut [f64]| {
+            let mut max_abs = 0.0_f64;
+            let bounds = self.start[first..=first + out.len()].windows(2);
+            for (x, b) in out.iter_mut().zip(bounds) {
+                let mut sum = 0.0;
+                for &k in &self.entry[b[0] as usize..b[1] as usize] {
+                    sum += entry(k as usize);
+                }
+                *x = sum;
+                max_abs = max_abs.max(sum.abs());
+            }
+            max_abs
+        };
+        if values.len() <= GATHER_CHUNK {
+            return fill_from(0, values);
+        }
+        use rayon::prelude::*;
+        values
+            .par_chunks_mut(GATHER_CHUNK)
+            .enumerate()
+            .map(|(c, out)| fill_from(c * GATHER_CHUNK, out))
+            .reduce(|| 0.0, f64::max)
+    }
 }
 
 /// Refinement controls (IPOPT's `min_refinement_steps`, `max_refinement_steps`, `residual_ratio_max`).
@@ -212,12 +288,12 @@ impl KktSystem {
             }
         }
         let (pattern, slot) = pattern_from_entries(dim, &entries)?;
-        let mut it = slot.into_iter();
-        let diag_slot: Vec<usize> = it.by_ref().take(dim).collect();
-        let hess_slot: Vec<usize> = it.by_ref().take(hessian.len()).collect();
-        let jac_slot: Vec<usize> = it.by_ref().take(jacobian.len()).collect();
-        let v_slot: Vec<usize> = it.by_ref().take(n * low_rank).collect();
-        let k_slot: Vec<usize> = it.collect();
+        let low_rank_start = dim + hessian.len() + jacobian.len();
+        // The low-rank block's diagonal entries only place its slots (K's values fill them).
+        let gathered = |k: usize| k < n + m || (dim..low_rank_start).contains(&k);
+        let gather = Gather::new(pattern.nnz(), &slot, gathered)?;
+        let v_slot = slot[low_rank_start..low_rank_start + n * low_rank].to_vec();
+        let k_slot = slot[low_rank_start + n * low_rank..].to_vec();
         let mut fallback = None;
         let try_band = match choice {
             LinearSolver::Banded => true,
@@ -255,9 +331,9 @@ impl KktSystem {
             r: low_rank,
             matvec: RowMatvec::new(&pattern),
             pattern,
-            hess_slot,
-            jac_slot,
-            diag_slot,
+            nnz_h: hessian.len(),
+            nnz_j: jacobian.len(),
+            gather,
             v_slot,
             k_slot,
             values: vec![0.0; nnz],
@@ -350,22 +426,24 @@ impl KktSystem {
                 Err(LinsolveError::WrongLength { expected, got })
             }
         };
-        check(self.hess_slot.len(), v.hessian.len())?;
-        check(self.jac_slot.len(), v.jacobian.len())?;
+        check(self.nnz_h, v.hessian.len())?;
+        check(self.nnz_j, v.jacobian.len())?;
         check(self.n, v.diagonal.len())?;
-        self.values.iter_mut().for_each(|x| *x = 0.0);
-        for i in 0..self.n {
-            self.values[self.diag_slot[i]] += v.diagonal[i] + v.delta_w;
-        }
-        for i in 0..self.m {
-            self.values[self.diag_slot[self.n + i]] -= v.delta_c;
-        }
-        for (k, &s) in self.hess_slot.iter().enumerate() {
-            self.values[s] += v.hessian[k];
-        }
-        for (k, &s) in self.jac_slot.iter().enumerate() {
-            self.values[s] += v.jacobian[k];
-        }
+        let (n, dim) = (self.n, self.dim());
+        // Entry `k` of the list the pattern was built from (see `Gather`).
+        let (hess_start, jac_start) = (dim, dim + self.nnz_h);
+        let entry = |k: usize| {
+            if k >= jac_start {
+                v.jacobian[k - jac_start]
+            } else if k >= hess_start {
+                v.hessian[k - hess_start]
+            } else if k < n {
+                v.diagonal[k] + v.delta_w
+            } else {
+                -v.delta_c
+            }
+        };
+        self.max_abs = self.gather.fill(&mut self.values, entry);
         if self.r > 0 {
             let (vm, km) = v.low_rank.ok_or(LinsolveError::WrongLength {
                 expected: self.r,
@@ -383,8 +461,8 @@ impl KktSystem {
                     k += 1;
                 }
             }
+            self.max_abs = self.values.iter().fold(0.0_f64, |a, x| a.max(x.abs()));
         }
-        self.max_abs = self.values.iter().fold(0.0_f64, |a, x| a.max(x.abs()));
         Ok(())
     }
 
@@ -526,6 +604,66 @@ mod tests {
                 && (rhs[1] - 0.5).abs() < 1e-14
                 && (rhs[2] + 0.5).abs() < 1e-14
         );
+    }
+
+    #[test]
+    fn assembly_gives_the_bits_of_adding_the_entries_one_by_one() {
+        // A chain long enough for the parallel gather, with repeated Hessian entries (summed
+        // in a slot) and values of mixed signs and magnitudes, so that the order of the sums
+        // shows in the last bits.
+        let n = 20_000;
+        let m = n - 1;
+        let mut hessian = Vec::new();
+        for i in 0..n {
+            hessian.push((i, i));
+            if i > 0 {
+                hessian.push((i, i - 1));
+                hessian.push((i - 1, i));
+            }
+            hessian.push((i, i));
+        }
+        let jacobian: Vec<_> = (0..m).flat_map(|r| [(r, r), (r, r + 1)]).collect();
+        let value =
+            |k: usize, salt: f64| ((k as f64 + salt) * 0.7).sin() * 10f64.powi(k as i32 % 7 - 3);
+        let hess: Vec<f64> = (0..hessian.len()).map(|k| value(k, 0.1)).collect();
+        let jac: Vec<f64> = (0..jacobian.len()).map(|k| value(k, 0.2)).collect();
+        let diag: Vec<f64> = (0..n).map(|k| value(k, 0.3)).collect();
+        let (delta_w, delta_c) = (1.0 / 3.0, 1e-8 / 7.0);
+        let mut k = KktSystem::new(n, m, &hessian, &jacobian, 0, &Ordering::Amd).unwrap();
+        assert!(k.pattern.nnz() > GATHER_CHUNK);
+        k.assemble(&KktValues {
+            hessian: &hess,
+            diagonal: &diag,
+            jacobian: &jac,
+            delta_w,
+            delta_c,
+            low_rank: None,
+        })
+        .unwrap();
+        // The reference: each entry added into its slot, in the order they are listed.
+        let (pattern, values) = k.matrix();
+        let slot = |r: usize, c: usize| {
+            let (i, j) = (r.min(c), r.max(c));
+            let col = &pattern.row_idx[pattern.col_ptr[j]..pattern.col_ptr[j + 1]];
+            pattern.col_ptr[j] + col.binary_search(&i).unwrap()
+        };
+        let mut expected = vec![0.0; pattern.nnz()];
+        for i in 0..n {
+            expected[slot(i, i)] += diag[i] + delta_w;
+        }
+        for i in 0..m {
+            expected[slot(n + i, n + i)] -= delta_c;
+        }
+        for (&(r, c), &v) in hessian.iter().zip(&hess) {
+            expected[slot(r, c)] += v;
+        }
+        for (&(r, c), &v) in jacobian.iter().zip(&jac) {
+            expected[slot(n + r, c)] += v;
+        }
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(values), bits(&expected));
+        let max_abs = expected.iter().fold(0.0_f64, |a, x| a.max(x.abs()));
+        assert_eq!(k.max_abs, max_abs);
     }
 
     #[test]
