@@ -262,7 +262,9 @@ pub struct Settings {
     pub warm_start_bound_frac: f64,
     /// Smallest bound multiplier of a warm start.
     pub warm_start_mult_bound_push: f64,
-    /// Minimum number of iterative-refinement steps per solve.
+    /// Minimum number of iterative-refinement steps per solve. 0 (IPOPT: 1): the refinement
+    /// works on the condensed KKT system, whose residual already decides whether a step is
+    /// needed; IPOPT's required step refines its full, uncondensed system instead.
     pub min_refinement_steps: usize,
     /// Maximum number of iterative-refinement steps per solve.
     pub max_refinement_steps: usize,
@@ -365,7 +367,7 @@ impl Default for Settings {
             warm_start_bound_push: 1e-3,
             warm_start_bound_frac: 1e-3,
             warm_start_mult_bound_push: 1e-3,
-            min_refinement_steps: 1,
+            min_refinement_steps: 0,
             max_refinement_steps: 10,
             residual_ratio_max: 1e-10,
             residual_ratio_singular: 1e-5,
