@@ -81,11 +81,6 @@ fn solve_counting<P: NlpProblem + ?Sized>(nlp: &mut P) -> (ipm::Solution, Counte
 #[test]
 fn iterations_after_the_first_do_not_allocate() {
     let _profiler = dhat::Profiler::builder().testing().build();
-    // rayon's pool starts with the first solve, and its threads' first work allocates their
-    // thread-local state, at a moment that depends on when the threads get to run: sometimes
-    // inside the first solve's iterations (2 blocks at iteration 3 or 6 in 3 of 39 runs, never
-    // in a later solve). Every pool thread runs a job before anything is counted.
-    rayon::broadcast(|_| ());
 
     for hessian in [HessianMode::Exact, HessianMode::GaussNewton] {
         let mut scenario = default_scenario("pendulum").expect("pendulum scenario");

@@ -105,6 +105,13 @@ pub fn solve_with<P: NlpProblem + ?Sized>(
     settings: &Settings,
     observer: &mut dyn Observer,
 ) -> Result<Solution, SolveError> {
+    // The pool's threads allocate their thread-local state with their first job; started
+    // lazily by a solve, they would do it during its first iterations. Once per process, every
+    // thread of the pool runs a job first.
+    static POOL_STARTED: std::sync::Once = std::sync::Once::new();
+    POOL_STARTED.call_once(|| {
+        rayon::broadcast(|_| ());
+    });
     rayon::scope(|_| solve_on_pool(problem, settings, observer))
 }
 
