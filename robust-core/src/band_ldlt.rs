@@ -550,7 +550,8 @@ impl SymmetricFactorization for BandLdlt {
             }
         });
         let top_len = top.store_len(nbord);
-        let mut scatter = [Vec::new(), Vec::new()];
+        // Room for every slot on either side: pages are only touched as they fill.
+        let mut scatter = [0, 1].map(|_| Vec::with_capacity(pattern.nnz()));
         for (slot, p) in place.enumerate() {
             // Both fit in 32 bits (checked above).
             let (side, at) = if p < top_len {

@@ -17,7 +17,8 @@
 //! implementation to test against.
 
 use crate::linsolve::{
-    Inertia, LinsolveError, Ordering, SymmetricFactorization, SymmetricPattern, non_finite,
+    Grouping, Inertia, LinsolveError, Ordering, SymmetricFactorization, SymmetricPattern,
+    group_by_key, non_finite,
 };
 
 /// A row is in the dense border when its degree exceeds this many times the average (and 16).
@@ -114,9 +115,15 @@ pub fn band_ordering(pattern: &SymmetricPattern) -> (Vec<usize>, usize) {
     let threshold = (DENSE_FACTOR * average).max(16);
     let dense: Vec<bool> = (0..n).map(|v| degree(v) > threshold).collect();
     let mut visited = dense.clone();
-    // Start each component from a node of least degree.
-    let mut starts: Vec<usize> = (0..n).filter(|&v| !dense[v]).collect();
-    starts.sort_by_key(|&v| (degree(v), v));
+    // Start each component from a node of least degree (the nodes by degree, then index;
+    // past 2^32 rows, by index alone).
+    let sparse = || (0..n).filter(|&v| !dense[v]);
+    let starts = group_by_key(threshold + 1, |g: &mut Grouping<usize>| {
+        for v in sparse() {
+            g.push(degree(v), v);
+        }
+    })
+    .map_or_else(|| sparse().collect(), |(_, by_degree)| by_degree);
     let mut order = Vec::with_capacity(n);
     let mut neighbours = Vec::new();
     for &s in &starts {

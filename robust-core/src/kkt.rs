@@ -17,8 +17,8 @@
 
 use crate::band_ldlt::BandLdlt;
 use crate::linsolve::{
-    AUTO_BAND_MIN_DIM, FaerLdlt, Inertia, LinearSolver, LinsolveError, Ordering, RowMatvec,
-    SymmetricFactorization, SymmetricPattern, Variant, pattern_from_entries,
+    AUTO_BAND_MIN_DIM, FaerLdlt, Grouping, Inertia, LinearSolver, LinsolveError, Ordering,
+    RowMatvec, SymmetricFactorization, SymmetricPattern, Variant, group_by_key, pattern_from_fn,
 };
 
 /// The factorisation behind a [`KktSystem`].
@@ -133,23 +133,14 @@ impl Gather {
             LinsolveError::InvalidPattern(format!("{} entries exceed 32-bit indices", slot.len()))
         };
         u32::try_from(slot.len()).map_err(|_| too_many())?;
-        let mut start = vec![0u32; nnz + 1];
-        for (k, &s) in slot.iter().enumerate() {
-            if gathered(k) {
-                start[s + 1] += 1;
+        let kept = |g: &mut Grouping<u32>| {
+            for (k, &s) in slot.iter().enumerate() {
+                if gathered(k) {
+                    g.push(s, k as u32);
+                }
             }
-        }
-        for p in 0..nnz {
-            start[p + 1] += start[p];
-        }
-        let mut next = start.clone();
-        let mut entry = vec![0u32; start[nnz] as usize];
-        for (k, &s) in slot.iter().enumerate() {
-            if gathered(k) {
-                entry[next[s] as usize] = k as u32;
-                next[s] += 1;
-            }
-        }
+        };
+        let (start, entry) = group_by_key(nnz, kept).ok_or_else(too_many)?;
         Ok(Self { start, entry })
     }
 
@@ -257,17 +248,12 @@ impl KktSystem {
         variant: Variant,
     ) -> Result<Self, LinsolveError> {
         let dim = n + m + low_rank;
-        let mut entries = Vec::with_capacity(dim + hessian.len() + jacobian.len() + n * low_rank);
-        for i in 0..dim {
-            entries.push((i, i));
-        }
         for &(r, c) in hessian {
             if r >= n || c >= n {
                 return Err(LinsolveError::InvalidPattern(format!(
                     "Hessian entry ({r}, {c}) out of range"
                 )));
             }
-            entries.push((r, c));
         }
         for &(r, c) in jacobian {
             if r >= m || c >= n {
@@ -275,25 +261,36 @@ impl KktSystem {
                     "Jacobian entry ({r}, {c}) out of range"
                 )));
             }
-            entries.push((n + r, c));
         }
-        for l in 0..low_rank {
-            for i in 0..n {
-                entries.push((n + m + l, i));
+        // The entries in order: the diagonal, the Hessian, the Jacobian below it, then the
+        // low-rank block's border (row by row) and its upper triangle (column by column).
+        let (h_end, j_end) = (dim + hessian.len(), dim + hessian.len() + jacobian.len());
+        let v_end = j_end + n * low_rank;
+        let triangle: Vec<(usize, usize)> = (0..low_rank)
+            .flat_map(|b| (0..=b).map(move |a| (n + m + a, n + m + b)))
+            .collect();
+        let len = v_end + triangle.len();
+        let entry = |k: usize| {
+            if k < dim {
+                (k, k)
+            } else if k < h_end {
+                hessian[k - dim]
+            } else if k < j_end {
+                let (r, c) = jacobian[k - h_end];
+                (n + r, c)
+            } else if k < v_end {
+                let t = k - j_end;
+                (n + m + t / n, t % n)
+            } else {
+                triangle[k - v_end]
             }
-        }
-        for b in 0..low_rank {
-            for a in 0..=b {
-                entries.push((n + m + a, n + m + b));
-            }
-        }
-        let (pattern, slot) = pattern_from_entries(dim, &entries)?;
-        let low_rank_start = dim + hessian.len() + jacobian.len();
+        };
+        let (pattern, slot) = pattern_from_fn(dim, len, entry)?;
         // The low-rank block's diagonal entries only place its slots (K's values fill them).
-        let gathered = |k: usize| k < n + m || (dim..low_rank_start).contains(&k);
+        let gathered = |k: usize| k < n + m || (dim..j_end).contains(&k);
         let gather = Gather::new(pattern.nnz(), &slot, gathered)?;
-        let v_slot = slot[low_rank_start..low_rank_start + n * low_rank].to_vec();
-        let k_slot = slot[low_rank_start + n * low_rank..].to_vec();
+        let v_slot = slot[j_end..v_end].to_vec();
+        let k_slot = slot[v_end..].to_vec();
         let mut fallback = None;
         let try_band = match choice {
             LinearSolver::Banded => true,

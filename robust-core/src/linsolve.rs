@@ -207,12 +207,10 @@ const MATVEC_CHUNK: usize = 4096;
 /// same bits on any number of threads).
 #[derive(Debug, Clone)]
 pub struct RowMatvec {
-    /// Where row `r`'s entries to the right of the diagonal start in `right_col` / `right_pos`.
-    row_ptr: Vec<usize>,
-    /// Their columns, increasing within a row.
-    right_col: Vec<u32>,
-    /// Their positions in the pattern's values.
-    right_pos: Vec<u32>,
+    /// Where row `r`'s entries to the right of the diagonal start in `right`.
+    row_ptr: Vec<u32>,
+    /// Their `(column, position in the pattern's values)`, columns increasing within a row.
+    right: Vec<(u32, u32)>,
     /// Rows per task (`usize::MAX`: one task).
     chunk: usize,
 }
@@ -230,37 +228,23 @@ impl RowMatvec {
 
     /// The row index of `pattern` with `chunk` rows per task.
     fn with_chunk(pattern: &SymmetricPattern, chunk: usize) -> Option<Self> {
-        u32::try_from(pattern.nnz()).ok()?;
         let n = pattern.n;
-        let mut row_ptr = vec![0usize; n + 1];
-        for j in 0..n {
-            for &i in &pattern.row_idx[pattern.col_ptr[j]..pattern.col_ptr[j + 1]] {
-                if i < j {
-                    row_ptr[i + 1] += 1;
-                }
-            }
-        }
-        for r in 0..n {
-            row_ptr[r + 1] += row_ptr[r];
-        }
-        let mut next = row_ptr.clone();
-        let mut right_col = vec![0u32; row_ptr[n]];
-        let mut right_pos = vec![0u32; row_ptr[n]];
+        u32::try_from(pattern.nnz().max(n)).ok()?;
         // Columns in increasing order, so each row's entries come out in column order.
-        for j in 0..n {
-            for pos in pattern.col_ptr[j]..pattern.col_ptr[j + 1] {
-                let i = pattern.row_idx[pos];
-                if i < j {
-                    right_col[next[i]] = j as u32;
-                    right_pos[next[i]] = pos as u32;
-                    next[i] += 1;
+        let above = |g: &mut Grouping<(u32, u32)>| {
+            for j in 0..n {
+                for pos in pattern.col_ptr[j]..pattern.col_ptr[j + 1] {
+                    let i = pattern.row_idx[pos];
+                    if i < j {
+                        g.push(i, (j as u32, pos as u32));
+                    }
                 }
             }
-        }
+        };
+        let (row_ptr, right) = group_by_key(n, above)?;
         Some(Self {
             row_ptr,
-            right_col,
-            right_pos,
+            right,
             chunk,
         })
     }
@@ -279,8 +263,8 @@ impl RowMatvec {
             // From zero, as the column-wise product's `y[r]` (a `-0.0` sum becomes `0.0`).
             let mut v = 0.0;
             v += col;
-            let (a, b) = (self.row_ptr[r], self.row_ptr[r + 1]);
-            for (&j, &pos) in self.right_col[a..b].iter().zip(&self.right_pos[a..b]) {
+            let (a, b) = (self.row_ptr[r] as usize, self.row_ptr[r + 1] as usize);
+            for &(j, pos) in &self.right[a..b] {
                 v += values[pos as usize] * x[j as usize];
             }
             v
@@ -560,46 +544,110 @@ impl SymmetricFactorization for FaerLdlt {
     }
 }
 
+/// A stable counting sort: the `(key, item)` pairs that `walk` gives to
+/// [`Grouping::push`], grouped by key, every key below `keys`. `walk` runs twice (to count,
+/// then to place) and must give the same pairs both times. Returns `start` and the items:
+/// those of key `k` are at `start[k]..start[k + 1]`, in the order `walk` gave them. `None`
+/// when there are more than `u32::MAX` items.
+pub(crate) fn group_by_key<T: Copy + Default>(
+    keys: usize,
+    walk: impl Fn(&mut Grouping<T>),
+) -> Option<(Vec<u32>, Vec<T>)> {
+    let mut g = Grouping {
+        next: vec![0u32; keys + 1],
+        total: 0,
+        grouped: Vec::new(),
+        placing: false,
+    };
+    walk(&mut g);
+    // No count wrapped when the total fits.
+    let total = u32::try_from(g.total).ok()?;
+    for k in 0..keys {
+        g.next[k + 1] += g.next[k];
+    }
+    let start = g.next.clone();
+    g.grouped = vec![T::default(); total as usize];
+    g.placing = true;
+    walk(&mut g);
+    Some((start, g.grouped))
+}
+
+/// The pairs of a [`group_by_key`]: counted per key, then placed.
+pub(crate) struct Grouping<T> {
+    /// While counting, the count of key `k` at `k + 1`; while placing, the next free place
+    /// of key `k`.
+    next: Vec<u32>,
+    /// Pairs counted.
+    total: usize,
+    grouped: Vec<T>,
+    placing: bool,
+}
+
+impl<T: Copy> Grouping<T> {
+    /// Adds `item` under `key`.
+    #[inline(always)]
+    pub(crate) fn push(&mut self, key: usize, item: T) {
+        if self.placing {
+            self.grouped[self.next[key] as usize] = item;
+            self.next[key] += 1;
+        } else {
+            self.next[key + 1] = self.next[key + 1].wrapping_add(1);
+            self.total += 1;
+        }
+    }
+}
+
 /// Builds a [`SymmetricPattern`] from `(row, col)` entries of either triangle, and the map from
 /// each entry to its slot in the values array (duplicates share a slot and are summed).
 pub fn pattern_from_entries(
     n: usize,
     entries: &[(usize, usize)],
 ) -> Result<(SymmetricPattern, Vec<usize>), LinsolveError> {
-    // Bucket the entries by column (a counting sort: no per-column allocation).
-    let mut count = vec![0usize; n + 1];
-    for (k, &(r, c)) in entries.iter().enumerate() {
+    pattern_from_fn(n, entries.len(), |k| entries[k])
+}
+
+/// [`pattern_from_entries`] for the `len` entries `entry(k)`, without a list of them.
+pub(crate) fn pattern_from_fn(
+    n: usize,
+    len: usize,
+    entry: impl Fn(usize) -> (usize, usize),
+) -> Result<(SymmetricPattern, Vec<usize>), LinsolveError> {
+    for k in 0..len {
+        let (r, c) = entry(k);
         if r >= n || c >= n {
             return Err(LinsolveError::InvalidPattern(format!(
                 "entry {k} = ({r}, {c}) out of range for dimension {n}"
             )));
         }
-        count[r.max(c) + 1] += 1;
     }
-    for j in 0..n {
-        count[j + 1] += count[j];
-    }
-    let mut next = count.clone();
-    let mut bucket = vec![(0usize, 0usize); entries.len()];
-    for (k, &(r, c)) in entries.iter().enumerate() {
-        let j = r.max(c);
-        bucket[next[j]] = (r.min(c), k);
-        next[j] += 1;
-    }
+    let too_many = || {
+        LinsolveError::InvalidPattern(format!(
+            "{len} entries of dimension {n} exceed 32-bit indices"
+        ))
+    };
+    u32::try_from(len.max(n)).map_err(|_| too_many())?;
+    // Each column's (row, entry) pairs, then sorted by row.
+    let by_column = |g: &mut Grouping<(u32, u32)>| {
+        for k in 0..len {
+            let (r, c) = entry(k);
+            g.push(r.max(c), (r.min(c) as u32, k as u32));
+        }
+    };
+    let (start, mut bucket) = group_by_key(n, by_column).ok_or_else(too_many)?;
     let mut col_ptr = Vec::with_capacity(n + 1);
-    let mut row_idx = Vec::with_capacity(entries.len());
-    let mut slot = vec![0; entries.len()];
+    let mut row_idx = Vec::with_capacity(len);
+    let mut slot = vec![0; len];
     col_ptr.push(0);
     for j in 0..n {
-        let col = &mut bucket[count[j]..count[j + 1]];
+        let col = &mut bucket[start[j] as usize..start[j + 1] as usize];
         col.sort_unstable();
-        let mut last = usize::MAX;
+        let mut last = u32::MAX;
         for &(i, k) in col.iter() {
             if i != last {
-                row_idx.push(i);
+                row_idx.push(i as usize);
                 last = i;
             }
-            slot[k] = row_idx.len() - 1;
+            slot[k as usize] = row_idx.len() - 1;
         }
         col_ptr.push(row_idx.len());
     }
@@ -618,6 +666,35 @@ mod tests {
     use super::*;
     use rand::{RngExt, SeedableRng};
     use rand_chacha::ChaCha8Rng;
+
+    /// The counting sort groups by key and keeps each key's items in their order: the result
+    /// of a stable sort by key, with `start` bounding each key's run (empty keys included).
+    #[test]
+    fn group_by_key_is_a_stable_sort_by_key() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        for keys in [1usize, 2, 7, 100] {
+            let pairs: Vec<(usize, u32)> =
+                (0..500).map(|i| (rng.random_range(0..keys), i)).collect();
+            let (start, grouped) = group_by_key(keys, |g: &mut Grouping<u32>| {
+                for &(key, item) in &pairs {
+                    g.push(key, item);
+                }
+            })
+            .unwrap();
+            let mut sorted = pairs.clone();
+            sorted.sort_by_key(|&(key, _)| key);
+            let items: Vec<u32> = sorted.iter().map(|&(_, item)| item).collect();
+            assert_eq!(grouped, items);
+            assert_eq!(start.len(), keys + 1);
+            for key in 0..keys {
+                let run = &sorted[start[key] as usize..start[key + 1] as usize];
+                assert!(run.iter().all(|&(k, _)| k == key));
+                assert_eq!(run.len(), pairs.iter().filter(|&&(k, _)| k == key).count());
+            }
+        }
+        let (start, grouped) = group_by_key(3, |_: &mut Grouping<u32>| {}).unwrap();
+        assert_eq!((start, grouped), (vec![0; 4], Vec::new()));
+    }
 
     /// The row-wise product gives the bits of `sym_matvec`, serial and in parallel chunks,
     /// on random patterns with and without diagonal entries and with empty columns.
