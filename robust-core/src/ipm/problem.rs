@@ -118,16 +118,20 @@ pub(crate) struct Prepared<'a, P: NlpProblem + ?Sized> {
     pub obj_scale: f64,
     pub con_scale: Vec<f64>,
     jac_orig: Vec<(usize, usize)>,
+    /// The internal Jacobian has the original's entries (no fixed variables, no slacks):
+    /// `jac_src` and `jac_int` are then empty.
+    jac_same: bool,
     /// Internal Jacobian entry -> original entry (None for the slacks' -1).
     jac_src: Vec<Option<usize>>,
     jac_int: Vec<(usize, usize)>,
-    /// The internal Jacobian is the original one, entry for entry and unscaled (no fixed
-    /// variables, no slacks, every `con_scale` 1): its values are copied as they are.
+    /// The internal Jacobian is the original one, entry for entry and unscaled (`jac_same`
+    /// and every `con_scale` 1): its values are copied as they are.
     jac_direct: bool,
     hess_orig: Vec<(usize, usize)>,
     hess_src: Vec<usize>,
     hess_int: Vec<(usize, usize)>,
-    /// The internal Hessian is the original one, entry for entry (no fixed variables).
+    /// The internal Hessian is the original one, entry for entry (no fixed variables):
+    /// `hess_src` and `hess_int` are then empty.
     hess_direct: bool,
     exact: bool,
     jac_buf: Vec<f64>,
@@ -237,30 +241,34 @@ impl<'a, P: NlpProblem + ?Sized> Prepared<'a, P> {
                 ineq.push(i);
             }
         }
+        // Without fixed variables or slacks the internal structures are the original ones,
+        // and no map is built.
+        let hess_direct = nx == n;
+        let jac_same = hess_direct && ineq.is_empty();
         let mut jac_src = Vec::new();
         let mut jac_int = Vec::new();
-        for (k, &(r, c)) in jac_orig.iter().enumerate() {
-            if let Some(p) = pos[c] {
-                jac_src.push(Some(k));
-                jac_int.push((r, p));
+        if !jac_same {
+            for (k, &(r, c)) in jac_orig.iter().enumerate() {
+                if let Some(p) = pos[c] {
+                    jac_src.push(Some(k));
+                    jac_int.push((r, p));
+                }
             }
-        }
-        for (k, &r) in ineq.iter().enumerate() {
-            jac_src.push(None);
-            jac_int.push((r, nx + k));
+            for (k, &r) in ineq.iter().enumerate() {
+                jac_src.push(None);
+                jac_int.push((r, nx + k));
+            }
         }
         let mut hess_src = Vec::new();
         let mut hess_int = Vec::new();
-        for (k, &(r, c)) in hess_orig.iter().enumerate() {
-            if let (Some(pr), Some(pc)) = (pos[r], pos[c]) {
-                hess_src.push(k);
-                hess_int.push((pr, pc));
+        if !hess_direct {
+            for (k, &(r, c)) in hess_orig.iter().enumerate() {
+                if let (Some(pr), Some(pc)) = (pos[r], pos[c]) {
+                    hess_src.push(k);
+                    hess_int.push((pr, pc));
+                }
             }
         }
-        let jac_direct = jac_src.len() == jac_orig.len()
-            && jac_src.iter().enumerate().all(|(k, &s)| s == Some(k));
-        let hess_direct =
-            hess_src.len() == hess_orig.len() && hess_src.iter().enumerate().all(|(k, &s)| s == k);
         let mut x_full = x0.clone();
         for i in 0..n {
             if pos[i].is_none() {
@@ -286,11 +294,16 @@ impl<'a, P: NlpProblem + ?Sized> Prepared<'a, P> {
             obj_scale: 1.0,
             con_scale: vec![1.0; m],
             jac_buf: vec![0.0; jac_orig.len()],
-            hess_buf: vec![0.0; hess_orig.len()],
+            hess_buf: if hess_direct {
+                Vec::new()
+            } else {
+                vec![0.0; hess_orig.len()]
+            },
             jac_orig,
+            jac_same,
             jac_src,
             jac_int,
-            jac_direct,
+            jac_direct: jac_same,
             hess_orig,
             hess_src,
             hess_int,
@@ -466,10 +479,18 @@ impl<P: NlpProblem + ?Sized> Inner for Prepared<'_, P> {
         &self.hi
     }
     fn hess_structure(&self) -> &[(usize, usize)] {
-        &self.hess_int
+        if self.hess_direct {
+            &self.hess_orig
+        } else {
+            &self.hess_int
+        }
     }
     fn jac_structure(&self) -> &[(usize, usize)] {
-        &self.jac_int
+        if self.jac_same {
+            &self.jac_orig
+        } else {
+            &self.jac_int
+        }
     }
     fn exact_hessian(&self) -> bool {
         self.exact
@@ -534,6 +555,12 @@ impl<P: NlpProblem + ?Sized> Inner for Prepared<'_, P> {
         r?;
         if self.jac_direct {
             out.copy_from_slice(&self.jac_buf);
+            return Ok(());
+        }
+        if self.jac_same {
+            for ((o, &v), &(r, _)) in out.iter_mut().zip(&self.jac_buf).zip(&self.jac_orig) {
+                *o = v * self.con_scale[r];
+            }
             return Ok(());
         }
         for (k, src) in self.jac_src.iter().enumerate() {

@@ -209,6 +209,61 @@ fn rosenbrock_is_solved() {
     assert!((sol.x[0] - 1.0).abs() < 1e-6 && (sol.x[1] - 1.0).abs() < 1e-6);
 }
 
+/// `min x0^2 + 2 x1^2` on the line `a (x0 + x1 - 1) = 0`: the constraint's gradient `a` decides
+/// whether the row is scaled (above `nlp_scaling_max_gradient`, 100). No bounds, no slacks:
+/// the internal Jacobian keeps the problem's entries, scaled in place.
+fn scaled_line(a: f64) -> Solution {
+    let mut p = Dense {
+        n: 2,
+        m: 1,
+        xl: vec![-INF; 2],
+        xu: vec![INF; 2],
+        cl: vec![0.0],
+        cu: vec![0.0],
+        x0: vec![3.0, -1.0],
+        f: |x| x[0] * x[0] + 2.0 * x[1] * x[1],
+        grad: |x, g| {
+            g[0] = 2.0 * x[0];
+            g[1] = 4.0 * x[1];
+        },
+        c: |_, _| {},
+        jac: |_, _| {},
+        hess: Some(|_, s, _, h| {
+            h[0] = 2.0 * s;
+            h[3] = 4.0 * s;
+        }),
+    };
+    // Function pointers take no captures: the two scales are two pairs of functions.
+    if a == 1.0 {
+        p.c = |x, c| c[0] = x[0] + x[1] - 1.0;
+        p.jac = |_, j| j.fill(1.0);
+    } else {
+        p.c = |x, c| c[0] = 1000.0 * (x[0] + x[1] - 1.0);
+        p.jac = |_, j| j.fill(1000.0);
+    }
+    log_of(&mut p, &Settings::default()).0
+}
+
+#[test]
+fn a_scaled_equality_row_gives_the_same_solution_and_multiplier() {
+    let (plain, scaled) = (scaled_line(1.0), scaled_line(1000.0));
+    for sol in [&plain, &scaled] {
+        assert_eq!(sol.status, Status::Optimal);
+        assert!((sol.x[0] - 2.0 / 3.0).abs() < 1e-8 && (sol.x[1] - 1.0 / 3.0).abs() < 1e-8);
+    }
+    // 2 x0 + lambda = 0 for the plain row; the scaled row's multiplier is a thousandth of it.
+    assert!(
+        (plain.lambda[0] + 4.0 / 3.0).abs() < 1e-8,
+        "{:?}",
+        plain.lambda
+    );
+    assert!(
+        (scaled.lambda[0] * 1000.0 - plain.lambda[0]).abs() < 1e-8,
+        "{:?}",
+        scaled.lambda
+    );
+}
+
 #[test]
 fn rosenbrock_with_lbfgs() {
     let s = Settings {
