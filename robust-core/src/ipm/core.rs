@@ -435,6 +435,35 @@ impl<'a, 's> Solver<'a, 's> {
         (e, dual / s_d, primal, compl / s_c)
     }
 
+    /// The optimality measures at the iterate, for any `mu`: one pass over the Lagrangian
+    /// gradient and one over the bounds, where [`Self::errors`] and [`Self::unscaled`] make a
+    /// pass each per call.
+    fn measures(&mut self) -> Measures {
+        let s_max: f64 = 100.0;
+        let zsum = norm_1(&self.zl) + norm_1(&self.zu);
+        let s_d =
+            (s_max.max((norm_1(&self.lam) + zsum) / ((self.m + self.n).max(1) as f64))) / s_max;
+        let s_c = (s_max.max(zsum / (self.n.max(1) as f64))) / s_max;
+        let mut gl = std::mem::take(&mut self.work.gl);
+        self.grad_lag_into(&mut gl);
+        let dual = norm_inf(&gl);
+        let unscaled = self.unscaled_with(&gl);
+        self.work.gl = gl;
+        let products = self
+            .bound_products()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+                (lo.min(v), hi.max(v))
+            });
+        Measures {
+            s_d,
+            s_c,
+            dual,
+            primal: norm_inf(&self.g),
+            products,
+            unscaled,
+        }
+    }
+
     /// The products `slack * z` of the finite bounds, per variable its lower bound first.
     fn bound_products(&self) -> impl Iterator<Item = f64> + '_ {
         (0..self.n).flat_map(move |i| {
@@ -932,13 +961,20 @@ impl<'a, 's> Solver<'a, 's> {
         Some((switching, !(switching && armijo)))
     }
 
-    fn record(&mut self, sh: &mut Shared<'_>, info: &StepInfo, inf_pr: f64) -> ControlFlow<()> {
-        let dual_raw = self.dual_inf();
+    /// Logs the iterate with its primal and dual infeasibilities (`inf_du` unscaled by the
+    /// multipliers, IPOPT's `inf_du` column).
+    fn record(
+        &mut self,
+        sh: &mut Shared<'_>,
+        info: &StepInfo,
+        inf_pr: f64,
+        inf_du: f64,
+    ) -> ControlFlow<()> {
         let rec = IterationRecord {
             iter: sh.iter,
             objective: self.objective_unscaled(),
             inf_pr,
-            inf_du: dual_raw,
+            inf_du,
             lg_mu: self.mu.log10(),
             d_norm: info.d_norm,
             lg_rg: if info.dw > 0.0 {
@@ -955,6 +991,38 @@ impl<'a, 's> Solver<'a, 's> {
         let flow = sh.observer.iteration(&rec);
         sh.records.push(rec);
         flow
+    }
+}
+
+/// The optimality measures at an iterate ([`Solver::measures`]).
+#[derive(Debug, Clone, Copy)]
+struct Measures {
+    /// IPOPT's scalings of the dual infeasibility and of the complementarity.
+    s_d: f64,
+    s_c: f64,
+    /// `||grad L||_inf` and `||g||_inf`.
+    dual: f64,
+    primal: f64,
+    /// The smallest and largest product `slack * z` over the finite bounds (`lo > hi`: none).
+    products: (f64, f64),
+    /// [`Solver::unscaled`].
+    unscaled: (f64, f64, f64),
+}
+
+impl Measures {
+    /// [`Solver::errors`] for barrier parameter `mu`. The largest `|slack z - mu|` is at the
+    /// smallest or the largest product (rounding is monotone), so the bits are the same.
+    fn errors(&self, mu: f64) -> (f64, f64, f64, f64) {
+        let (lo, hi) = self.products;
+        let compl = if lo <= hi {
+            (lo - mu).abs().max((hi - mu).abs())
+        } else {
+            0.0
+        };
+        let e = (self.dual / self.s_d)
+            .max(self.primal)
+            .max(compl / self.s_c);
+        (e, self.dual / self.s_d, self.primal, compl / self.s_c)
     }
 }
 
@@ -1331,19 +1399,23 @@ pub(crate) fn run(
                     if done {
                         // Logged here, as the last restoration iteration; the original run
                         // does not log this point again.
-                        let _ = s.record(sh, &info, inf_pr);
+                        let inf_du = s.dual_inf();
+                        let _ = s.record(sh, &info, inf_pr, inf_du);
                         return s.outcome(End::RestoReturned, String::new());
                     }
                 }
                 Err(e) => return s.outcome(End::Status(fail_status(&e)), e.message().to_string()),
             }
         }
-        let (e0, _, _, _) = s.errors(0.0);
-        let (du, pr, co) = s.unscaled();
+        // The iterate does not change until the step: one set of measures serves the tests,
+        // the log and the barrier update.
+        let measures = s.measures();
+        let (e0, _, _, _) = measures.errors(0.0);
+        let (du, pr, co) = measures.unscaled;
         // The restoration's starting point is the original iterate, already logged; the point
         // restoration returned was logged by it.
         let logged = (s.restoration && first_pass) || std::mem::take(&mut back_from_resto);
-        if !logged && s.record(sh, &info, inf_pr).is_break() {
+        if !logged && s.record(sh, &info, inf_pr, measures.dual).is_break() {
             return s.outcome(End::Status(Status::UserRequestedStop), String::new());
         }
         first_pass = false;
@@ -1402,7 +1474,7 @@ pub(crate) fn run(
         // Monotone barrier update; several decreases may happen at once.
         if matches!(update, MuUpdate::Monotone) {
             loop {
-                let (emu, _, _, _) = s.errors(s.mu);
+                let (emu, _, _, _) = measures.errors(s.mu);
                 if (emu <= st.barrier_tol_factor * s.mu || tiny_step) && s.mu > mu_floor {
                     let new_mu = mu_floor.max(
                         (st.mu_linear_decrease_factor * s.mu)
