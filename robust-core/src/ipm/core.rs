@@ -415,29 +415,11 @@ impl<'a, 's> Solver<'a, 's> {
 
     /// Scaled optimality error `E_mu` and its parts (dual, primal, complementarity).
     fn errors(&mut self, mu: f64) -> (f64, f64, f64, f64) {
-        let s_max: f64 = 100.0;
-        let zsum = norm_1(&self.zl) + norm_1(&self.zu);
-        let s_d =
-            (s_max.max((norm_1(&self.lam) + zsum) / ((self.m + self.n).max(1) as f64))) / s_max;
-        let s_c = (s_max.max(zsum / (self.n.max(1) as f64))) / s_max;
-        let dual = self.dual_inf();
-        let primal = norm_inf(&self.g);
-        let mut compl = 0.0_f64;
-        for i in 0..self.n {
-            if self.has_lo[i] {
-                compl = compl.max((self.slack_lo(&self.w, i) * self.zl[i] - mu).abs());
-            }
-            if self.has_hi[i] {
-                compl = compl.max((self.slack_hi(&self.w, i) * self.zu[i] - mu).abs());
-            }
-        }
-        let e = (dual / s_d).max(primal).max(compl / s_c);
-        (e, dual / s_d, primal, compl / s_c)
+        self.measures().errors(mu)
     }
 
     /// The optimality measures at the iterate, for any `mu`: one pass over the Lagrangian
-    /// gradient and one over the bounds, where [`Self::errors`] and [`Self::unscaled`] make a
-    /// pass each per call.
+    /// gradient and one over the bounds serve every error the iteration asks for.
     fn measures(&mut self) -> Measures {
         let s_max: f64 = 100.0;
         let zsum = norm_1(&self.zl) + norm_1(&self.zu);
@@ -961,8 +943,8 @@ impl<'a, 's> Solver<'a, 's> {
         Some((switching, !(switching && armijo)))
     }
 
-    /// Logs the iterate with its primal and dual infeasibilities (`inf_du` unscaled by the
-    /// multipliers, IPOPT's `inf_du` column).
+    /// Logs the iterate with its infeasibilities (`inf_du`: `||grad L||_inf` of the internal
+    /// problem, IPOPT's column).
     fn record(
         &mut self,
         sh: &mut Shared<'_>,
@@ -1010,8 +992,9 @@ struct Measures {
 }
 
 impl Measures {
-    /// [`Solver::errors`] for barrier parameter `mu`. The largest `|slack z - mu|` is at the
-    /// smallest or the largest product (rounding is monotone), so the bits are the same.
+    /// Scaled optimality error `E_mu` and its parts (dual, primal, complementarity). The
+    /// largest `|slack z - mu|` is at the smallest or the largest product (rounding is
+    /// monotone), so it equals the largest over all the bounds bit for bit.
     fn errors(&self, mu: f64) -> (f64, f64, f64, f64) {
         let (lo, hi) = self.products;
         let compl = if lo <= hi {
