@@ -404,38 +404,44 @@ impl<'a, 's> Solver<'a, 's> {
         gl.extend((0..self.n).map(|i| self.jtl[i] + (self.grad[i] - self.zl[i] + self.zu[i])));
     }
 
-    /// Max norm of the Lagrangian gradient, through the scratch buffer.
-    fn dual_inf(&mut self) -> f64 {
-        let mut gl = std::mem::take(&mut self.work.gl);
-        self.grad_lag_into(&mut gl);
-        let v = norm_inf(&gl);
-        self.work.gl = gl;
-        v
-    }
-
     /// Scaled optimality error `E_mu` and its parts (dual, primal, complementarity).
     fn errors(&mut self, mu: f64) -> (f64, f64, f64, f64) {
         self.measures().errors(mu)
     }
 
-    /// The optimality measures at the iterate, for any `mu`: one pass over the Lagrangian
-    /// gradient and one over the bounds serve every error the iteration asks for.
+    /// The optimality measures at the iterate, for any `mu`: one pass over the bounds and one
+    /// over the Lagrangian gradient serve every error the iteration asks for, scaled and
+    /// unscaled.
     fn measures(&mut self) -> Measures {
         let s_max: f64 = 100.0;
         let zsum = norm_1(&self.zl) + norm_1(&self.zu);
         let s_d =
             (s_max.max((norm_1(&self.lam) + zsum) / ((self.m + self.n).max(1) as f64))) / s_max;
         let s_c = (s_max.max(zsum / (self.n.max(1) as f64))) / s_max;
-        let mut gl = std::mem::take(&mut self.work.gl);
-        self.grad_lag_into(&mut gl);
-        let dual = norm_inf(&gl);
-        let unscaled = self.unscaled_with(&gl);
-        self.work.gl = gl;
         let products = self
             .bound_products()
             .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
                 (lo.min(v), hi.max(v))
             });
+        // The largest `|slack z|` is at one of the two ends as well.
+        let (lo, hi) = products;
+        let compl = if lo <= hi {
+            lo.abs().max(hi.abs())
+        } else {
+            0.0
+        };
+        let mut gl = std::mem::take(&mut self.work.gl);
+        self.grad_lag_into(&mut gl);
+        let dual = norm_inf(&gl);
+        let unscaled = match &self.unscale {
+            Some(u) => (
+                (0..self.n).fold(0.0_f64, |a, i| a.max((gl[i] * u.var[i]).abs())) / u.obj,
+                self.inf_pr_unscaled(&self.g),
+                compl / u.obj,
+            ),
+            None => (dual, norm_inf(&self.g), compl),
+        };
+        self.work.gl = gl;
         Measures {
             s_d,
             s_c,
@@ -481,33 +487,7 @@ impl<'a, 's> Solver<'a, 's> {
 
     /// Unscaled dual infeasibility, constraint violation and complementarity (max norms).
     pub fn unscaled(&mut self) -> (f64, f64, f64) {
-        let mut gl = std::mem::take(&mut self.work.gl);
-        self.grad_lag_into(&mut gl);
-        let r = self.unscaled_with(&gl);
-        self.work.gl = gl;
-        r
-    }
-
-    /// [`Self::unscaled`] given the Lagrangian gradient `gl`.
-    fn unscaled_with(&self, gl: &[f64]) -> (f64, f64, f64) {
-        let mut compl = 0.0_f64;
-        for i in 0..self.n {
-            if self.has_lo[i] {
-                compl = compl.max((self.slack_lo(&self.w, i) * self.zl[i]).abs());
-            }
-            if self.has_hi[i] {
-                compl = compl.max((self.slack_hi(&self.w, i) * self.zu[i]).abs());
-            }
-        }
-        match &self.unscale {
-            Some(u) => {
-                let dual =
-                    (0..self.n).fold(0.0_f64, |a, i| a.max((gl[i] * u.var[i]).abs())) / u.obj;
-                let primal = (0..self.m).fold(0.0_f64, |a, i| a.max((self.g[i] / u.con[i]).abs()));
-                (dual, primal, compl / u.obj)
-            }
-            None => (norm_inf(gl), norm_inf(&self.g), compl),
-        }
+        self.measures().unscaled
     }
 
     fn inf_pr_unscaled(&self, g: &[f64]) -> f64 {
@@ -1382,7 +1362,7 @@ pub(crate) fn run(
                     if done {
                         // Logged here, as the last restoration iteration; the original run
                         // does not log this point again.
-                        let inf_du = s.dual_inf();
+                        let inf_du = s.measures().dual;
                         let _ = s.record(sh, &info, inf_pr, inf_du);
                         return s.outcome(End::RestoReturned, String::new());
                     }
