@@ -603,23 +603,24 @@ pub fn pattern_from_entries(
     n: usize,
     entries: &[(usize, usize)],
 ) -> Result<(SymmetricPattern, Vec<usize>), LinsolveError> {
-    pattern_from_fn(n, entries.len(), |k| entries[k])
-}
-
-/// [`pattern_from_entries`] for the `len` entries `entry(k)`, without a list of them.
-pub(crate) fn pattern_from_fn(
-    n: usize,
-    len: usize,
-    entry: impl Fn(usize) -> (usize, usize),
-) -> Result<(SymmetricPattern, Vec<usize>), LinsolveError> {
-    for k in 0..len {
-        let (r, c) = entry(k);
+    for (k, &(r, c)) in entries.iter().enumerate() {
         if r >= n || c >= n {
             return Err(LinsolveError::InvalidPattern(format!(
                 "entry {k} = ({r}, {c}) out of range for dimension {n}"
             )));
         }
     }
+    pattern_from_fn(n, entries.len(), |k| entries[k])
+}
+
+/// [`pattern_from_entries`] for the `len` entries `entry(k)`, without a list of them. The
+/// caller has checked that every entry is below `n` (the KKT system checks its blocks with
+/// their own names).
+pub(crate) fn pattern_from_fn(
+    n: usize,
+    len: usize,
+    entry: impl Fn(usize) -> (usize, usize),
+) -> Result<(SymmetricPattern, Vec<usize>), LinsolveError> {
     let too_many = || {
         LinsolveError::InvalidPattern(format!(
             "{len} entries of dimension {n} exceed 32-bit indices"
