@@ -209,10 +209,10 @@ fn rosenbrock_is_solved() {
     assert!((sol.x[0] - 1.0).abs() < 1e-6 && (sol.x[1] - 1.0).abs() < 1e-6);
 }
 
-/// `min x0^2 + 2 x1^2` on the line `a (x0 + x1 - 1) = 0`: the constraint's gradient `a` decides
-/// whether the row is scaled (above `nlp_scaling_max_gradient`, 100). No bounds, no slacks:
+/// `min x0^2 + 2 x1^2` on the line `a (x0 + x1 - 1) = 0` with `a = 1`, or `a = 1000` when
+/// `scaled`: above `nlp_scaling_max_gradient` (100) the row is scaled. No bounds, no slacks:
 /// the internal Jacobian keeps the problem's entries, scaled in place.
-fn scaled_line(a: f64) -> Solution {
+fn scaled_line(scaled: bool) -> Solution {
     let mut p = Dense {
         n: 2,
         m: 1,
@@ -234,19 +234,19 @@ fn scaled_line(a: f64) -> Solution {
         }),
     };
     // Function pointers take no captures: the two scales are two pairs of functions.
-    if a == 1.0 {
-        p.c = |x, c| c[0] = x[0] + x[1] - 1.0;
-        p.jac = |_, j| j.fill(1.0);
-    } else {
+    if scaled {
         p.c = |x, c| c[0] = 1000.0 * (x[0] + x[1] - 1.0);
         p.jac = |_, j| j.fill(1000.0);
+    } else {
+        p.c = |x, c| c[0] = x[0] + x[1] - 1.0;
+        p.jac = |_, j| j.fill(1.0);
     }
     log_of(&mut p, &Settings::default()).0
 }
 
 #[test]
 fn a_scaled_equality_row_gives_the_same_solution_and_multiplier() {
-    let (plain, scaled) = (scaled_line(1.0), scaled_line(1000.0));
+    let (plain, scaled) = (scaled_line(false), scaled_line(true));
     for sol in [&plain, &scaled] {
         assert_eq!(sol.status, Status::Optimal);
         assert!((sol.x[0] - 2.0 / 3.0).abs() < 1e-8 && (sol.x[1] - 1.0 / 3.0).abs() < 1e-8);
