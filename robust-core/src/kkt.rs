@@ -14,6 +14,10 @@
 //! and solutions of it with iterative refinement. The pattern, the ordering and the map from
 //! every entry to its slot are computed once, in [`KktSystem::new`]; [`KktSystem::assemble`]
 //! only writes values.
+//!
+//! Trailing variables with one Jacobian entry and no Hessian entry (the restoration phase's
+//! slack pairs) can be condensed ([`KktSystem::with_condensed`]): their diagonal block is
+//! eliminated before the factorisation, so the matrix factored is the one without them.
 
 use crate::band_ldlt::BandLdlt;
 use crate::linsolve::{
@@ -91,9 +95,11 @@ pub struct KktSystem {
     pattern: SymmetricPattern,
     /// The row index for the refinement's product on long matrices (`None`: the serial one).
     matvec: Option<RowMatvec>,
-    /// Entries of the Hessian and of the Jacobian.
+    /// Entries of the Hessian and of the Jacobian (all of them, condensed columns included).
     nnz_h: usize,
     nnz_j: usize,
+    /// The condensed trailing variables (`None`: every variable is in the factored matrix).
+    condensed: Option<Condensed>,
     /// Where the diagonal, Hessian and Jacobian values of each slot come from.
     gather: Gather,
     v_slot: Vec<usize>,
@@ -172,6 +178,99 @@ impl Gather {
     }
 }
 
+/// Trailing variables eliminated before the factorisation. Variable `n + t` (`n` the variables
+/// kept) has the single Jacobian entry `a_t` in row `row[t]` and the diagonal `d_t = Sigma +
+/// delta_w`, so its equation gives `dx = (r - a_t dlambda) / d_t`, and the factored matrix is
+/// the one without it with `a_t^2 / d_t` subtracted from that row's diagonal. IPOPT condenses
+/// its restoration phase's slack pairs the same way.
+#[derive(Debug)]
+struct Condensed {
+    /// Constraint row of each condensed variable.
+    row: Vec<usize>,
+    /// Index of its Jacobian entry in the full list.
+    entry: Vec<usize>,
+    /// The full list's indices of the Jacobian entries kept, in order.
+    kept: Vec<usize>,
+    /// `d_t` and `a_t` of the values assembled last.
+    pivot: Vec<f64>,
+    coef: Vec<f64>,
+    /// Per constraint row, `sum a_t^2 / d_t`.
+    shift: Vec<f64>,
+    /// Right-hand side and solution of the factored system.
+    reduced: Vec<f64>,
+}
+
+impl Condensed {
+    /// The last `count` of `n` variables, each with exactly one Jacobian entry and none in
+    /// the Hessian.
+    fn new(
+        n: usize,
+        m: usize,
+        count: usize,
+        hessian: &[(usize, usize)],
+        jacobian: &[(usize, usize)],
+    ) -> Result<Self, LinsolveError> {
+        let first = n - count;
+        let invalid = |what: String| Err(LinsolveError::InvalidPattern(what));
+        if let Some(&(r, c)) = hessian.iter().find(|&&(r, c)| r.max(c) >= first) {
+            return invalid(format!("Hessian entry ({r}, {c}) on a condensed variable"));
+        }
+        let mut row = vec![usize::MAX; count];
+        let mut entry = vec![0; count];
+        let mut kept = Vec::with_capacity(jacobian.len().saturating_sub(count));
+        for (k, &(r, c)) in jacobian.iter().enumerate() {
+            if c < first {
+                kept.push(k);
+            } else if row[c - first] != usize::MAX {
+                return invalid(format!(
+                    "condensed variable {c} has more than one Jacobian entry"
+                ));
+            } else {
+                row[c - first] = r;
+                entry[c - first] = k;
+            }
+        }
+        if let Some(t) = row.iter().position(|&r| r == usize::MAX) {
+            return invalid(format!(
+                "condensed variable {} has no Jacobian entry",
+                first + t
+            ));
+        }
+        Ok(Self {
+            row,
+            entry,
+            kept,
+            pivot: vec![0.0; count],
+            coef: vec![0.0; count],
+            shift: vec![0.0; m],
+            reduced: vec![0.0; first + m],
+        })
+    }
+
+    /// The factored system's right-hand side from the full one `b` (`n` variables kept).
+    fn reduce(&mut self, n: usize, b: &[f64]) {
+        let (m, count) = (self.shift.len(), self.row.len());
+        let (bx, bl) = (&b[..n], &b[n + count..n + count + m]);
+        self.reduced[..n].copy_from_slice(bx);
+        self.reduced[n..].copy_from_slice(bl);
+        for t in 0..count {
+            self.reduced[n + self.row[t]] -= self.coef[t] * b[n + t] / self.pivot[t];
+        }
+    }
+
+    /// The full solution into `x` from the factored system's one, where `x`'s condensed
+    /// entries hold the full right-hand side's.
+    fn expand(&self, n: usize, x: &mut [f64]) {
+        let (m, count) = (self.shift.len(), self.row.len());
+        x[..n].copy_from_slice(&self.reduced[..n]);
+        x[n + count..n + count + m].copy_from_slice(&self.reduced[n..]);
+        for t in 0..count {
+            let dl = self.reduced[n + self.row[t]];
+            x[n + t] = (x[n + t] - self.coef[t] * dl) / self.pivot[t];
+        }
+    }
+}
+
 /// Refinement controls (IPOPT's `min_refinement_steps`, `max_refinement_steps`, `residual_ratio_max`).
 #[derive(Debug, Clone, Copy)]
 pub struct Refinement {
@@ -219,7 +318,25 @@ impl KktSystem {
             ordering,
             solver,
             Variant::Auto,
+            0,
         )
+    }
+
+    /// [`KktSystem::with_solver`] with the last `condensed` variables eliminated before the
+    /// factorisation (no low-rank block). Each must have exactly one Jacobian entry and no
+    /// Hessian entry, else [`LinsolveError::InvalidPattern`]. The solves and the inertia are
+    /// those of the full matrix; [`KktSystem::matrix`] is the one factored, without them.
+    pub fn with_condensed(
+        n: usize,
+        m: usize,
+        hessian: &[(usize, usize)],
+        jacobian: &[(usize, usize)],
+        ordering: &Ordering,
+        solver: LinearSolver,
+        condensed: usize,
+    ) -> Result<Self, LinsolveError> {
+        let v = Variant::Auto;
+        Self::build(n, m, hessian, jacobian, 0, ordering, solver, v, condensed)
     }
 
     /// [`KktSystem::new`] with a chosen factorisation variant.
@@ -233,7 +350,9 @@ impl KktSystem {
         variant: Variant,
     ) -> Result<Self, LinsolveError> {
         let faer = LinearSolver::Faer;
-        Self::build(n, m, hessian, jacobian, low_rank, ordering, faer, variant)
+        Self::build(
+            n, m, hessian, jacobian, low_rank, ordering, faer, variant, 0,
+        )
     }
 
     #[allow(clippy::too_many_arguments)]
@@ -246,8 +365,8 @@ impl KktSystem {
         ordering: &Ordering,
         choice: LinearSolver,
         variant: Variant,
+        condensed: usize,
     ) -> Result<Self, LinsolveError> {
-        let dim = n + m + low_rank;
         for &(r, c) in hessian {
             if r >= n || c >= n {
                 return Err(LinsolveError::InvalidPattern(format!(
@@ -262,9 +381,27 @@ impl KktSystem {
                 )));
             }
         }
+        let (nnz_h, nnz_j) = (hessian.len(), jacobian.len());
+        let cond = if condensed == 0 {
+            None
+        } else if condensed > n || low_rank > 0 {
+            return Err(LinsolveError::InvalidPattern(format!(
+                "{condensed} condensed variables of {n} with a low-rank block of {low_rank}"
+            )));
+        } else {
+            Some(Condensed::new(n, m, condensed, hessian, jacobian)?)
+        };
+        // From here `n` counts the variables of the factored matrix only.
+        let n = n - condensed;
+        let jac_len = cond.as_ref().map_or(nnz_j, |c| c.kept.len());
+        let jac_at = |t: usize| match &cond {
+            Some(c) => jacobian[c.kept[t]],
+            None => jacobian[t],
+        };
+        let dim = n + m + low_rank;
         // The entries in order: the diagonal, the Hessian, the Jacobian below it, then the
         // low-rank block's border (row by row) and its upper triangle (column by column).
-        let (h_end, j_end) = (dim + hessian.len(), dim + hessian.len() + jacobian.len());
+        let (h_end, j_end) = (dim + nnz_h, dim + nnz_h + jac_len);
         let v_end = j_end + n * low_rank;
         let triangle: Vec<(usize, usize)> = (0..low_rank)
             .flat_map(|b| (0..=b).map(move |a| (n + m + a, n + m + b)))
@@ -276,7 +413,7 @@ impl KktSystem {
             } else if k < h_end {
                 hessian[k - dim]
             } else if k < j_end {
-                let (r, c) = jacobian[k - h_end];
+                let (r, c) = jac_at(k - h_end);
                 (n + r, c)
             } else if k < v_end {
                 let t = k - j_end;
@@ -328,8 +465,9 @@ impl KktSystem {
             r: low_rank,
             matvec: RowMatvec::new(&pattern),
             pattern,
-            nnz_h: hessian.len(),
-            nnz_j: jacobian.len(),
+            nnz_h,
+            nnz_j,
+            condensed: cond,
             gather,
             v_slot,
             k_slot,
@@ -343,15 +481,20 @@ impl KktSystem {
         })
     }
 
-    /// Dimension of the matrix, `n + m + r`.
+    /// Dimension of the matrix, `n + m + r` (condensed variables included).
     pub fn dim(&self) -> usize {
-        self.n + self.m + self.r
+        self.n + self.condensed_count() + self.m + self.r
+    }
+
+    /// Number of condensed variables.
+    fn condensed_count(&self) -> usize {
+        self.condensed.as_ref().map_or(0, |c| c.row.len())
     }
 
     /// The inertia a matrix with a descent direction has: `n + r/2` positive, `m + r/2` negative.
     pub fn expected_inertia(&self) -> Inertia {
         Inertia {
-            positive: self.n + self.r / 2,
+            positive: self.n + self.condensed_count() + self.r / 2,
             negative: self.m + self.r / 2,
             zero: 0,
         }
@@ -404,7 +547,8 @@ impl KktSystem {
         }
     }
 
-    /// The assembled matrix: its pattern (upper triangle) and values.
+    /// The assembled matrix: its pattern (upper triangle) and values (without the condensed
+    /// variables).
     pub fn matrix(&self) -> (&SymmetricPattern, &[f64]) {
         (&self.pattern, &self.values)
     }
@@ -425,19 +569,36 @@ impl KktSystem {
         };
         check(self.nnz_h, v.hessian.len())?;
         check(self.nnz_j, v.jacobian.len())?;
-        check(self.n, v.diagonal.len())?;
-        let (n, dim) = (self.n, self.dim());
+        check(self.n + self.condensed_count(), v.diagonal.len())?;
+        let (n, dim) = (self.n, self.n + self.m + self.r);
+        if let Some(c) = &mut self.condensed {
+            c.shift.fill(0.0);
+            for t in 0..c.row.len() {
+                let (d, a) = (v.diagonal[n + t] + v.delta_w, v.jacobian[c.entry[t]]);
+                c.pivot[t] = d;
+                c.coef[t] = a;
+                // A zero pivot leaves a non-finite shift, which the factorisation reports.
+                c.shift[c.row[t]] += a * a / d;
+            }
+        }
+        let cond = self.condensed.as_ref();
         // Entry `k` of the list the pattern was built from (see `Gather`).
         let (hess_start, jac_start) = (dim, dim + self.nnz_h);
         let entry = |k: usize| {
             if k >= jac_start {
-                v.jacobian[k - jac_start]
+                match cond {
+                    Some(c) => v.jacobian[c.kept[k - jac_start]],
+                    None => v.jacobian[k - jac_start],
+                }
             } else if k >= hess_start {
                 v.hessian[k - hess_start]
             } else if k < n {
                 v.diagonal[k] + v.delta_w
             } else {
-                -v.delta_c
+                match cond {
+                    Some(c) => -v.delta_c - c.shift[k - n],
+                    None => -v.delta_c,
+                }
             }
         };
         self.max_abs = self.gather.fill(&mut self.values, entry);
@@ -463,9 +624,19 @@ impl KktSystem {
         Ok(())
     }
 
-    /// Factors the assembled matrix.
+    /// Factors the assembled matrix; the inertia counts the condensed pivots.
     pub fn factor(&mut self) -> Result<Inertia, LinsolveError> {
-        self.solver.get().factor(&self.values)
+        let mut inertia = self.solver.get().factor(&self.values)?;
+        if let Some(c) = &self.condensed {
+            for &d in &c.pivot {
+                if d > 0.0 {
+                    inertia.positive += 1;
+                } else {
+                    inertia.negative += 1;
+                }
+            }
+        }
+        Ok(inertia)
     }
 
     /// Solves `A x = rhs` in place with iterative refinement.
@@ -475,6 +646,22 @@ impl KktSystem {
         refine: Refinement,
     ) -> Result<SolveReport, LinsolveError> {
         self.check_len(rhs.len())?;
+        let Some(mut c) = self.condensed.take() else {
+            return self.solve_factored(rhs, refine);
+        };
+        c.reduce(self.n, rhs);
+        let r = self.solve_factored(&mut c.reduced, refine);
+        c.expand(self.n, rhs);
+        self.condensed = Some(c);
+        r
+    }
+
+    /// [`Self::solve`] on the factored matrix.
+    fn solve_factored(
+        &mut self,
+        rhs: &mut [f64],
+        refine: Refinement,
+    ) -> Result<SolveReport, LinsolveError> {
         // The right-hand side is kept for the residuals (a buffer of the analysis: no allocation).
         self.rhs.copy_from_slice(rhs);
         self.solver.get().solve_in_place(rhs)?;
@@ -485,7 +672,14 @@ impl KktSystem {
     /// inexact solution, e.g. one of several that [`Self::improve`] refines once combined).
     pub fn solve_unrefined(&mut self, rhs: &mut [f64]) -> Result<(), LinsolveError> {
         self.check_len(rhs.len())?;
-        self.solver.get().solve_in_place(rhs)
+        let Some(mut c) = self.condensed.take() else {
+            return self.solver.get().solve_in_place(rhs);
+        };
+        c.reduce(self.n, rhs);
+        let r = self.solver.get().solve_in_place(&mut c.reduced);
+        c.expand(self.n, rhs);
+        self.condensed = Some(c);
+        r
     }
 
     /// Iterative refinement of `x` as a solution of `A x = b`, from `x` as it is.
@@ -497,18 +691,29 @@ impl KktSystem {
     ) -> Result<SolveReport, LinsolveError> {
         self.check_len(b.len())?;
         self.check_len(x.len())?;
-        self.rhs.copy_from_slice(b);
-        self.refine_in_place(x, refine)
+        let Some(mut c) = self.condensed.take() else {
+            self.rhs.copy_from_slice(b);
+            return self.refine_in_place(x, refine);
+        };
+        // The factored system's right-hand side, then its part of `x` in `reduced`.
+        c.reduce(self.n, b);
+        self.rhs.copy_from_slice(&c.reduced);
+        let (n, count) = (self.n, c.row.len());
+        c.reduced[..n].copy_from_slice(&x[..n]);
+        c.reduced[n..].copy_from_slice(&x[n + count..n + count + self.m]);
+        let r = self.refine_in_place(&mut c.reduced, refine);
+        x[n..n + count].copy_from_slice(&b[n..n + count]);
+        c.expand(n, x);
+        self.condensed = Some(c);
+        r
     }
 
     fn check_len(&self, got: usize) -> Result<(), LinsolveError> {
-        if got == self.rhs.len() {
+        let expected = self.dim();
+        if got == expected {
             Ok(())
         } else {
-            Err(LinsolveError::WrongLength {
-                expected: self.rhs.len(),
-                got,
-            })
+            Err(LinsolveError::WrongLength { expected, got })
         }
     }
 
@@ -661,6 +866,90 @@ mod tests {
         assert_eq!(bits(values), bits(&expected));
         let max_abs = expected.iter().fold(0.0_f64, |a, x| a.max(x.abs()));
         assert_eq!(k.max_abs, max_abs);
+    }
+
+    /// Two variables, one constraint and its slack pair `p, n` (restoration's form): the
+    /// condensed system gives the full system's inertia and solutions, refined or not.
+    #[test]
+    fn condensed_slack_pairs_give_the_full_systems_solution_and_inertia() {
+        let hessian = [(0, 0), (1, 0), (1, 1)];
+        let jacobian = [(0, 0), (0, 1), (0, 2), (0, 3), (1, 1), (1, 4), (1, 5)];
+        let refine = Refinement {
+            min_steps: 0,
+            max_steps: 5,
+            residual_ratio_max: 1e-15,
+        };
+        let system = |condensed: usize| {
+            let solver = LinearSolver::Faer;
+            KktSystem::with_condensed(6, 2, &hessian, &jacobian, &Ordering::Amd, solver, condensed)
+                .unwrap()
+        };
+        // A convex Hessian (the right inertia) and an indefinite one (one positive too few).
+        for h in [[2.0, 0.5, 1.0], [-3.0, 0.5, 1.0]] {
+            let values = KktValues {
+                hessian: &h,
+                diagonal: &[0.1, 0.2, 3.0, 0.5, 2.0, 0.25],
+                jacobian: &[1.0, 2.0, -1.0, 1.0, -0.5, -1.0, 1.0],
+                delta_w: 0.01,
+                delta_c: 0.0,
+                low_rank: None,
+            };
+            let rhs: Vec<f64> = (0..8).map(|i| (0.7 * i as f64 + 0.3).sin()).collect();
+            let mut out = Vec::new();
+            for condensed in [0, 4] {
+                let mut k = system(condensed);
+                assert_eq!(k.dim(), 8);
+                assert_eq!(k.matrix().0.n, 8 - condensed);
+                k.assemble(&values).unwrap();
+                let inertia = k.factor().unwrap();
+                let mut x = rhs.clone();
+                k.solve(&mut x, refine).unwrap();
+                let mut y = rhs.clone();
+                k.solve_unrefined(&mut y).unwrap();
+                // Refining the unrefined solution from a perturbed start.
+                let mut z: Vec<f64> = y.iter().map(|v| v * (1.0 + 1e-6)).collect();
+                k.improve(&rhs, &mut z, refine).unwrap();
+                out.push((inertia, x, y, z));
+            }
+            let (full, cond) = (&out[0], &out[1]);
+            assert_eq!(full.0, cond.0);
+            assert_eq!(full.0 == system(0).expected_inertia(), h[0] > 0.0);
+            for (a, b) in [(&full.1, &cond.1), (&full.2, &cond.2), (&full.3, &cond.3)] {
+                for (u, v) in a.iter().zip(b.iter()) {
+                    assert!(
+                        (u - v).abs() <= 1e-12 * (1.0 + u.abs()),
+                        "{a:?} against {b:?}"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn condensing_needs_one_jacobian_entry_and_no_hessian_entry() {
+        let build = |hessian: &[(usize, usize)], jacobian: &[(usize, usize)]| {
+            let solver = LinearSolver::Faer;
+            KktSystem::with_condensed(3, 1, hessian, jacobian, &Ordering::Amd, solver, 1)
+        };
+        let ok = build(&[(0, 0)], &[(0, 0), (0, 2)]);
+        assert!(ok.is_ok());
+        for (h, j) in [
+            (&[(2, 2)][..], &[(0, 0), (0, 2)][..]),
+            (&[(0, 0)][..], &[(0, 0)][..]),
+        ] {
+            let err = build(h, j).unwrap_err();
+            assert!(matches!(err, LinsolveError::InvalidPattern(_)), "{err}");
+        }
+        let two = KktSystem::with_condensed(
+            3,
+            2,
+            &[(0, 0)],
+            &[(0, 2), (1, 2)],
+            &Ordering::Amd,
+            LinearSolver::Faer,
+            1,
+        );
+        assert!(matches!(two, Err(LinsolveError::InvalidPattern(_))));
     }
 
     #[test]

@@ -261,7 +261,6 @@ pub(crate) struct Solver<'a, 's> {
     /// Consecutive iterations whose matrix needed `delta_c` (and no `delta_w`).
     dc_streak: usize,
     jac_degenerate: bool,
-    jac_t: Vec<(usize, usize)>,
     /// `J^T lambda` at the iterate, valid while `jtl_fresh` (cleared wherever `jac` or
     /// `lam` change): the measures, the log and the step read it several times an iteration.
     jtl: Vec<f64>,
@@ -375,7 +374,7 @@ impl<'a, 's> Solver<'a, 's> {
     /// `J^T v` into `out`.
     fn jt_mul_into(&self, jac: &[f64], v: &[f64], out: &mut Vec<f64>) {
         zero(out, self.n);
-        for (k, &(r, c)) in self.jac_t.iter().enumerate() {
+        for (k, &(r, c)) in self.inner.jac_structure().iter().enumerate() {
             out[c] += jac[k] * v[r];
         }
     }
@@ -1193,30 +1192,33 @@ impl<'a, 's> Solver<'a, 's> {
 }
 
 /// The KKT system of `inner`'s pattern: ordering and symbolic analysis, timed as linear algebra.
+/// The restoration's slack pairs are condensed (without a low-rank block), so its matrix is
+/// factored in the original problem's pattern.
 fn analyse_kkt(
     inner: &dyn Inner,
     st: &Settings,
-    jac_t: &[(usize, usize)],
     rank: usize,
     restoration: bool,
     sh: &mut Shared<'_>,
 ) -> Result<KktSystem, LinsolveError> {
     let (n, m) = (inner.n(), inner.m());
+    let condensed = if rank == 0 {
+        inner.condensed_variables()
+    } else {
+        0
+    };
     let t = Instant::now();
-    // A custom permutation is for the main KKT matrix; the restoration's larger one uses AMD.
+    // A custom permutation is for the main KKT matrix; a larger restoration one uses AMD.
     let ordering = match &st.ordering {
-        Ordering::Custom(p) if restoration && p.len() != n + m + rank => Ordering::Amd,
+        Ordering::Custom(p) if restoration && p.len() != n - condensed + m + rank => Ordering::Amd,
         other => other.clone(),
     };
-    let kkt = KktSystem::with_solver(
-        n,
-        m,
-        inner.hess_structure(),
-        jac_t,
-        rank,
-        &ordering,
-        st.linear_solver,
-    );
+    let (hess, jac) = (inner.hess_structure(), inner.jac_structure());
+    let kkt = if condensed > 0 {
+        KktSystem::with_condensed(n, m, hess, jac, &ordering, st.linear_solver, condensed)
+    } else {
+        KktSystem::with_solver(n, m, hess, jac, rank, &ordering, st.linear_solver)
+    };
     sh.la_seconds += t.elapsed().as_secs_f64();
     kkt
 }
@@ -1241,10 +1243,9 @@ pub(crate) fn run(
         Some(Lbfgs::new(n, st.limited_memory_max_history))
     };
     let rank = lbfgs.as_ref().map_or(0, |l| l.rank());
-    let jac_t = inner.jac_structure().to_vec();
     let hess_len = inner.hess_structure().len();
-    let jac_len = jac_t.len();
-    let kkt = analyse_kkt(&*inner, st, &jac_t, rank, start.restoration, sh);
+    let jac_len = inner.jac_structure().len();
+    let kkt = analyse_kkt(&*inner, st, rank, start.restoration, sh);
     // The quality-function oracle's buffers, allocated here only when it can run.
     let qf_bounds = (st.mu_strategy == MuStrategy::Adaptive
         && st.mu_oracle == MuOracle::QualityFunction
@@ -1270,7 +1271,7 @@ pub(crate) fn run(
         f: f64::NAN,
         grad: vec![0.0; n],
         g: vec![0.0; m],
-        jac: vec![0.0; jac_t.len()],
+        jac: vec![0.0; jac_len],
         hess: vec![0.0; hess_len],
         mu: start.mu,
         tau: st.tau_min.max(1.0 - start.mu),
@@ -1280,7 +1281,6 @@ pub(crate) fn run(
         dw_last: 0.0,
         dc_streak: 0,
         jac_degenerate: st.perturb_always_cd,
-        jac_t,
         jtl: vec![0.0; n],
         jtl_fresh: false,
         restoration: start.restoration,
@@ -2315,7 +2315,7 @@ fn enter_restoration(
     match res.end {
         End::RestoReturned => {
             let rank = s.lbfgs.as_ref().map_or(0, |l| l.rank());
-            match analyse_kkt(&*s.inner, s.st, &s.jac_t, rank, s.restoration, sh) {
+            match analyse_kkt(&*s.inner, s.st, rank, s.restoration, sh) {
                 Ok(k) => s.kkt = Some(k),
                 Err(e) => {
                     return Err(Box::new(s.outcome(

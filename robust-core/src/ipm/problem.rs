@@ -52,6 +52,11 @@ pub(crate) trait Inner {
         lam: &[f64],
         out: &mut [f64],
     ) -> Result<(), EvalFail>;
+    /// Trailing variables the KKT system may condense (each with one Jacobian entry and no
+    /// Hessian entry): the restoration phase's slack pairs.
+    fn condensed_variables(&self) -> usize {
+        0
+    }
     /// Restoration problems only: whether `w` may return to the original problem, and the
     /// original problem's constraint violation (max norm) there.
     fn resto_check(&mut self, w: &[f64]) -> Result<(bool, f64), EvalFail> {

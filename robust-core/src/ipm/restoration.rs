@@ -96,6 +96,10 @@ impl Inner for RestoProblem<'_> {
     fn exact_hessian(&self) -> bool {
         self.orig.exact_hessian()
     }
+    /// `p` and `n`: linear in the objective, one entry each in the Jacobian (`-1`, `+1`).
+    fn condensed_variables(&self) -> usize {
+        2 * self.m
+    }
 
     fn f(&mut self, w: &[f64]) -> Result<f64, EvalFail> {
         let (n, m) = (self.n, self.m);
