@@ -15,9 +15,10 @@
 //! every entry to its slot are computed once, in [`KktSystem::new`]; [`KktSystem::assemble`]
 //! only writes values.
 //!
-//! Trailing variables with one Jacobian entry and no Hessian entry (the restoration phase's
-//! slack pairs) can be condensed ([`KktSystem::with_condensed`]): their diagonal block is
-//! eliminated before the factorisation, so the matrix factored is the one without them.
+//! Variables with one Jacobian entry and no Hessian entry (the restoration phase's slack
+//! pairs) can be appended to an analysed system and condensed
+//! ([`KktSystem::condense_appended`]): their diagonal block is eliminated before the
+//! factorisation, so the matrix factored keeps the analysed pattern.
 
 use crate::band_ldlt::BandLdlt;
 use crate::linsolve::{
@@ -95,10 +96,10 @@ pub struct KktSystem {
     pattern: SymmetricPattern,
     /// The row index for the refinement's product on long matrices (`None`: the serial one).
     matvec: Option<RowMatvec>,
-    /// Entries of the Hessian and of the Jacobian (all of them, condensed columns included).
+    /// Entries of the Hessian and of the Jacobian of the analysed pattern.
     nnz_h: usize,
     nnz_j: usize,
-    /// The condensed trailing variables (`None`: every variable is in the factored matrix).
+    /// Condensed variables appended after the `n` analysed ones (`None`: none).
     condensed: Option<Condensed>,
     /// Where the diagonal, Hessian and Jacobian values of each slot come from.
     gather: Gather,
@@ -178,19 +179,17 @@ impl Gather {
     }
 }
 
-/// Trailing variables eliminated before the factorisation. Variable `n + t` (`n` the variables
-/// kept) has the single Jacobian entry `a_t` in row `row[t]` and the diagonal `d_t = Sigma +
-/// delta_w`, so its equation gives `dx = (r - a_t dlambda) / d_t`, and the factored matrix is
-/// the one without it with `a_t^2 / d_t` subtracted from that row's diagonal. IPOPT condenses
-/// its restoration phase's slack pairs the same way.
+/// Variables appended after the `n` of the analysed pattern and eliminated before the
+/// factorisation. Variable `n + t` has the single Jacobian entry `a_t` in row `row[t]` and the
+/// diagonal `d_t = Sigma + delta_w`, so its equation gives `dx = (r - a_t dlambda) / d_t`,
+/// and the factored matrix is the analysed one with `a_t^2 / d_t` subtracted from that row's
+/// diagonal. IPOPT condenses its restoration phase's slack pairs the same way.
 #[derive(Debug)]
 struct Condensed {
     /// Constraint row of each condensed variable.
     row: Vec<usize>,
-    /// Index of its Jacobian entry in the full list.
+    /// Index of its Jacobian entry, after the analysed pattern's own.
     entry: Vec<usize>,
-    /// The full list's indices of the Jacobian entries kept, in order.
-    kept: Vec<usize>,
     /// `d_t` and `a_t` of the values assembled last.
     pivot: Vec<f64>,
     coef: Vec<f64>,
@@ -201,58 +200,11 @@ struct Condensed {
 }
 
 impl Condensed {
-    /// The last `count` of `n` variables, each with exactly one Jacobian entry and none in
-    /// the Hessian.
-    fn new(
-        n: usize,
-        m: usize,
-        count: usize,
-        hessian: &[(usize, usize)],
-        jacobian: &[(usize, usize)],
-    ) -> Result<Self, LinsolveError> {
-        let first = n - count;
-        let invalid = |what: String| Err(LinsolveError::InvalidPattern(what));
-        if let Some(&(r, c)) = hessian.iter().find(|&&(r, c)| r.max(c) >= first) {
-            return invalid(format!("Hessian entry ({r}, {c}) on a condensed variable"));
-        }
-        let mut row = vec![usize::MAX; count];
-        let mut entry = vec![0; count];
-        let mut kept = Vec::with_capacity(jacobian.len().saturating_sub(count));
-        for (k, &(r, c)) in jacobian.iter().enumerate() {
-            if c < first {
-                kept.push(k);
-            } else if row[c - first] != usize::MAX {
-                return invalid(format!(
-                    "condensed variable {c} has more than one Jacobian entry"
-                ));
-            } else {
-                row[c - first] = r;
-                entry[c - first] = k;
-            }
-        }
-        if let Some(t) = row.iter().position(|&r| r == usize::MAX) {
-            return invalid(format!(
-                "condensed variable {} has no Jacobian entry",
-                first + t
-            ));
-        }
-        Ok(Self {
-            row,
-            entry,
-            kept,
-            pivot: vec![0.0; count],
-            coef: vec![0.0; count],
-            shift: vec![0.0; m],
-            reduced: vec![0.0; first + m],
-        })
-    }
-
-    /// The factored system's right-hand side from the full one `b` (`n` variables kept).
+    /// The factored system's right-hand side from the full one `b` (`n` analysed variables).
     fn reduce(&mut self, n: usize, b: &[f64]) {
         let (m, count) = (self.shift.len(), self.row.len());
-        let (bx, bl) = (&b[..n], &b[n + count..n + count + m]);
-        self.reduced[..n].copy_from_slice(bx);
-        self.reduced[n..].copy_from_slice(bl);
+        self.reduced[..n].copy_from_slice(&b[..n]);
+        self.reduced[n..].copy_from_slice(&b[n + count..n + count + m]);
         for t in 0..count {
             self.reduced[n + self.row[t]] -= self.coef[t] * b[n + t] / self.pivot[t];
         }
@@ -318,25 +270,7 @@ impl KktSystem {
             ordering,
             solver,
             Variant::Auto,
-            0,
         )
-    }
-
-    /// [`KktSystem::with_solver`] with the last `condensed` variables eliminated before the
-    /// factorisation (no low-rank block). Each must have exactly one Jacobian entry and no
-    /// Hessian entry, else [`LinsolveError::InvalidPattern`]. The solves and the inertia are
-    /// those of the full matrix; [`KktSystem::matrix`] is the one factored, without them.
-    pub fn with_condensed(
-        n: usize,
-        m: usize,
-        hessian: &[(usize, usize)],
-        jacobian: &[(usize, usize)],
-        ordering: &Ordering,
-        solver: LinearSolver,
-        condensed: usize,
-    ) -> Result<Self, LinsolveError> {
-        let v = Variant::Auto;
-        Self::build(n, m, hessian, jacobian, 0, ordering, solver, v, condensed)
     }
 
     /// [`KktSystem::new`] with a chosen factorisation variant.
@@ -350,9 +284,7 @@ impl KktSystem {
         variant: Variant,
     ) -> Result<Self, LinsolveError> {
         let faer = LinearSolver::Faer;
-        Self::build(
-            n, m, hessian, jacobian, low_rank, ordering, faer, variant, 0,
-        )
+        Self::build(n, m, hessian, jacobian, low_rank, ordering, faer, variant)
     }
 
     #[allow(clippy::too_many_arguments)]
@@ -365,8 +297,8 @@ impl KktSystem {
         ordering: &Ordering,
         choice: LinearSolver,
         variant: Variant,
-        condensed: usize,
     ) -> Result<Self, LinsolveError> {
+        let dim = n + m + low_rank;
         for &(r, c) in hessian {
             if r >= n || c >= n {
                 return Err(LinsolveError::InvalidPattern(format!(
@@ -381,27 +313,9 @@ impl KktSystem {
                 )));
             }
         }
-        let (nnz_h, nnz_j) = (hessian.len(), jacobian.len());
-        let cond = if condensed == 0 {
-            None
-        } else if condensed > n || low_rank > 0 {
-            return Err(LinsolveError::InvalidPattern(format!(
-                "{condensed} condensed variables of {n} with a low-rank block of {low_rank}"
-            )));
-        } else {
-            Some(Condensed::new(n, m, condensed, hessian, jacobian)?)
-        };
-        // From here `n` counts the variables of the factored matrix only.
-        let n = n - condensed;
-        let jac_len = cond.as_ref().map_or(nnz_j, |c| c.kept.len());
-        let jac_at = |t: usize| match &cond {
-            Some(c) => jacobian[c.kept[t]],
-            None => jacobian[t],
-        };
-        let dim = n + m + low_rank;
         // The entries in order: the diagonal, the Hessian, the Jacobian below it, then the
         // low-rank block's border (row by row) and its upper triangle (column by column).
-        let (h_end, j_end) = (dim + nnz_h, dim + nnz_h + jac_len);
+        let (h_end, j_end) = (dim + hessian.len(), dim + hessian.len() + jacobian.len());
         let v_end = j_end + n * low_rank;
         let triangle: Vec<(usize, usize)> = (0..low_rank)
             .flat_map(|b| (0..=b).map(move |a| (n + m + a, n + m + b)))
@@ -413,7 +327,7 @@ impl KktSystem {
             } else if k < h_end {
                 hessian[k - dim]
             } else if k < j_end {
-                let (r, c) = jac_at(k - h_end);
+                let (r, c) = jacobian[k - h_end];
                 (n + r, c)
             } else if k < v_end {
                 let t = k - j_end;
@@ -465,9 +379,9 @@ impl KktSystem {
             r: low_rank,
             matvec: RowMatvec::new(&pattern),
             pattern,
-            nnz_h,
-            nnz_j,
-            condensed: cond,
+            nnz_h: hessian.len(),
+            nnz_j: jacobian.len(),
+            condensed: None,
             gather,
             v_slot,
             k_slot,
@@ -481,14 +395,65 @@ impl KktSystem {
         })
     }
 
-    /// Dimension of the matrix, `n + m + r` (condensed variables included).
-    pub fn dim(&self) -> usize {
-        self.n + self.condensed_count() + self.m + self.r
+    /// Appends `count` variables after the `n` of the analysed pattern, each with exactly one
+    /// Jacobian entry and no Hessian entry, and condenses them: `appended` are their Jacobian
+    /// entries (one per variable, in any order), which follow the analysed pattern's own in
+    /// the values given to [`Self::assemble`], whose diagonal then has `n + count` entries.
+    /// Solves, [`Self::dim`] and the inertia are the full matrix's; the matrix factored keeps
+    /// the analysed pattern, so nothing is analysed again. Without a low-rank block only.
+    /// Replaces the variables condensed before; [`Self::drop_condensed`] removes them.
+    pub fn condense_appended(
+        &mut self,
+        appended: &[(usize, usize)],
+        count: usize,
+    ) -> Result<(), LinsolveError> {
+        let invalid = |what: String| Err(LinsolveError::InvalidPattern(what));
+        if self.r > 0 {
+            return invalid("condensed variables with a low-rank block".into());
+        }
+        if appended.len() != count {
+            let k = appended.len();
+            return invalid(format!(
+                "{k} Jacobian entries for {count} condensed variables"
+            ));
+        }
+        let (n, m) = (self.n, self.m);
+        let mut row = vec![usize::MAX; count];
+        let mut entry = vec![0; count];
+        for (k, &(r, c)) in appended.iter().enumerate() {
+            if r >= m || c < n || c >= n + count {
+                return invalid(format!("condensed Jacobian entry ({r}, {c}) out of range"));
+            }
+            if row[c - n] != usize::MAX {
+                return invalid(format!("condensed variable {c} has two Jacobian entries"));
+            }
+            row[c - n] = r;
+            entry[c - n] = self.nnz_j + k;
+        }
+        self.condensed = Some(Condensed {
+            row,
+            entry,
+            pivot: vec![0.0; count],
+            coef: vec![0.0; count],
+            shift: vec![0.0; m],
+            reduced: vec![0.0; n + m],
+        });
+        Ok(())
+    }
+
+    /// Removes the variables [`Self::condense_appended`] added: the analysed system again.
+    pub fn drop_condensed(&mut self) {
+        self.condensed = None;
     }
 
     /// Number of condensed variables.
     fn condensed_count(&self) -> usize {
         self.condensed.as_ref().map_or(0, |c| c.row.len())
+    }
+
+    /// Dimension of the matrix, `n + m + r` (condensed variables included).
+    pub fn dim(&self) -> usize {
+        self.n + self.condensed_count() + self.m + self.r
     }
 
     /// The inertia a matrix with a descent direction has: `n + r/2` positive, `m + r/2` negative.
@@ -567,13 +532,14 @@ impl KktSystem {
                 Err(LinsolveError::WrongLength { expected, got })
             }
         };
+        let count = self.condensed_count();
         check(self.nnz_h, v.hessian.len())?;
-        check(self.nnz_j, v.jacobian.len())?;
-        check(self.n + self.condensed_count(), v.diagonal.len())?;
+        check(self.nnz_j + count, v.jacobian.len())?;
+        check(self.n + count, v.diagonal.len())?;
         let (n, dim) = (self.n, self.n + self.m + self.r);
         if let Some(c) = &mut self.condensed {
             c.shift.fill(0.0);
-            for t in 0..c.row.len() {
+            for t in 0..count {
                 let (d, a) = (v.diagonal[n + t] + v.delta_w, v.jacobian[c.entry[t]]);
                 c.pivot[t] = d;
                 c.coef[t] = a;
@@ -581,22 +547,19 @@ impl KktSystem {
                 c.shift[c.row[t]] += a * a / d;
             }
         }
-        let cond = self.condensed.as_ref();
+        let shift = self.condensed.as_ref().map(|c| &c.shift);
         // Entry `k` of the list the pattern was built from (see `Gather`).
         let (hess_start, jac_start) = (dim, dim + self.nnz_h);
         let entry = |k: usize| {
             if k >= jac_start {
-                match cond {
-                    Some(c) => v.jacobian[c.kept[k - jac_start]],
-                    None => v.jacobian[k - jac_start],
-                }
+                v.jacobian[k - jac_start]
             } else if k >= hess_start {
                 v.hessian[k - hess_start]
             } else if k < n {
                 v.diagonal[k] + v.delta_w
             } else {
-                match cond {
-                    Some(c) => -v.delta_c - c.shift[k - n],
+                match shift {
+                    Some(sh) => -v.delta_c - sh[k - n],
                     None => -v.delta_c,
                 }
             }
@@ -647,17 +610,17 @@ impl KktSystem {
     ) -> Result<SolveReport, LinsolveError> {
         self.check_len(rhs.len())?;
         let Some(mut c) = self.condensed.take() else {
-            return self.solve_factored(rhs, refine);
+            return self.solve_analysed(rhs, refine);
         };
         c.reduce(self.n, rhs);
-        let r = self.solve_factored(&mut c.reduced, refine);
+        let r = self.solve_analysed(&mut c.reduced, refine);
         c.expand(self.n, rhs);
         self.condensed = Some(c);
         r
     }
 
-    /// [`Self::solve`] on the factored matrix.
-    fn solve_factored(
+    /// [`Self::solve`] on the analysed matrix.
+    fn solve_analysed(
         &mut self,
         rhs: &mut [f64],
         refine: Refinement,
@@ -695,7 +658,7 @@ impl KktSystem {
             self.rhs.copy_from_slice(b);
             return self.refine_in_place(x, refine);
         };
-        // The factored system's right-hand side, then its part of `x` in `reduced`.
+        // The analysed system's right-hand side, then its part of `x` in `reduced`.
         c.reduce(self.n, b);
         self.rhs.copy_from_slice(&c.reduced);
         let (n, count) = (self.n, c.row.len());
@@ -868,38 +831,39 @@ mod tests {
         assert_eq!(k.max_abs, max_abs);
     }
 
-    /// Two variables, one constraint and its slack pair `p, n` (restoration's form): the
-    /// condensed system gives the full system's inertia and solutions, refined or not.
+    /// Two variables, two constraints and their slack pairs `p, n` (restoration's form): the
+    /// analysed two-variable system with the pairs condensed gives the inertia and the
+    /// solutions (refined or not) of the full six-variable system.
     #[test]
     fn condensed_slack_pairs_give_the_full_systems_solution_and_inertia() {
         let hessian = [(0, 0), (1, 0), (1, 1)];
-        let jacobian = [(0, 0), (0, 1), (0, 2), (0, 3), (1, 1), (1, 4), (1, 5)];
+        let own = [(0, 0), (0, 1), (1, 1)];
+        let appended = [(0, 2), (0, 3), (1, 5), (1, 4)];
+        let jacobian: Vec<_> = own.iter().chain(&appended).copied().collect();
         let refine = Refinement {
             min_steps: 0,
             max_steps: 5,
             residual_ratio_max: 1e-15,
         };
-        let system = |condensed: usize| {
-            let solver = LinearSolver::Faer;
-            KktSystem::with_condensed(6, 2, &hessian, &jacobian, &Ordering::Amd, solver, condensed)
-                .unwrap()
-        };
-        // A convex Hessian (the right inertia) and an indefinite one (one positive too few).
+        let (amd, faer) = (&Ordering::Amd, LinearSolver::Faer);
+        // A convex Hessian (the right inertia) and an indefinite one.
         for h in [[2.0, 0.5, 1.0], [-3.0, 0.5, 1.0]] {
             let values = KktValues {
                 hessian: &h,
                 diagonal: &[0.1, 0.2, 3.0, 0.5, 2.0, 0.25],
-                jacobian: &[1.0, 2.0, -1.0, 1.0, -0.5, -1.0, 1.0],
+                jacobian: &[1.0, 2.0, -0.5, -1.0, 1.0, 1.0, -1.0],
                 delta_w: 0.01,
                 delta_c: 0.0,
                 low_rank: None,
             };
             let rhs: Vec<f64> = (0..8).map(|i| (0.7 * i as f64 + 0.3).sin()).collect();
+            let full = KktSystem::with_solver(6, 2, &hessian, &jacobian, 0, amd, faer).unwrap();
+            let mut cond = KktSystem::with_solver(2, 2, &hessian, &own, 0, amd, faer).unwrap();
+            cond.condense_appended(&appended, 4).unwrap();
+            assert_eq!((cond.dim(), cond.matrix().0.n), (8, 4));
+            assert_eq!(cond.expected_inertia(), full.expected_inertia());
             let mut out = Vec::new();
-            for condensed in [0, 4] {
-                let mut k = system(condensed);
-                assert_eq!(k.dim(), 8);
-                assert_eq!(k.matrix().0.n, 8 - condensed);
+            for mut k in [full, cond] {
                 k.assemble(&values).unwrap();
                 let inertia = k.factor().unwrap();
                 let mut x = rhs.clone();
@@ -909,16 +873,16 @@ mod tests {
                 // Refining the unrefined solution from a perturbed start.
                 let mut z: Vec<f64> = y.iter().map(|v| v * (1.0 + 1e-6)).collect();
                 k.improve(&rhs, &mut z, refine).unwrap();
-                out.push((inertia, x, y, z));
+                out.push((inertia == k.expected_inertia(), inertia, x, y, z));
             }
-            let (full, cond) = (&out[0], &out[1]);
-            assert_eq!(full.0, cond.0);
-            assert_eq!(full.0 == system(0).expected_inertia(), h[0] > 0.0);
-            for (a, b) in [(&full.1, &cond.1), (&full.2, &cond.2), (&full.3, &cond.3)] {
-                for (u, v) in a.iter().zip(b.iter()) {
+            let (a, b) = (&out[0], &out[1]);
+            assert_eq!(a.0, h[0] > 0.0);
+            assert_eq!(a.1, b.1);
+            for (u, v) in [(&a.2, &b.2), (&a.3, &b.3), (&a.4, &b.4)] {
+                for (p, q) in u.iter().zip(v.iter()) {
                     assert!(
-                        (u - v).abs() <= 1e-12 * (1.0 + u.abs()),
-                        "{a:?} against {b:?}"
+                        (p - q).abs() <= 1e-12 * (1.0 + p.abs()),
+                        "{u:?} against {v:?}"
                     );
                 }
             }
@@ -926,30 +890,22 @@ mod tests {
     }
 
     #[test]
-    fn condensing_needs_one_jacobian_entry_and_no_hessian_entry() {
-        let build = |hessian: &[(usize, usize)], jacobian: &[(usize, usize)]| {
-            let solver = LinearSolver::Faer;
-            KktSystem::with_condensed(3, 1, hessian, jacobian, &Ordering::Amd, solver, 1)
-        };
-        let ok = build(&[(0, 0)], &[(0, 0), (0, 2)]);
-        assert!(ok.is_ok());
-        for (h, j) in [
-            (&[(2, 2)][..], &[(0, 0), (0, 2)][..]),
-            (&[(0, 0)][..], &[(0, 0)][..]),
+    fn condensing_needs_one_jacobian_entry_per_appended_variable() {
+        let (amd, faer) = (&Ordering::Amd, LinearSolver::Faer);
+        let mut k =
+            KktSystem::with_solver(2, 2, &[(0, 0)], &[(0, 0), (1, 1)], 0, amd, faer).unwrap();
+        assert!(k.condense_appended(&[(0, 2), (1, 3)], 2).is_ok());
+        for appended in [
+            &[(0, 2)][..],
+            &[(0, 2), (1, 2)][..],
+            &[(0, 1), (1, 3)][..],
+            &[(2, 2), (1, 3)][..],
         ] {
-            let err = build(h, j).unwrap_err();
+            let err = k.condense_appended(appended, 2).unwrap_err();
             assert!(matches!(err, LinsolveError::InvalidPattern(_)), "{err}");
         }
-        let two = KktSystem::with_condensed(
-            3,
-            2,
-            &[(0, 0)],
-            &[(0, 2), (1, 2)],
-            &Ordering::Amd,
-            LinearSolver::Faer,
-            1,
-        );
-        assert!(matches!(two, Err(LinsolveError::InvalidPattern(_))));
+        k.drop_condensed();
+        assert_eq!(k.dim(), 4);
     }
 
     #[test]

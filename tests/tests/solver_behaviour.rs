@@ -902,31 +902,43 @@ fn plain_pendulum_at_1000_stages_converges_in_few_iterations() {
     assert!((last[0] - std::f64::consts::PI).abs() < 1e-6 && last[1].abs() < 1e-6);
 }
 
-/// A solve that goes through the restoration phase and returns: hs027 from its published start
-/// enters restoration once and ends optimal. The main KKT system is released while the
-/// restoration runs and analysed again on return, so this also checks that the iterations
-/// after the return factor and solve with the new analysis.
+/// A solve that goes through the restoration phase and returns and ends optimal: hs027 with
+/// the exact Hessian and hs100 with L-BFGS, from their published starts. With the
+/// exact Hessian the restoration factors the original KKT system with its slack pairs
+/// condensed and hands it back; with L-BFGS it analyses its own and the original is analysed
+/// again on the return. Either way the iterations after the return must factor and solve
+/// with the original system.
 #[test]
 fn restoration_returns_and_the_solve_ends_optimal() {
-    let case = find(27).expect("hs027");
-    let mut problem = case.problem();
-    let solution = ipm::solve(&mut *problem, &Settings::default()).expect("solves");
-    let resto = solution.records.iter().filter(|r| r.restoration).count();
-    assert!(
-        resto >= 1,
-        "hs027 no longer enters restoration: pick another case"
-    );
-    let last_resto = solution
-        .records
-        .iter()
-        .rposition(|r| r.restoration)
-        .expect("a restoration record");
-    assert!(
-        last_resto + 1 < solution.records.len(),
-        "no iteration after the return"
-    );
-    assert_eq!(solution.status, Status::Optimal);
-    let f = problem.objective(&solution.x).expect("objective");
-    assert!((f - case.f_star).abs() <= case.objective_tolerance());
-    assert!(constraint_violation(&mut *problem, &solution.x).expect("violation") <= 1e-6);
+    use HessianApproximation::{Exact, LimitedMemory};
+    for (number, hessian) in [(27, Exact), (100, LimitedMemory)] {
+        let case = find(number).expect("an HS case");
+        let mut problem = case.problem();
+        let settings = Settings {
+            hessian_approximation: hessian,
+            ..Settings::default()
+        };
+        let solution = ipm::solve(&mut *problem, &settings).expect("solves");
+        let resto = solution.records.iter().filter(|r| r.restoration).count();
+        assert!(
+            resto >= 1,
+            "hs{number:03} ({hessian:?}) no longer enters restoration: pick another case"
+        );
+        let last_resto = solution
+            .records
+            .iter()
+            .rposition(|r| r.restoration)
+            .expect("a restoration record");
+        assert!(
+            last_resto + 1 < solution.records.len(),
+            "no iteration after the return ({hessian:?})"
+        );
+        assert_eq!(solution.status, Status::Optimal, "{hessian:?}");
+        let f = problem.objective(&solution.x).expect("objective");
+        assert!(
+            (f - case.f_star).abs() <= case.objective_tolerance(),
+            "{hessian:?}"
+        );
+        assert!(constraint_violation(&mut *problem, &solution.x).expect("violation") <= 1e-6);
+    }
 }

@@ -48,7 +48,7 @@ pub(crate) struct Unscale {
 }
 
 /// Where a run starts.
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 pub(crate) struct Start {
     pub w: Vec<f64>,
     pub lam: Vec<f64>,
@@ -58,6 +58,9 @@ pub(crate) struct Start {
     /// Compute `lambda` by least squares at the start.
     pub ls_lambda: bool,
     pub restoration: bool,
+    /// A KKT system already analysed for this problem (the restoration's: the original one
+    /// with the slack pairs condensed); `None`: analysed at the start.
+    pub kkt: Option<KktSystem>,
 }
 
 /// How a run ended, beyond the public statuses.
@@ -71,7 +74,7 @@ pub(crate) enum End {
 }
 
 /// The final state of a run.
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 pub(crate) struct Outcome {
     pub end: End,
     pub w: Vec<f64>,
@@ -83,6 +86,8 @@ pub(crate) struct Outcome {
     pub grad_lag: Vec<f64>,
     pub nlp_error: f64,
     pub message: String,
+    /// The run's KKT system (`None` when the run ended before its analysis was kept).
+    pub kkt: Option<KktSystem>,
 }
 
 fn dot(a: &[f64], b: &[f64]) -> f64 {
@@ -238,7 +243,7 @@ pub(crate) struct Solver<'a, 's> {
     pub hi: Vec<f64>,
     pub has_lo: Vec<bool>,
     pub has_hi: Vec<bool>,
-    kkt: Option<KktSystem>,
+    pub kkt: Option<KktSystem>,
     lbfgs: Option<Lbfgs>,
     lr_v: Vec<f64>,
     lr_k: Vec<f64>,
@@ -686,6 +691,9 @@ impl<'a, 's> Solver<'a, 's> {
             let s = l.sigma();
             diag.iter_mut().for_each(|d| *d += s);
         }
+        if let Some(h) = self.inner.hessian_diagonal() {
+            diag.iter_mut().zip(h).for_each(|(d, v)| *d += v);
+        }
         // The oracle's first solve is the affine-scaling step (mu = 0).
         let mu = if oracle.is_some() { 0.0 } else { self.mu };
         self.newton_rhs(mu, wk);
@@ -1020,6 +1028,7 @@ impl<'a, 's> Solver<'a, 's> {
             grad_lag: self.grad_lag(),
             nlp_error: e,
             message,
+            kkt: self.kkt.take(),
         }
     }
 
@@ -1192,8 +1201,6 @@ impl<'a, 's> Solver<'a, 's> {
 }
 
 /// The KKT system of `inner`'s pattern: ordering and symbolic analysis, timed as linear algebra.
-/// The restoration's slack pairs are condensed (without a low-rank block), so its matrix is
-/// factored in the original problem's pattern.
 fn analyse_kkt(
     inner: &dyn Inner,
     st: &Settings,
@@ -1202,23 +1209,14 @@ fn analyse_kkt(
     sh: &mut Shared<'_>,
 ) -> Result<KktSystem, LinsolveError> {
     let (n, m) = (inner.n(), inner.m());
-    let condensed = if rank == 0 {
-        inner.condensed_variables()
-    } else {
-        0
-    };
     let t = Instant::now();
-    // A custom permutation is for the main KKT matrix; a larger restoration one uses AMD.
+    // A custom permutation is for the main KKT matrix; the restoration's larger one uses AMD.
     let ordering = match &st.ordering {
-        Ordering::Custom(p) if restoration && p.len() != n - condensed + m + rank => Ordering::Amd,
+        Ordering::Custom(p) if restoration && p.len() != n + m + rank => Ordering::Amd,
         other => other.clone(),
     };
     let (hess, jac) = (inner.hess_structure(), inner.jac_structure());
-    let kkt = if condensed > 0 {
-        KktSystem::with_condensed(n, m, hess, jac, &ordering, st.linear_solver, condensed)
-    } else {
-        KktSystem::with_solver(n, m, hess, jac, rank, &ordering, st.linear_solver)
-    };
+    let kkt = KktSystem::with_solver(n, m, hess, jac, rank, &ordering, st.linear_solver);
     sh.la_seconds += t.elapsed().as_secs_f64();
     kkt
 }
@@ -1245,7 +1243,10 @@ pub(crate) fn run(
     let rank = lbfgs.as_ref().map_or(0, |l| l.rank());
     let hess_len = inner.hess_structure().len();
     let jac_len = inner.jac_structure().len();
-    let kkt = analyse_kkt(&*inner, st, rank, start.restoration, sh);
+    let kkt = match start.kkt {
+        Some(k) => Ok(k),
+        None => analyse_kkt(&*inner, st, rank, start.restoration, sh),
+    };
     // The quality-function oracle's buffers, allocated here only when it can run.
     let qf_bounds = (st.mu_strategy == MuStrategy::Adaptive
         && st.mu_oracle == MuOracle::QualityFunction
@@ -2307,21 +2308,22 @@ fn enter_restoration(
     let theta = norm_1(&s.g);
     let phi = s.barrier(&s.w, s.f, s.mu);
     s.augment_filter(theta, phi);
-    // The restoration analyses its own, larger KKT system. This one is released meanwhile, so
-    // that the two are never held at once (at 100,000 stages each takes hundreds of MB), and
-    // analysed again on return; restoration is rare, the analysis linear in the size.
-    s.kkt = None;
+    // The restoration factors this KKT system with its slack pairs condensed and gives it
+    // back; where it cannot (L-BFGS), it analyses its own and this one is released meanwhile
+    // and analysed again on the return, so that two analyses are never held at once.
     let res = restoration::restore(s, sh);
     match res.end {
         End::RestoReturned => {
-            let rank = s.lbfgs.as_ref().map_or(0, |l| l.rank());
-            match analyse_kkt(&*s.inner, s.st, rank, s.restoration, sh) {
-                Ok(k) => s.kkt = Some(k),
-                Err(e) => {
-                    return Err(Box::new(s.outcome(
-                        End::Status(Status::ErrorInStepComputation),
-                        format!("KKT analysis after restoration failed: {e}"),
-                    )));
+            if s.kkt.is_none() {
+                let rank = s.lbfgs.as_ref().map_or(0, |l| l.rank());
+                match analyse_kkt(&*s.inner, s.st, rank, s.restoration, sh) {
+                    Ok(k) => s.kkt = Some(k),
+                    Err(e) => {
+                        return Err(Box::new(s.outcome(
+                            End::Status(Status::ErrorInStepComputation),
+                            format!("KKT analysis after restoration failed: {e}"),
+                        )));
+                    }
                 }
             }
             let w = res.w[..s.n].to_vec();

@@ -293,6 +293,7 @@ fn solve_on_pool<P: NlpProblem + ?Sized>(
         mu: st.mu_init,
         ls_lambda: warm.is_none(),
         restoration: false,
+        kkt: None,
     };
     let mut shared = Shared {
         iter: 0,

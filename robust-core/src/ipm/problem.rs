@@ -52,10 +52,10 @@ pub(crate) trait Inner {
         lam: &[f64],
         out: &mut [f64],
     ) -> Result<(), EvalFail>;
-    /// Trailing variables the KKT system may condense (each with one Jacobian entry and no
-    /// Hessian entry): the restoration phase's slack pairs.
-    fn condensed_variables(&self) -> usize {
-        0
+    /// A constant diagonal of the Lagrangian's Hessian (at `obj_factor = 1`) kept outside
+    /// `hess_structure` (the restoration's proximity term), added to the KKT system's diagonal.
+    fn hessian_diagonal(&self) -> Option<&[f64]> {
+        None
     }
     /// Restoration problems only: whether `w` may return to the original problem, and the
     /// original problem's constraint violation (max norm) there.

@@ -26,8 +26,9 @@ struct RestoProblem<'a> {
     dr2: Vec<f64>,
     zeta: f64,
     jac_s: Vec<(usize, usize)>,
-    hess_s: Vec<(usize, usize)>,
-    n_hess_orig: usize,
+    /// The proximity term's Hessian `zeta D_R^2` on `w`, zero on `p, n` (empty without an
+    /// exact Hessian): a diagonal, so the Hessian's pattern stays the original one.
+    prox: Vec<f64>,
     n_jac_orig: usize,
     // The original problem's acceptance data.
     filter: Filter,
@@ -88,7 +89,7 @@ impl Inner for RestoProblem<'_> {
         &self.hi
     }
     fn hess_structure(&self) -> &[(usize, usize)] {
-        &self.hess_s
+        self.orig.hess_structure()
     }
     fn jac_structure(&self) -> &[(usize, usize)] {
         &self.jac_s
@@ -96,9 +97,8 @@ impl Inner for RestoProblem<'_> {
     fn exact_hessian(&self) -> bool {
         self.orig.exact_hessian()
     }
-    /// `p` and `n`: linear in the objective, one entry each in the Jacobian (`-1`, `+1`).
-    fn condensed_variables(&self) -> usize {
-        2 * self.m
+    fn hessian_diagonal(&self) -> Option<&[f64]> {
+        (!self.prox.is_empty()).then_some(&self.prox[..])
     }
 
     fn f(&mut self, w: &[f64]) -> Result<f64, EvalFail> {
@@ -145,12 +145,10 @@ impl Inner for RestoProblem<'_> {
         lam: &[f64],
         out: &mut [f64],
     ) -> Result<(), EvalFail> {
-        let k = self.n_hess_orig;
-        self.orig.hess(&w[..self.n], 0.0, lam, &mut out[..k])?;
-        for i in 0..self.n {
-            out[k + i] = obj_factor * self.zeta * self.dr2[i];
-        }
-        Ok(())
+        // The objective's curvature is the proximity term's, given as `hessian_diagonal` (the
+        // solver's `obj_factor` is always 1).
+        let _ = obj_factor;
+        self.orig.hess(&w[..self.n], 0.0, lam, out)
     }
 
     fn resto_check(&mut self, w: &[f64]) -> Result<(bool, f64), EvalFail> {
@@ -199,11 +197,19 @@ pub(crate) fn restore(s: &mut Solver<'_, '_>, sh: &mut Shared<'_>) -> Outcome {
         jac_s.push((i, n + i));
         jac_s.push((i, n + m + i));
     }
-    let mut hess_s = s.inner.hess_structure().to_vec();
-    let n_hess_orig = hess_s.len();
-    if s.inner.exact_hessian() {
-        hess_s.extend((0..n).map(|i| (i, i)));
-    }
+    let prox: Vec<f64> = if s.inner.exact_hessian() {
+        let w = dr2.iter().map(|d| zeta * d);
+        w.chain(std::iter::repeat_n(0.0, 2 * m)).collect()
+    } else {
+        Vec::new()
+    };
+    // The original KKT system with `p, n` condensed (not with a low-rank block): the
+    // restoration's matrix in the original pattern, without a new analysis.
+    let kkt = s.kkt.take().and_then(|mut k| {
+        let appended = &jac_s[n_jac_orig..];
+        k.condense_appended(appended, 2 * m).ok().map(|_| k)
+    });
+    let reused = kkt.is_some();
     let mut w0 = w_r.clone();
     w0.extend_from_slice(&p);
     w0.extend_from_slice(&nn);
@@ -224,8 +230,7 @@ pub(crate) fn restore(s: &mut Solver<'_, '_>, sh: &mut Shared<'_>) -> Outcome {
         dr2,
         zeta,
         jac_s,
-        hess_s,
-        n_hess_orig,
+        prox,
         n_jac_orig,
         filter: s.filter.clone(),
         theta_ref,
@@ -244,6 +249,12 @@ pub(crate) fn restore(s: &mut Solver<'_, '_>, sh: &mut Shared<'_>) -> Outcome {
         mu: mu_r,
         ls_lambda: false,
         restoration: true,
+        kkt,
     };
-    run(&mut resto, st, sh, start, None)
+    let mut out = run(&mut resto, st, sh, start, None);
+    if reused && let Some(mut k) = out.kkt.take() {
+        k.drop_condensed();
+        s.kkt = Some(k);
+    }
+    out
 }
