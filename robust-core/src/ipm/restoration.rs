@@ -141,13 +141,12 @@ impl Inner for RestoProblem<'_> {
     fn hess(
         &mut self,
         w: &[f64],
-        obj_factor: f64,
+        _obj_factor: f64,
         lam: &[f64],
         out: &mut [f64],
     ) -> Result<(), EvalFail> {
         // The objective's curvature is the proximity term's, given as `hessian_diagonal` (the
         // solver's `obj_factor` is always 1).
-        let _ = obj_factor;
         self.orig.hess(&w[..self.n], 0.0, lam, out)
     }
 
