@@ -437,20 +437,21 @@ impl<'a, 's> Solver<'a, 's> {
         let mut gl = std::mem::take(&mut self.work.gl);
         self.grad_lag_into(&mut gl);
         let dual = norm_inf(&gl);
+        let primal = norm_inf(&self.g);
         let unscaled = match &self.unscale {
             Some(u) => (
                 (0..self.n).fold(0.0_f64, |a, i| a.max((gl[i] * u.var[i]).abs())) / u.obj,
                 self.inf_pr_unscaled(&self.g),
                 compl / u.obj,
             ),
-            None => (dual, norm_inf(&self.g), compl),
+            None => (dual, primal, compl),
         };
         self.work.gl = gl;
         Measures {
             s_d,
             s_c,
             dual,
-            primal: norm_inf(&self.g),
+            primal,
             products,
             unscaled,
         }
@@ -1354,8 +1355,11 @@ pub(crate) fn run(
     let mut adaptive = (st.mu_strategy == MuStrategy::Adaptive && !s.restoration)
         .then(|| AdaptiveMu::new(st.adaptive_mu_kkterror_red_iters));
     loop {
+        // The iterate does not change until the step: one set of measures serves the tests,
+        // the log and the barrier update.
+        let measures = s.measures();
+        let mut inf_pr = measures.unscaled.1;
         // Restoration: back to the original problem as soon as it is acceptable there.
-        let mut inf_pr = s.inf_pr_unscaled(&s.g);
         if s.restoration && !first_pass {
             match s.inner.resto_check(&s.w) {
                 Ok((done, orig_inf)) => {
@@ -1363,17 +1367,13 @@ pub(crate) fn run(
                     if done {
                         // Logged here, as the last restoration iteration; the original run
                         // does not log this point again.
-                        let inf_du = s.measures().dual;
-                        let _ = s.record(sh, &info, inf_pr, inf_du);
+                        let _ = s.record(sh, &info, inf_pr, measures.dual);
                         return s.outcome(End::RestoReturned, String::new());
                     }
                 }
                 Err(e) => return s.outcome(End::Status(fail_status(&e)), e.message().to_string()),
             }
         }
-        // The iterate does not change until the step: one set of measures serves the tests,
-        // the log and the barrier update.
-        let measures = s.measures();
         let (e0, _, _, _) = measures.errors(0.0);
         let (du, pr, co) = measures.unscaled;
         // The restoration's starting point is the original iterate, already logged; the point
