@@ -10,7 +10,9 @@ use robust_core::kkt::{KktSystem, KktValues, Refinement};
 use robust_core::linsolve::{LinearSolver, Ordering};
 use robust_core::nlp::NlpProblem;
 
-// dhat's allocator counts every heap block; this binary holds this one test only.
+// dhat's allocator counts every heap block of every thread, so this binary runs without the
+// test harness (`harness = false`): libtest's main thread allocates while a test runs (its
+// timeout queue, its channel's waker), and on a busy machine that lands inside a count.
 #[global_allocator]
 static ALLOC: dhat::Alloc = dhat::Alloc;
 
@@ -18,7 +20,11 @@ fn allocations() -> u64 {
     dhat::HeapStats::get().total_blocks
 }
 
-#[test]
+fn main() {
+    assembly_factorisation_and_solves_do_not_allocate();
+    println!("assembly_factorisation_and_solves_do_not_allocate ... ok");
+}
+
 fn assembly_factorisation_and_solves_do_not_allocate() {
     let _profiler = dhat::Profiler::builder().testing().build();
     let mut sc = robust_models::scenarios::default_scenario("pendulum").expect("registered");

@@ -18,7 +18,9 @@ use robust_core::transcription::{HessianMode, TrajectoryProblem};
 use robust_models::scenarios::default_scenario;
 use robust_models::{Acrobot, Pendulum};
 
-// dhat's allocator counts every heap block; this binary holds this one test only.
+// dhat's allocator counts every heap block of every thread, so this binary runs without the
+// test harness (`harness = false`): libtest's main thread allocates while a test runs (its
+// timeout queue, its channel's waker), and on a busy machine that lands inside a count.
 #[global_allocator]
 static ALLOC: dhat::Alloc = dhat::Alloc;
 
@@ -78,7 +80,14 @@ fn solve_counting<P: NlpProblem + ?Sized>(nlp: &mut P) -> (ipm::Solution, Counte
     (sol, counter)
 }
 
-#[test]
+fn main() {
+    // Rayon's workers register themselves when they first run (a block each); have them all
+    // started before anything is counted.
+    rayon::broadcast(|_| ());
+    iterations_after_the_first_do_not_allocate();
+    println!("iterations_after_the_first_do_not_allocate ... ok");
+}
+
 fn iterations_after_the_first_do_not_allocate() {
     let _profiler = dhat::Profiler::builder().testing().build();
 
