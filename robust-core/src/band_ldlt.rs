@@ -36,6 +36,16 @@
 //! regularises the constraints in every factorisation (`Settings::perturb_always_cd`). The
 //! split depends only on the matrix, never on the number of threads: one thread gives the same
 //! bits as two. Below 20,000 band rows one sweep eliminates the whole band.
+//!
+//! **Early stop.** Told which rows form a negative diagonal block (a KKT system's constraint
+//! rows while `delta_c > 0`: [`BandLdlt::watch_negative_rows`]), each segment compares its
+//! negative pivots with the constraint rows it has eliminated at every cut that closes a
+//! stage, and stops both segments as soon as there are more: the matrix then has more
+//! negative eigenvalues than constraints, which is all an inertia correction needs to know
+//! to try a larger `delta_w`.
+
+use std::sync::atomic::AtomicBool;
+use std::sync::atomic::Ordering::Relaxed;
 
 use crate::banded::{band_ordering, check_permutation};
 use crate::linsolve::{
@@ -98,6 +108,11 @@ pub struct BandLdlt {
     work_tail: Vec<f64>,
     /// Band rows from which the factorisation is split in two segments.
     split_min_rows: usize,
+    /// Per segment, the cuts at which the count of negative pivots is checked (see
+    /// [`BandLdlt::watch_negative_rows`]): `(columns eliminated, most negative pivots)`.
+    checks: [Vec<(u32, u32)>; 2],
+    /// Whether the next factorisations check them.
+    watching: bool,
     factored: bool,
 }
 
@@ -120,6 +135,8 @@ impl Default for BandLdlt {
             work: Vec::new(),
             work_tail: Vec::new(),
             split_min_rows: SPLIT_MIN_ROWS,
+            checks: [Vec::new(), Vec::new()],
+            watching: false,
             factored: false,
         }
     }
@@ -142,6 +159,18 @@ struct Segment {
     offset: usize,
     /// Entries of the band piece.
     band_len: usize,
+}
+
+/// How a segment's elimination ended.
+#[derive(Debug, Clone, Copy)]
+enum SegmentEnd {
+    /// All its columns eliminated, with the signs of their pivots.
+    Done(Inertia),
+    /// At a zero (or non-finite) pivot.
+    ZeroPivot,
+    /// At a check that showed too many negative pivots, or on the other segment's signal;
+    /// the signs of the pivots taken.
+    Stopped(Inertia),
 }
 
 impl Segment {
@@ -192,11 +221,19 @@ impl Segment {
     }
 
     /// Eliminates the first `elim` columns of `piece` (this segment's store) in place: the
-    /// right-looking band kernel. `None` at a zero pivot.
-    fn factor(&self, piece: &mut [f64], nd: usize) -> Option<Inertia> {
+    /// right-looking band kernel. After `checks[i].0` columns, more than `checks[i].1`
+    /// negative pivots, or `stop` raised by the other segment, stop it (raising `stop`).
+    fn factor(
+        &self,
+        piece: &mut [f64],
+        nd: usize,
+        checks: &[(u32, u32)],
+        stop: &AtomicBool,
+    ) -> SegmentEnd {
         let (band, tail) = piece.split_at_mut(self.band_len);
         let (border, dense) = tail.split_at_mut(self.len * nd);
         let mut inertia = Inertia::default();
+        let mut checks = checks.iter().peekable();
         for k in 0..self.elim {
             let s = self.start[k];
             let e = self.start[k + 1];
@@ -207,23 +244,25 @@ impl Segment {
             let d = col[0];
             if d == 0.0 || !d.is_finite() {
                 // The factorisation stops at a zero pivot, as the faer path does.
-                return None;
+                stop.store(true, Relaxed);
+                return SegmentEnd::ZeroPivot;
             }
             count(&mut inertia, d);
             let inv = 1.0 / d;
             let (bhead, brest) = border.split_at_mut((k + 1) * nd);
             let bk = &mut bhead[k * nd..];
-            for j in 1..=w {
-                let cj = col[j];
-                // Structural zeros inside the envelope are common in a KKT band.
-                if cj == 0.0 {
-                    continue;
-                }
-                let lj = cj * inv;
-                // Rows k+j..=k+w of column k+j: the first w-j+1 entries of that column.
-                let t = self.start[k + j] - e;
-                sub_scaled(&mut rest[t..t + (w - j + 1)], lj, &col[j..]);
-                sub_scaled(&mut brest[(j - 1) * nd..j * nd], lj, bk);
+            let below = &self.start[k + 1..=k + w];
+            // Each width of the few a band has gets its own unrolled copy of the update.
+            match w {
+                1 => update_below(1, col, below, e, inv, rest, bk, brest),
+                2 => update_below(2, col, below, e, inv, rest, bk, brest),
+                3 => update_below(3, col, below, e, inv, rest, bk, brest),
+                4 => update_below(4, col, below, e, inv, rest, bk, brest),
+                5 => update_below(5, col, below, e, inv, rest, bk, brest),
+                6 => update_below(6, col, below, e, inv, rest, bk, brest),
+                7 => update_below(7, col, below, e, inv, rest, bk, brest),
+                8 => update_below(8, col, below, e, inv, rest, bk, brest),
+                _ => update_below(w, col, below, e, inv, rest, bk, brest),
             }
             for r in 0..nd {
                 let lr = bk[r] * inv;
@@ -231,18 +270,39 @@ impl Segment {
             }
             scale(&mut col[1..], inv);
             scale(bk, inv);
+            if let Some(&&(cut, most)) = checks.peek()
+                && cut as usize == k + 1
+            {
+                checks.next();
+                if inertia.negative > most as usize || stop.load(Relaxed) {
+                    stop.store(true, Relaxed);
+                    return SegmentEnd::Stopped(inertia);
+                }
+            }
         }
-        Some(inertia)
+        SegmentEnd::Done(inertia)
     }
 
-    /// Forward substitution and the diagonal over the eliminated columns: `y` is the segment's
-    /// right-hand side in local order, `yd` receives the border's part.
+    /// Forward substitution over the eliminated columns: `y` is the segment's right-hand side
+    /// in local order, `yd` receives the border's part.
     ///
     /// Row by row (each row's entries sit in the few band columns to its left), so that every
     /// value is summed in registers and written once.
     fn forward(&self, piece: &[f64], nd: usize, y: &mut [f64], yd: &mut [f64]) {
         let (band, border) = piece.split_at(self.band_len);
         let start = &self.start;
+        // The border's sums `sum_k L_{nb+r,k} y_k`, in the same pass: row k's `y` is final
+        // once row k is done, and these independent sums fill the row chain's latency.
+        let mut sums = [0.0; MAX_BORDER];
+        let sums = &mut sums[..nd];
+        let mut add_border = |k: usize, yk: f64| {
+            for (s, l) in sums.iter_mut().zip(&border[k * nd..(k + 1) * nd]) {
+                *s += l * yk;
+            }
+        };
+        if self.elim > 0 {
+            add_border(0, y[0]);
+        }
         // The first column whose envelope reaches row k (non-decreasing in k).
         let mut first = 0;
         for k in 1..self.len {
@@ -254,21 +314,20 @@ impl Segment {
                 sum += band[start[j] + (k - j)] * y[j];
             }
             y[k] -= sum;
-        }
-        for (r, v) in yd.iter_mut().enumerate() {
-            let mut sum = 0.0;
-            for k in 0..self.elim {
-                sum += border[k * nd + r] * y[k];
+            if k < self.elim {
+                add_border(k, y[k]);
             }
-            *v -= sum;
         }
-        for k in 0..self.elim {
-            y[k] /= band[start[k]];
+        for (v, s) in yd.iter_mut().zip(sums.iter()) {
+            *v -= s;
         }
     }
 
-    /// Backward substitution over the eliminated columns, with the separator's rows of `y` and
-    /// the border's solution `xd` known.
+    /// The diagonal and backward substitution over the eliminated columns, with the
+    /// separator's rows of `y` and the border's solution `xd` known.
+    ///
+    /// Each row's division by its pivot depends on nothing the substitution computes, so in
+    /// this pass it overlaps the chain of the substitution instead of costing one of its own.
     fn backward(&self, piece: &[f64], nd: usize, y: &mut [f64], xd: &[f64]) {
         let (band, border) = piece.split_at(self.band_len);
         let start = &self.start;
@@ -276,7 +335,7 @@ impl Segment {
             let (s, e) = (start[k], start[k + 1]);
             let below = dot(&y[k + 1..k + (e - s)], &band[s + 1..e]);
             let border = dot(xd, &border[k * nd..(k + 1) * nd]);
-            y[k] -= below + border;
+            y[k] = y[k] / band[s] - (below + border);
         }
     }
 }
@@ -302,6 +361,94 @@ impl BandLdlt {
     /// the last band position backwards.
     pub fn permutation(&self) -> &[usize] {
         &self.perm
+    }
+
+    /// Marks the rows `negative(i)` of the last analysed `pattern` as a block whose only
+    /// entries among themselves are its diagonal, and prepares the factorisations to stop as
+    /// soon as their pivots show that the matrix has more negative eigenvalues than marked
+    /// rows, whenever [`Self::set_watching`] says the marked diagonal values are negative.
+    /// Returns false (and prepares nothing) when two marked rows share an entry.
+    ///
+    /// Why that is sound: with `K = [H J^T; J D]`, `D` the marked rows' negative diagonal,
+    /// `K` has `m + neg(M)` negative eigenvalues, `M = H + J^T |D|^-1 J` (Haynsworth). At a
+    /// cut where every marked row with an entry in an eliminated unmarked column is itself
+    /// eliminated, the eliminated block `B` has `m_B + neg(M_B)` negative pivots, and `M_B` is
+    /// a principal submatrix of `M` (the rows left out have no entry in its columns). More
+    /// than `m_B` negative pivots there mean `neg(M) >= neg(M_B) > 0`: the inertia of a KKT
+    /// matrix that needs a larger `delta_w`, known before the rest is factored.
+    pub fn watch_negative_rows(
+        &mut self,
+        pattern: &SymmetricPattern,
+        negative: impl Fn(usize) -> bool,
+    ) -> bool {
+        self.checks = [Vec::new(), Vec::new()];
+        self.watching = false;
+        let (n, nb) = (self.n, self.nb);
+        if pattern.n != n {
+            return false;
+        }
+        let mut position = vec![0usize; n];
+        for (k, &i) in self.perm.iter().enumerate() {
+            position[i] = k;
+        }
+        let (top_elim, bottom_elim) = (self.top.elim, self.bottom.elim);
+        // The local column of band position `b` in a segment, if that segment eliminates it.
+        let local = |side: usize, b: usize| {
+            if side == 0 {
+                (b < top_elim).then_some(b)
+            } else {
+                (b < nb && b >= nb - bottom_elim).then(|| nb - 1 - b)
+            }
+        };
+        // Per segment and unmarked column, the last column at which the marked rows it
+        // touches are all eliminated (`usize::MAX`: never, one is elsewhere).
+        let mut reach = [vec![0usize; top_elim], vec![0usize; bottom_elim]];
+        for j in 0..n {
+            for &i in &pattern.row_idx[pattern.col_ptr[j]..pattern.col_ptr[j + 1]] {
+                let (mi, mj) = (negative(i), negative(j));
+                if i == j || mi == mj {
+                    if i != j && mi {
+                        return false;
+                    }
+                    continue;
+                }
+                let (var, row) = if mi { (j, i) } else { (i, j) };
+                let (bv, br) = (position[var], position[row]);
+                for (side, reach) in reach.iter_mut().enumerate() {
+                    if let Some(t) = local(side, bv) {
+                        let r = local(side, br).unwrap_or(usize::MAX);
+                        reach[t] = reach[t].max(r);
+                    }
+                }
+            }
+        }
+        for (side, reach) in reach.iter().enumerate() {
+            let (mut furthest, mut marked) = (0usize, 0u32);
+            let checks = &mut self.checks[side];
+            for (t, &r) in reach.iter().enumerate() {
+                let b = if side == 0 { t } else { nb - 1 - t };
+                if negative(self.perm[b]) {
+                    marked += 1;
+                } else {
+                    furthest = furthest.max(r);
+                }
+                // The cut after t + 1 columns: every marked row they touch is among them.
+                // None after the last column (a stop there would save nothing, and a
+                // stopped factorisation always shows fewer pivots than rows).
+                if furthest <= t && t + 1 < reach.len() {
+                    // Both fit in 32 bits (a band of at most u32::MAX entries).
+                    checks.push(((t + 1) as u32, marked));
+                }
+            }
+        }
+        true
+    }
+
+    /// Whether the next factorisations stop early at the cuts of
+    /// [`Self::watch_negative_rows`]: only while the marked rows' diagonal values are
+    /// negative, which the caller knows and the argument needs.
+    pub fn set_watching(&mut self, on: bool) {
+        self.watching = on;
     }
 
     /// Number of dense rows eliminated last.
@@ -404,6 +551,36 @@ fn sub_scaled(y: &mut [f64], a: f64, x: &[f64]) {
     let (y, x) = (&mut y[..n], &x[..n]);
     for i in 0..n {
         y[i] -= a * x[i];
+    }
+}
+
+/// The update of the band below pivot column `col` (width `w`, `col[0]` the pivot, `1 / pivot`
+/// in `inv`) and of the border values of those columns: column `k + j` loses
+/// `l_j * col[j..=w]` in its first `w - j + 1` rows (`l_j = col[j] * inv`), its border values
+/// `l_j * bk`. `below[j - 1]` is where column `k + j` starts, `e` where `rest` does.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn update_below(
+    w: usize,
+    col: &[f64],
+    below: &[usize],
+    e: usize,
+    inv: f64,
+    rest: &mut [f64],
+    bk: &[f64],
+    brest: &mut [f64],
+) {
+    let nd = bk.len();
+    for j in 1..=w {
+        let cj = col[j];
+        // Structural zeros inside the envelope are common in a KKT band.
+        if cj == 0.0 {
+            continue;
+        }
+        let lj = cj * inv;
+        let t = below[j - 1] - e;
+        sub_scaled(&mut rest[t..t + (w - j + 1)], lj, &col[j..=w]);
+        sub_scaled(&mut brest[(j - 1) * nd..j * nd], lj, bk);
     }
 }
 
@@ -578,6 +755,8 @@ impl SymmetricFactorization for BandLdlt {
         self.store = vec![0.0; total];
         self.schur = vec![0.0; tail * tail];
         self.work_tail = vec![0.0; tail + nbord];
+        self.checks = [Vec::new(), Vec::new()];
+        self.watching = false;
         Ok(())
     }
 
@@ -611,21 +790,45 @@ impl SymmetricFactorization for BandLdlt {
             }
             finite
         };
+        let no_checks: [&[(u32, u32)]; 2] = [&[], &[]];
+        let [top_checks, bottom_checks] = if self.watching {
+            [&self.checks[0][..], &self.checks[1][..]]
+        } else {
+            no_checks
+        };
+        let stop = AtomicBool::new(false);
+        let stop = &stop;
         let (a, b) = per_segment(
             bottom.len > 0,
-            || load(top_piece, top_scatter, top_zero).then(|| top.factor(top_piece, nd)),
+            || {
+                load(top_piece, top_scatter, top_zero)
+                    .then(|| top.factor(top_piece, nd, top_checks, stop))
+            },
             || {
                 load(bottom_piece, bottom_scatter, bottom_zero)
-                    .then(|| bottom.factor(bottom_piece, nd))
+                    .then(|| bottom.factor(bottom_piece, nd, bottom_checks, stop))
             },
         );
-        // Per segment: `None` when a value was not finite, `Some(None)` at a zero pivot.
+        // Per segment: `None` when a value was not finite.
         let (Some(a), Some(b)) = (a, b) else {
             // Found again for the error: the first such value and its column.
             return Err(non_finite(values, &self.col_ptr));
         };
-        let (Some(a), Some(b)) = (a, b) else {
-            return Ok(ZERO_PIVOT);
+        let (a, b) = match (a, b) {
+            (SegmentEnd::ZeroPivot, _) | (_, SegmentEnd::ZeroPivot) => return Ok(ZERO_PIVOT),
+            (SegmentEnd::Done(a), SegmentEnd::Done(b)) => (a, b),
+            (
+                SegmentEnd::Done(a) | SegmentEnd::Stopped(a),
+                SegmentEnd::Done(b) | SegmentEnd::Stopped(b),
+            ) => {
+                // The pivots taken: fewer than the dimension, and more negative ones than a
+                // matrix of the watched form with the expected inertia can have.
+                return Ok(Inertia {
+                    positive: a.positive + b.positive,
+                    negative: a.negative + b.negative,
+                    zero: 0,
+                });
+            }
         };
         let mut inertia = Inertia {
             positive: a.positive + b.positive,

@@ -351,7 +351,15 @@ impl KktSystem {
         let solver = if try_band {
             let mut band = BandLdlt::new();
             match band.analyze(&pattern, ordering) {
-                Ok(()) => Some(Backend::Banded(Box::new(band))),
+                Ok(()) => {
+                    // The constraint rows: a diagonal block, negative whenever delta_c is
+                    // (see `assemble`). With a low-rank block the inertia expects more
+                    // negative pivots than rows, and nothing is watched.
+                    if low_rank == 0 {
+                        band.watch_negative_rows(&pattern, |i| i >= n);
+                    }
+                    Some(Backend::Banded(Box::new(band)))
+                }
                 // Asked for by name, the refusal is reported; under `Auto` it is the choice.
                 Err(LinsolveError::NoBandStructure(why)) => {
                     if choice == LinearSolver::Banded {
@@ -565,6 +573,15 @@ impl KktSystem {
             }
         };
         self.max_abs = self.gather.fill(&mut self.values, entry);
+        if let Backend::Banded(band) = &mut self.solver {
+            // The constraint rows' diagonal is `-delta_c - shift`, and every shift `a^2 / d`
+            // is at least zero while the condensed pivots `d` are positive.
+            let pivots_positive = self
+                .condensed
+                .as_ref()
+                .is_none_or(|c| c.pivot.iter().all(|&d| d > 0.0));
+            band.set_watching(self.r == 0 && v.delta_c > 0.0 && pivots_positive);
+        }
         if self.r > 0 {
             let (vm, km) = v.low_rank.ok_or(LinsolveError::WrongLength {
                 expected: self.r,
@@ -587,7 +604,12 @@ impl KktSystem {
         Ok(())
     }
 
-    /// Factors the assembled matrix; the inertia counts the condensed pivots.
+    /// Factors the assembled matrix; the inertia counts the condensed pivots. On the band path
+    /// with `delta_c > 0` (the constraint rows' diagonal then negative) and no low-rank block,
+    /// the factorisation stops at the first stage boundary where its pivots show more negative
+    /// eigenvalues than constraints: the inertia is then that of the pivots taken (short of
+    /// [`Self::dim`], never [`Self::expected_inertia`]), the matrix needs a larger `delta_w`,
+    /// and the factor cannot solve. An inertia correction's failed attempts cost little so.
     pub fn factor(&mut self) -> Result<Inertia, LinsolveError> {
         let mut inertia = self.solver.get().factor(&self.values)?;
         if let Some(c) = &self.condensed {
@@ -1104,6 +1126,102 @@ mod tests {
 
     /// `Auto` takes the band from `AUTO_BAND_MIN_DIM` rows on, faer below, and reports no
     /// fallback either way.
+    #[test]
+    fn the_band_stops_early_only_on_more_negative_eigenvalues_than_constraints() {
+        // A scalar trajectory: variables x_k (2k), u_k (2k + 1) and x_N (2N), the defects
+        // x_{k+1} - x_k - u_k / 2 = 0 and x_0 = 0. With the barrier diagonal 0.1 and a Hessian
+        // of 1 on every u_k the matrix has the KKT inertia; a curvature of -1e6 on u_j gives
+        // the reduced Hessian a negative eigenvalue, one negative eigenvalue too many.
+        // The initial state's curvature -1 leaves the inertia alone (x_0 is fixed), but its
+        // pivot is negative: no cut before its constraints may count it.
+        let chain = |stages: usize, bad: &[usize]| {
+            let n = 2 * stages + 1;
+            let mut hess: Vec<_> = (0..stages).map(|k| (2 * k + 1, 2 * k + 1)).collect();
+            let mut hv: Vec<f64> = (0..stages)
+                .map(|k| if bad.contains(&k) { -1e6 } else { 1.0 })
+                .collect();
+            hess.push((0, 0));
+            hv.push(-1.0);
+            let mut jac = vec![(stages, 0)];
+            let mut jv = vec![1.0];
+            for k in 0..stages {
+                jac.extend([(k, 2 * k), (k, 2 * k + 1), (k, 2 * k + 2)]);
+                jv.extend([-1.0, -0.5, 1.0]);
+            }
+            (n, stages + 1, hess, hv, jac, jv)
+        };
+        let mut stops = 0;
+        for (stages, bad) in [
+            (40, vec![]),
+            (40, vec![3]),
+            (40, vec![20]),
+            (40, vec![36]),
+            (12_000, vec![]),
+            (12_000, vec![0, 11_999]),
+        ] {
+            let (n, m, hess, hv, jac, jv) = chain(stages, &bad);
+            let diag = vec![0.1; n];
+            for delta_c in [1e-8, 0.0] {
+                let values = KktValues {
+                    hessian: &hv,
+                    diagonal: &diag,
+                    jacobian: &jv,
+                    delta_w: 0.0,
+                    delta_c,
+                    low_rank: None,
+                };
+                let mut inertia = [Inertia::default(); 2];
+                for (t, solver) in [LinearSolver::Faer, LinearSolver::Banded]
+                    .into_iter()
+                    .enumerate()
+                {
+                    let mut k =
+                        KktSystem::with_solver(n, m, &hess, &jac, 0, &Ordering::Amd, solver)
+                            .expect("analysis");
+                    assert_eq!(k.linear_solver(), solver);
+                    k.assemble(&values).expect("assembly");
+                    inertia[t] = k.factor().expect("factor");
+                    let i = inertia[t];
+                    let complete = i.zero == 0 && i.positive + i.negative == n + m;
+                    // Only a complete factorisation solves.
+                    let mut rhs = vec![1.0; n + m];
+                    assert_eq!(k.solve_unrefined(&mut rhs).is_ok(), complete, "{i:?}");
+                }
+                let [faer, band] = inertia;
+                let early = band.zero == 0 && band.positive + band.negative < n + m;
+                if delta_c == 0.0 {
+                    // Nothing is watched: the band runs to its end or to a zero pivot (the
+                    // constraint rows' zero diagonal, as faer's without pivoting).
+                    assert!(!early, "{stages} {bad:?}: {band:?}");
+                    continue;
+                }
+                let expected = Inertia {
+                    positive: n,
+                    negative: m,
+                    zero: 0,
+                };
+                assert_eq!(
+                    faer == expected,
+                    bad.is_empty(),
+                    "{stages} {bad:?}: {faer:?}"
+                );
+                if early {
+                    // Only on a matrix with more negative eigenvalues than constraints.
+                    assert!(faer.negative > m, "{band:?} {faer:?}");
+                    stops += 1;
+                    if stages == 12_000 {
+                        // Each segment meets a bad stage at its start.
+                        assert!(band.positive + band.negative < (n + m) / 4, "{band:?}");
+                    }
+                } else {
+                    assert_eq!(band, faer, "{stages} {bad:?}");
+                }
+            }
+        }
+        // The two-segment case and at least two of the three short ones.
+        assert!(stops >= 3, "{stops} early stops");
+    }
+
     #[test]
     fn auto_takes_the_band_for_long_trajectories_only() {
         let auto = |n: usize, m: usize, hess: &[(usize, usize)], jac: &[(usize, usize)]| {

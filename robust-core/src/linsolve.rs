@@ -94,6 +94,11 @@ pub enum LinearSolver {
 }
 
 /// Signs of the pivots of `D`: equal to the inertia of the matrix when the factorisation exists.
+///
+/// A factorisation that stops early reports the pivots it took, fewer than the dimension, and
+/// cannot be used to solve: at a zero pivot (`zero` is 1), or, for a KKT system on the band
+/// path, as soon as its pivots show more negative eigenvalues than constraint rows
+/// ([`BandLdlt::watch_negative_rows`](crate::band_ldlt::BandLdlt::watch_negative_rows)).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct Inertia {
     /// Positive pivots.
@@ -296,7 +301,8 @@ pub trait SymmetricFactorization {
         ordering: &Ordering,
     ) -> Result<(), LinsolveError>;
     /// Factors the matrix with these values (in the pattern's order) and returns the inertia.
-    /// A zero pivot is not an error: it shows in [`Inertia::zero`].
+    /// A zero pivot is not an error: it shows in [`Inertia::zero`]; an early stop shows as
+    /// fewer pivots than rows (see [`Inertia`]).
     fn factor(&mut self, values: &[f64]) -> Result<Inertia, LinsolveError>;
     /// Overwrites `rhs` with `A^-1 rhs`, using the last successful factorisation.
     fn solve_in_place(&mut self, rhs: &mut [f64]) -> Result<(), LinsolveError>;

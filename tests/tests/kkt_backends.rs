@@ -161,11 +161,25 @@ fn band_backend_matches_faer_on_transcription_kkt_matrices() {
                 k.assemble(&values).expect("assembly");
                 let inertia = k.factor().expect("factor");
                 let mut rhs: Vec<f64> = (0..k.dim()).map(|i| (0.37 * i as f64).sin()).collect();
-                let report = (inertia.zero == 0).then(|| k.solve(&mut rhs, refine).expect("solve"));
+                let complete = inertia.positive + inertia.negative == k.dim();
+                let report = (inertia.zero == 0 && complete)
+                    .then(|| k.solve(&mut rhs, refine).expect("solve"));
                 results.push((inertia, report, k.fill()));
             }
             let (faer, band) = (&results[0], &results[1]);
-            assert_eq!(faer.0, band.0, "{name}, delta_w {dw}: inertia");
+            if band.0.zero == 0 && band.0.positive + band.0.negative < kkt.n + kkt.m {
+                // Stopped early: the band saw more negative pivots than the constraint rows
+                // allow, a claim about the whole matrix that faer's inertia must bear out.
+                assert!(
+                    faer.0.negative > kkt.m,
+                    "{name}, delta_w {dw}: stopped at {:?}, faer {:?}",
+                    band.0,
+                    faer.0
+                );
+                assert!(band.0.negative > 0, "{name}");
+            } else {
+                assert_eq!(faer.0, band.0, "{name}, delta_w {dw}: inertia");
+            }
             if let Some(report) = band.1 {
                 assert!(
                     report.residual_ratio <= 1e-12,
@@ -190,9 +204,9 @@ fn band_backend_matches_faer_on_transcription_kkt_matrices() {
             }
             let eig = dense.symmetric_eigen();
             let pos = eig.eigenvalues.iter().filter(|&&v| v > 0.0).count();
-            if band.0.zero == 0 {
+            if faer.0.zero == 0 {
                 assert_eq!(
-                    (band.0.positive, band.0.negative),
+                    (faer.0.positive, faer.0.negative),
                     (pos, dim - pos),
                     "{name}"
                 );
