@@ -1124,8 +1124,8 @@ mod tests {
         assert!(report.residual_ratio <= 1e-13, "{report:?}");
     }
 
-    /// `Auto` takes the band from `AUTO_BAND_MIN_DIM` rows on, faer below, and reports no
-    /// fallback either way.
+    /// The band's early stop: only with `delta_c > 0`, only on a matrix with more negative
+    /// eigenvalues than constraints, and never solving after it.
     #[test]
     fn the_band_stops_early_only_on_more_negative_eigenvalues_than_constraints() {
         // A scalar trajectory: variables x_k (2k), u_k (2k + 1) and x_N (2N), the defects
@@ -1222,6 +1222,8 @@ mod tests {
         assert!(stops >= 3, "{stops} early stops");
     }
 
+    /// `Auto` takes the band from `AUTO_BAND_MIN_DIM` rows on, faer below, and reports no
+    /// fallback either way.
     #[test]
     fn auto_takes_the_band_for_long_trajectories_only() {
         let auto = |n: usize, m: usize, hess: &[(usize, usize)], jac: &[(usize, usize)]| {
