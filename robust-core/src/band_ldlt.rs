@@ -367,7 +367,7 @@ impl BandLdlt {
     /// entries among themselves are its diagonal, and prepares the factorisations to stop as
     /// soon as their pivots show that the matrix has more negative eigenvalues than marked
     /// rows, whenever [`Self::set_watching`] says the marked diagonal values are negative.
-    /// Returns false (and prepares nothing) when two marked rows share an entry.
+    /// Prepares nothing when two marked rows share an entry (the argument needs a diagonal).
     ///
     /// Why that is sound: with `K = [H J^T; J D]`, `D` the marked rows' negative diagonal,
     /// `K` has `m + neg(M)` negative eigenvalues, `M = H + J^T |D|^-1 J` (Haynsworth). At a
@@ -380,12 +380,12 @@ impl BandLdlt {
         &mut self,
         pattern: &SymmetricPattern,
         negative: impl Fn(usize) -> bool,
-    ) -> bool {
+    ) {
         self.checks = [Vec::new(), Vec::new()];
         self.watching = false;
         let (n, nb) = (self.n, self.nb);
         if pattern.n != n {
-            return false;
+            return;
         }
         let mut position = vec![0usize; n];
         for (k, &i) in self.perm.iter().enumerate() {
@@ -408,7 +408,7 @@ impl BandLdlt {
                 let (mi, mj) = (negative(i), negative(j));
                 if i == j || mi == mj {
                     if i != j && mi {
-                        return false;
+                        return;
                     }
                     continue;
                 }
@@ -441,7 +441,6 @@ impl BandLdlt {
                 }
             }
         }
-        true
     }
 
     /// Whether the next factorisations stop early at the cuts of
@@ -790,12 +789,14 @@ impl SymmetricFactorization for BandLdlt {
             }
             finite
         };
-        let no_checks: [&[(u32, u32)]; 2] = [&[], &[]];
-        let [top_checks, bottom_checks] = if self.watching {
-            [&self.checks[0][..], &self.checks[1][..]]
-        } else {
-            no_checks
+        let checks = |side: usize| {
+            if self.watching {
+                &self.checks[side][..]
+            } else {
+                &[]
+            }
         };
+        let (top_checks, bottom_checks) = (checks(0), checks(1));
         let stop = AtomicBool::new(false);
         let stop = &stop;
         let (a, b) = per_segment(
@@ -814,27 +815,24 @@ impl SymmetricFactorization for BandLdlt {
             // Found again for the error: the first such value and its column.
             return Err(non_finite(values, &self.col_ptr));
         };
-        let (a, b) = match (a, b) {
+        let (a, b, stopped) = match (a, b) {
             (SegmentEnd::ZeroPivot, _) | (_, SegmentEnd::ZeroPivot) => return Ok(ZERO_PIVOT),
-            (SegmentEnd::Done(a), SegmentEnd::Done(b)) => (a, b),
+            (SegmentEnd::Done(a), SegmentEnd::Done(b)) => (a, b, false),
             (
                 SegmentEnd::Done(a) | SegmentEnd::Stopped(a),
                 SegmentEnd::Done(b) | SegmentEnd::Stopped(b),
-            ) => {
-                // The pivots taken: fewer than the dimension, and more negative ones than a
-                // matrix of the watched form with the expected inertia can have.
-                return Ok(Inertia {
-                    positive: a.positive + b.positive,
-                    negative: a.negative + b.negative,
-                    zero: 0,
-                });
-            }
+            ) => (a, b, true),
         };
         let mut inertia = Inertia {
             positive: a.positive + b.positive,
             negative: a.negative + b.negative,
             zero: 0,
         };
+        if stopped {
+            // The pivots taken: fewer than the dimension, and more negative ones than a
+            // matrix of the watched form with the expected inertia can have.
+            return Ok(inertia);
+        }
         // The separator and border block: the sum of both segments' Schur complements.
         let (ns, m) = (self.sep, self.sep + nd);
         let s = &mut self.schur;

@@ -193,6 +193,8 @@ struct Condensed {
     /// `d_t` and `a_t` of the values assembled last.
     pivot: Vec<f64>,
     coef: Vec<f64>,
+    /// How many of those pivots are positive (the rest count as negative in the inertia).
+    positive: usize,
     /// Per constraint row, `sum a_t^2 / d_t`.
     shift: Vec<f64>,
     /// Right-hand side and solution of the factored system.
@@ -443,6 +445,7 @@ impl KktSystem {
             entry,
             pivot: vec![0.0; count],
             coef: vec![0.0; count],
+            positive: 0,
             shift: vec![0.0; m],
             reduced: vec![0.0; n + m],
         });
@@ -547,10 +550,12 @@ impl KktSystem {
         let (n, dim) = (self.n, self.n + self.m + self.r);
         if let Some(c) = &mut self.condensed {
             c.shift.fill(0.0);
+            c.positive = 0;
             for t in 0..count {
                 let (d, a) = (v.diagonal[n + t] + v.delta_w, v.jacobian[c.entry[t]]);
                 c.pivot[t] = d;
                 c.coef[t] = a;
+                c.positive += usize::from(d > 0.0);
                 // A zero pivot leaves a non-finite shift, which the factorisation reports.
                 c.shift[c.row[t]] += a * a / d;
             }
@@ -579,7 +584,7 @@ impl KktSystem {
             let pivots_positive = self
                 .condensed
                 .as_ref()
-                .is_none_or(|c| c.pivot.iter().all(|&d| d > 0.0));
+                .is_none_or(|c| c.positive == c.pivot.len());
             band.set_watching(self.r == 0 && v.delta_c > 0.0 && pivots_positive);
         }
         if self.r > 0 {
@@ -613,13 +618,8 @@ impl KktSystem {
     pub fn factor(&mut self) -> Result<Inertia, LinsolveError> {
         let mut inertia = self.solver.get().factor(&self.values)?;
         if let Some(c) = &self.condensed {
-            for &d in &c.pivot {
-                if d > 0.0 {
-                    inertia.positive += 1;
-                } else {
-                    inertia.negative += 1;
-                }
-            }
+            inertia.positive += c.positive;
+            inertia.negative += c.pivot.len() - c.positive;
         }
         Ok(inertia)
     }
