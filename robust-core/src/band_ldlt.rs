@@ -49,7 +49,8 @@ use std::sync::atomic::Ordering::Relaxed;
 
 use crate::banded::{band_ordering, check_permutation};
 use crate::linsolve::{
-    Inertia, LinsolveError, Ordering, SymmetricFactorization, SymmetricPattern, non_finite,
+    Inertia, LinsolveError, Ordering, SymmetricFactorization, SymmetricPattern, all_finite,
+    non_finite,
 };
 
 /// More border rows than this and the dense border block costs more than it saves.
@@ -65,6 +66,11 @@ const SPLIT_MIN_ROWS: usize = 20_000;
 
 /// A separator wider than this and the two-segment split is not used.
 const MAX_SEPARATOR: usize = 64;
+
+/// Columns a segment loads from the values at a time, just ahead of their elimination: the
+/// chunk is still in cache when it is factored, and a factorisation that stops early loads
+/// only what it reached.
+const LOAD_COLUMNS: usize = 256;
 
 /// Band `L D L^T` with a dense border, without pivoting.
 #[derive(Debug, Clone)]
@@ -89,13 +95,6 @@ pub struct BandLdlt {
     sep: usize,
     /// Entries of the pattern (the values a factorisation takes).
     slots: usize,
-    /// `(slot, index in the segment's piece)` for every slot of the pattern that lands in the
-    /// top segment's piece (the border block included), then in the bottom's: each segment
-    /// writes its own piece on its own thread.
-    scatter: [Vec<(u32, u32)>; 2],
-    /// Per piece, the runs `(start, length)` of positions no slot writes (the fill and the
-    /// envelope's structural zeros): the only ones a load must zero.
-    unwritten: [Vec<(u32, u32)>; 2],
     /// Both segments' pieces, the top's first.
     store: Vec<f64>,
     /// The separator and border block, `(sep + nbord)^2` row-major (lower triangle): the sum
@@ -128,8 +127,6 @@ impl Default for BandLdlt {
             bottom: Segment::default(),
             sep: 0,
             slots: 0,
-            scatter: [Vec::new(), Vec::new()],
-            unwritten: [Vec::new(), Vec::new()],
             store: Vec::new(),
             schur: Vec::new(),
             work: Vec::new(),
@@ -159,6 +156,14 @@ struct Segment {
     offset: usize,
     /// Entries of the band piece.
     band_len: usize,
+    /// `(slot, index in the piece)` for every slot of the pattern that lands in this piece, by
+    /// index: the band's columns, then their border values, then the border block. Each
+    /// segment loads its own piece, on its own thread.
+    scatter: Vec<(u32, u32)>,
+    /// Per chunk of [`LOAD_COLUMNS`] columns, and one past the last: where the chunk's band
+    /// entries begin in `scatter`, and where its border values do.
+    band_cut: Vec<u32>,
+    border_cut: Vec<u32>,
 }
 
 /// How a segment's elimination ended.
@@ -168,9 +173,21 @@ enum SegmentEnd {
     Done(Inertia),
     /// At a zero (or non-finite) pivot.
     ZeroPivot,
+    /// At a value of the matrix that is not finite, found as its chunk was loaded.
+    NonFinite,
     /// At a check that showed too many negative pivots, or on the other segment's signal;
     /// the signs of the pivots taken.
     Stopped(Inertia),
+}
+
+impl SegmentEnd {
+    /// The signs of the pivots taken (none at a zero pivot or a value that is not finite).
+    fn pivots(self) -> Inertia {
+        match self {
+            Self::Done(i) | Self::Stopped(i) => i,
+            Self::ZeroPivot | Self::NonFinite => Inertia::default(),
+        }
+    }
 }
 
 impl Segment {
@@ -188,7 +205,75 @@ impl Segment {
             band_len: start[last.len()],
             start,
             offset,
+            ..Self::default()
         }
+    }
+
+    /// Takes the slots of this segment's piece, `(slot, index in the piece)`, and finds
+    /// where each chunk of columns begins among them.
+    fn attach(&mut self, mut scatter: Vec<(u32, u32)>, nd: usize) {
+        // Room was reserved for every slot on either side.
+        scatter.shrink_to_fit();
+        scatter.sort_unstable_by_key(|&(_, at)| at);
+        let chunks = self.len.div_ceil(LOAD_COLUMNS);
+        let column = |j: usize| (j * LOAD_COLUMNS).min(self.len);
+        // Indices fit in 32 bits (checked with the factor's size).
+        let first = |p: usize| scatter.partition_point(|&(_, at)| (at as usize) < p) as u32;
+        // (An empty segment has no column starts.)
+        let band_start = |c: usize| self.start.get(c).copied().unwrap_or(0);
+        self.band_cut = (0..=chunks).map(|j| first(band_start(column(j)))).collect();
+        self.border_cut = (0..=chunks)
+            .map(|j| first(self.band_len + column(j) * nd))
+            .collect();
+        for cut in [&self.band_cut, &self.border_cut] {
+            for w in cut.windows(2) {
+                scatter[w[0] as usize..w[1] as usize].sort_unstable_by_key(|&(slot, _)| slot);
+            }
+        }
+        self.scatter = scatter;
+    }
+
+    /// Writes chunk `j` of the columns from `values` into `band` and `border` (this segment's
+    /// pieces of them), zeros where no slot lands; false if a value is not finite.
+    fn load_columns(
+        &self,
+        band: &mut [f64],
+        border: &mut [f64],
+        nd: usize,
+        values: &[f64],
+        j: usize,
+    ) -> bool {
+        let (c0, c1) = (j * LOAD_COLUMNS, ((j + 1) * LOAD_COLUMNS).min(self.len));
+        band[self.start[c0]..self.start[c1]].fill(0.0);
+        border[c0 * nd..c1 * nd].fill(0.0);
+        let slots = |cut: &[u32]| &self.scatter[cut[j] as usize..cut[j + 1] as usize];
+        let mut finite = true;
+        for &(slot, at) in slots(&self.band_cut) {
+            let v = values[slot as usize];
+            finite &= v.is_finite();
+            band[at as usize] = v;
+        }
+        for &(slot, at) in slots(&self.border_cut) {
+            let v = values[slot as usize];
+            finite &= v.is_finite();
+            border[at as usize - self.band_len] = v;
+        }
+        finite
+    }
+
+    /// Writes the border block from `values` into `dense` (zeros where no slot lands); false
+    /// if a value is not finite.
+    fn load_dense(&self, dense: &mut [f64], nd: usize, values: &[f64]) -> bool {
+        dense.fill(0.0);
+        let first = self.border_cut.last().map_or(0, |&c| c as usize);
+        let base = self.band_len + self.len * nd;
+        let mut finite = true;
+        for &(slot, at) in &self.scatter[first..] {
+            let v = values[slot as usize];
+            finite &= v.is_finite();
+            dense[at as usize - base] = v;
+        }
+        finite
     }
 
     /// Entries of this segment's piece of the store (none for an empty segment).
@@ -220,65 +305,97 @@ impl Segment {
         }
     }
 
-    /// Eliminates the first `elim` columns of `piece` (this segment's store) in place: the
-    /// right-looking band kernel. After `checks[i].0` columns, more than `checks[i].1`
-    /// negative pivots, or `stop` raised by the other segment, stop it (raising `stop`).
+    /// Loads `values` into `piece` (this segment's store) and eliminates its first `elim`
+    /// columns in place: the right-looking band kernel, each chunk of columns loaded just
+    /// before the elimination reaches it. After `checks[i].0` columns, more than
+    /// `checks[i].1` negative pivots, or `stop` raised by the other segment, stop it (raising
+    /// `stop`); the columns not reached are then not loaded.
     fn factor(
         &self,
         piece: &mut [f64],
+        values: &[f64],
         nd: usize,
         checks: &[(u32, u32)],
         stop: &AtomicBool,
     ) -> SegmentEnd {
         let (band, tail) = piece.split_at_mut(self.band_len);
         let (border, dense) = tail.split_at_mut(self.len * nd);
+        if !self.load_dense(dense, nd, values) {
+            stop.store(true, Relaxed);
+            return SegmentEnd::NonFinite;
+        }
+        // Columns loaded so far (whole chunks, the last one shorter).
+        let mut loaded = 0;
+        let mut load_through = |band: &mut [f64], border: &mut [f64], column: usize| {
+            while loaded <= column.min(self.len - 1) {
+                if !self.load_columns(band, border, nd, values, loaded / LOAD_COLUMNS) {
+                    stop.store(true, Relaxed);
+                    return false;
+                }
+                loaded = (loaded + LOAD_COLUMNS).min(self.len);
+            }
+            true
+        };
         let mut inertia = Inertia::default();
         let mut checks = checks.iter().peekable();
-        for k in 0..self.elim {
-            let s = self.start[k];
-            let e = self.start[k + 1];
-            let w = e - s - 1;
-            // Column k and everything after it, so the updates borrow both at once.
-            let (head, rest) = band.split_at_mut(e);
-            let col = &mut head[s..];
-            let d = col[0];
-            if d == 0.0 || !d.is_finite() {
-                // The factorisation stops at a zero pivot, as the faer path does.
-                stop.store(true, Relaxed);
-                return SegmentEnd::ZeroPivot;
+        for k0 in (0..self.elim).step_by(LOAD_COLUMNS) {
+            let k1 = (k0 + LOAD_COLUMNS).min(self.elim);
+            // Each column updates the next few, as far as the chunk's last one reaches: they
+            // must hold their values first.
+            let reach = (k1 - 1) + (self.start[k1] - self.start[k1 - 1] - 1);
+            if !load_through(band, border, reach) {
+                return SegmentEnd::NonFinite;
             }
-            count(&mut inertia, d);
-            let inv = 1.0 / d;
-            let (bhead, brest) = border.split_at_mut((k + 1) * nd);
-            let bk = &mut bhead[k * nd..];
-            let below = &self.start[k + 1..=k + w];
-            // Each width of the few a band has gets its own unrolled copy of the update.
-            match w {
-                1 => update_below(1, col, below, e, inv, rest, bk, brest),
-                2 => update_below(2, col, below, e, inv, rest, bk, brest),
-                3 => update_below(3, col, below, e, inv, rest, bk, brest),
-                4 => update_below(4, col, below, e, inv, rest, bk, brest),
-                5 => update_below(5, col, below, e, inv, rest, bk, brest),
-                6 => update_below(6, col, below, e, inv, rest, bk, brest),
-                7 => update_below(7, col, below, e, inv, rest, bk, brest),
-                8 => update_below(8, col, below, e, inv, rest, bk, brest),
-                _ => update_below(w, col, below, e, inv, rest, bk, brest),
-            }
-            for r in 0..nd {
-                let lr = bk[r] * inv;
-                sub_scaled(&mut dense[r * nd..r * nd + r + 1], lr, bk);
-            }
-            scale(&mut col[1..], inv);
-            scale(bk, inv);
-            if let Some(&&(cut, most)) = checks.peek()
-                && cut as usize == k + 1
-            {
-                checks.next();
-                if inertia.negative > most as usize || stop.load(Relaxed) {
+            for k in k0..k1 {
+                let s = self.start[k];
+                let e = self.start[k + 1];
+                let w = e - s - 1;
+                // Column k and everything after it, so the updates borrow both at once.
+                let (head, rest) = band.split_at_mut(e);
+                let col = &mut head[s..];
+                let d = col[0];
+                if d == 0.0 || !d.is_finite() {
+                    // The factorisation stops at a zero pivot, as the faer path does.
                     stop.store(true, Relaxed);
-                    return SegmentEnd::Stopped(inertia);
+                    return SegmentEnd::ZeroPivot;
+                }
+                count(&mut inertia, d);
+                let inv = 1.0 / d;
+                let (bhead, brest) = border.split_at_mut((k + 1) * nd);
+                let bk = &mut bhead[k * nd..];
+                let below = &self.start[k + 1..=k + w];
+                // Each width of the few a band has gets its own unrolled copy of the update.
+                match w {
+                    1 => update_below(1, col, below, e, inv, rest, bk, brest),
+                    2 => update_below(2, col, below, e, inv, rest, bk, brest),
+                    3 => update_below(3, col, below, e, inv, rest, bk, brest),
+                    4 => update_below(4, col, below, e, inv, rest, bk, brest),
+                    5 => update_below(5, col, below, e, inv, rest, bk, brest),
+                    6 => update_below(6, col, below, e, inv, rest, bk, brest),
+                    7 => update_below(7, col, below, e, inv, rest, bk, brest),
+                    8 => update_below(8, col, below, e, inv, rest, bk, brest),
+                    _ => update_below(w, col, below, e, inv, rest, bk, brest),
+                }
+                for r in 0..nd {
+                    let lr = bk[r] * inv;
+                    sub_scaled(&mut dense[r * nd..r * nd + r + 1], lr, bk);
+                }
+                scale(&mut col[1..], inv);
+                scale(bk, inv);
+                if let Some(&&(cut, most)) = checks.peek()
+                    && cut as usize == k + 1
+                {
+                    checks.next();
+                    if inertia.negative > most as usize || stop.load(Relaxed) {
+                        stop.store(true, Relaxed);
+                        return SegmentEnd::Stopped(inertia);
+                    }
                 }
             }
+        }
+        // The separator's columns, which keep this segment's part of their Schur complement.
+        if self.len > 0 && !load_through(band, border, self.len - 1) {
+            return SegmentEnd::NonFinite;
         }
         SegmentEnd::Done(inertia)
     }
@@ -468,29 +585,6 @@ impl BandLdlt {
             .max()
             .unwrap_or(0)
     }
-}
-
-/// The runs `(start, length)` of the positions in `0..len` that `scatter` does not write.
-fn unwritten_runs(len: usize, scatter: &[(u32, u32)]) -> Vec<(u32, u32)> {
-    let mut written = vec![false; len];
-    for &(_, at) in scatter {
-        written[at as usize] = true;
-    }
-    let mut runs = Vec::new();
-    let mut k = 0;
-    while k < len {
-        if written[k] {
-            k += 1;
-            continue;
-        }
-        let start = k;
-        while k < len && !written[k] {
-            k += 1;
-        }
-        // Positions fit in 32 bits (checked with the factor's size).
-        runs.push((start as u32, (k - start) as u32));
-    }
-    runs
 }
 
 /// Runs `top` and `bottom`, one per segment, on two threads when the band is split, else in
@@ -737,8 +831,10 @@ impl SymmetricFactorization for BandLdlt {
             };
             scatter[side].push((slot as u32, at as u32));
         }
-        let lens = [top_len, total - top_len];
-        let unwritten = [0, 1].map(|side| unwritten_runs(lens[side], &scatter[side]));
+        let [top_scatter, bottom_scatter] = scatter;
+        let (mut top, mut bottom) = (top, bottom);
+        top.attach(top_scatter, nbord);
+        bottom.attach(bottom_scatter, nbord);
         self.n = n;
         self.nb = nb;
         self.nbord = nbord;
@@ -749,8 +845,6 @@ impl SymmetricFactorization for BandLdlt {
         self.bottom = bottom;
         self.sep = sep;
         self.slots = pattern.nnz();
-        self.scatter = scatter;
-        self.unwritten = unwritten;
         self.store = vec![0.0; total];
         self.schur = vec![0.0; tail * tail];
         self.work_tail = vec![0.0; tail + nbord];
@@ -773,22 +867,6 @@ impl SymmetricFactorization for BandLdlt {
         let nd = self.nbord;
         let (top, bottom) = (&self.top, &self.bottom);
         let (top_piece, bottom_piece) = self.store.split_at_mut(top.store_len(nd));
-        let [top_scatter, bottom_scatter] = &self.scatter;
-        let [top_zero, bottom_zero] = &self.unwritten;
-        // Every slot lands in one of the pieces, so loading them also checks that all values
-        // are finite (false: some value is not).
-        let load = |piece: &mut [f64], scatter: &[(u32, u32)], zero: &[(u32, u32)]| {
-            for &(start, len) in zero {
-                piece[start as usize..(start + len) as usize].fill(0.0);
-            }
-            let mut finite = true;
-            for &(slot, at) in scatter {
-                let v = values[slot as usize];
-                finite &= v.is_finite();
-                piece[at as usize] = v;
-            }
-            finite
-        };
         let checks = |side: usize| {
             if self.watching {
                 &self.checks[side][..]
@@ -801,38 +879,32 @@ impl SymmetricFactorization for BandLdlt {
         let stop = &stop;
         let (a, b) = per_segment(
             bottom.len > 0,
-            || {
-                load(top_piece, top_scatter, top_zero)
-                    .then(|| top.factor(top_piece, nd, top_checks, stop))
-            },
-            || {
-                load(bottom_piece, bottom_scatter, bottom_zero)
-                    .then(|| bottom.factor(bottom_piece, nd, bottom_checks, stop))
-            },
+            || top.factor(top_piece, values, nd, top_checks, stop),
+            || bottom.factor(bottom_piece, values, nd, bottom_checks, stop),
         );
-        // Per segment: `None` when a value was not finite.
-        let (Some(a), Some(b)) = (a, b) else {
-            // Found again for the error: the first such value and its column.
-            return Err(non_finite(values, &self.col_ptr));
-        };
-        let (a, b, stopped) = match (a, b) {
-            (SegmentEnd::ZeroPivot, _) | (_, SegmentEnd::ZeroPivot) => return Ok(ZERO_PIVOT),
-            (SegmentEnd::Done(a), SegmentEnd::Done(b)) => (a, b, false),
-            (
-                SegmentEnd::Done(a) | SegmentEnd::Stopped(a),
-                SegmentEnd::Done(b) | SegmentEnd::Stopped(b),
-            ) => (a, b, true),
+        let (SegmentEnd::Done(a), SegmentEnd::Done(b)) = (a, b) else {
+            // All values were loaded, and checked, only if both segments are done: a value
+            // that is not finite is the error, as if all had been loaded first.
+            if !all_finite(values) {
+                return Err(non_finite(values, &self.col_ptr));
+            }
+            if matches!(a, SegmentEnd::ZeroPivot) || matches!(b, SegmentEnd::ZeroPivot) {
+                return Ok(ZERO_PIVOT);
+            }
+            // Stopped: the pivots taken, fewer than the dimension, and more negative ones
+            // than a matrix of the watched form with the expected inertia can have.
+            let (a, b) = (a.pivots(), b.pivots());
+            return Ok(Inertia {
+                positive: a.positive + b.positive,
+                negative: a.negative + b.negative,
+                zero: 0,
+            });
         };
         let mut inertia = Inertia {
             positive: a.positive + b.positive,
             negative: a.negative + b.negative,
             zero: 0,
         };
-        if stopped {
-            // The pivots taken: fewer than the dimension, and more negative ones than a
-            // matrix of the watched form with the expected inertia can have.
-            return Ok(inertia);
-        }
         // The separator and border block: the sum of both segments' Schur complements.
         let (ns, m) = (self.sep, self.sep + nd);
         let s = &mut self.schur;
@@ -1261,6 +1333,25 @@ mod tests {
         f.analyze(&pattern, &Ordering::Natural).expect("analysis");
         assert_eq!(f.factor(&values).expect("factor").zero, 1);
         assert!(f.solve_in_place(&mut [1.0, 1.0]).is_err());
+        // A zero first pivot ends the elimination before most chunks are loaded: a value
+        // past it that is not finite is still the error.
+        let n = 3 * LOAD_COLUMNS;
+        let mut e: Vec<_> = (0..n)
+            .map(|i| (i, i, if i == 0 { 0.0 } else { 4.0 }))
+            .collect();
+        e.extend((1..n).map(|i| (i - 1, i, 1.0)));
+        let (pattern, mut values) = setup(n, &e);
+        f.analyze(&pattern, &Ordering::Natural).expect("analysis");
+        assert_eq!(f.factor(&values).expect("factor").zero, 1);
+        let last = values.len() - 1;
+        values[last] = f64::NAN;
+        assert_eq!(
+            f.factor(&values),
+            Err(LinsolveError::NonFinite {
+                index: last,
+                col: n - 1
+            })
+        );
         // A zero pivot in the border block.
         let (pattern, values) = setup(1, &[(0, 0, 0.0)]);
         f.analyze(&pattern, &Ordering::Natural).expect("analysis");

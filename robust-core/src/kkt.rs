@@ -106,7 +106,11 @@ pub struct KktSystem {
     v_slot: Vec<usize>,
     k_slot: Vec<usize>,
     values: Vec<f64>,
-    max_abs: f64,
+    /// The largest magnitude of `values` (`None`: not known since a diagonal assembly, found
+    /// when a residual needs it; a failed inertia test never does).
+    max_abs: Option<f64>,
+    /// Whether `values` hold an assembly that [`Self::assemble_diagonal`] can start from.
+    assembled: bool,
     solver: Backend,
     fallback: Option<String>,
     rhs: Vec<f64>,
@@ -127,14 +131,19 @@ const GATHER_CHUNK: usize = 16_384;
 struct Gather {
     start: Vec<u32>,
     entry: Vec<u32>,
+    /// The slots of the diagonal entries (the first of the list): those a change of the
+    /// diagonal alone changes.
+    diagonal: Vec<u32>,
 }
 
 impl Gather {
-    /// The gather for `slot[k]`, the slot of entry `k`, over the entries `gathered` keeps.
+    /// The gather for `slot[k]`, the slot of entry `k`, over the entries `gathered` keeps; the
+    /// first `diagonal_entries` are the diagonal's, one per slot.
     fn new(
         nnz: usize,
         slot: &[usize],
         gathered: impl Fn(usize) -> bool,
+        diagonal_entries: usize,
     ) -> Result<Self, LinsolveError> {
         let too_many = || {
             LinsolveError::InvalidPattern(format!("{} entries exceed 32-bit indices", slot.len()))
@@ -148,7 +157,15 @@ impl Gather {
             }
         };
         let (start, entry) = group_by_key(nnz, kept).ok_or_else(too_many)?;
-        Ok(Self { start, entry })
+        // Slots fit in 32 bits: there are fewer than entries. Ascending, for the parallel
+        // fill.
+        let mut diagonal: Vec<u32> = slot[..diagonal_entries].iter().map(|&s| s as u32).collect();
+        diagonal.sort_unstable();
+        Ok(Self {
+            start,
+            entry,
+            diagonal,
+        })
     }
 
     /// Writes every slot of `values` from `entry(k)`, the value of entry `k`, and returns the
@@ -176,6 +193,42 @@ impl Gather {
             .enumerate()
             .map(|(c, out)| fill_from(c * GATHER_CHUNK, out))
             .reduce(|| 0.0, f64::max)
+    }
+
+    /// Writes the diagonal slots of `values` alone (the others keep what the last
+    /// [`Self::fill`] wrote): the same bits as a full fill when only the diagonal entries
+    /// changed.
+    fn fill_diagonal(&self, values: &mut [f64], entry: impl Fn(usize) -> f64 + Sync) {
+        self.fill_slots(&self.diagonal, values, 0, &entry);
+    }
+
+    /// Writes `slots` (ascending) of the matrix whose values from slot `base` on are `values`:
+    /// halves in parallel down to a chunk.
+    fn fill_slots(
+        &self,
+        slots: &[u32],
+        values: &mut [f64],
+        base: usize,
+        entry: &(impl Fn(usize) -> f64 + Sync),
+    ) {
+        if slots.len() <= GATHER_CHUNK {
+            for &p in slots {
+                let p = p as usize;
+                let mut sum = 0.0;
+                for &k in &self.entry[self.start[p] as usize..self.start[p + 1] as usize] {
+                    sum += entry(k as usize);
+                }
+                values[p - base] = sum;
+            }
+            return;
+        }
+        let (lo, hi) = slots.split_at(slots.len() / 2);
+        let cut = hi[0] as usize;
+        let (values_lo, values_hi) = values.split_at_mut(cut - base);
+        rayon::join(
+            || self.fill_slots(lo, values_lo, base, entry),
+            || self.fill_slots(hi, values_hi, cut, entry),
+        );
     }
 }
 
@@ -341,7 +394,7 @@ impl KktSystem {
         let (pattern, slot) = pattern_from_fn(dim, len, entry)?;
         // The low-rank block's diagonal entries only place its slots (K's values fill them).
         let gathered = |k: usize| k < n + m || (dim..j_end).contains(&k);
-        let gather = Gather::new(pattern.nnz(), &slot, gathered)?;
+        let gather = Gather::new(pattern.nnz(), &slot, gathered, n + m)?;
         let v_slot = slot[j_end..v_end].to_vec();
         let k_slot = slot[v_end..].to_vec();
         let mut fallback = None;
@@ -396,7 +449,8 @@ impl KktSystem {
             v_slot,
             k_slot,
             values: vec![0.0; nnz],
-            max_abs: 0.0,
+            max_abs: None,
+            assembled: false,
             solver,
             fallback,
             rhs: vec![0.0; dim],
@@ -440,6 +494,7 @@ impl KktSystem {
             row[c - n] = r;
             entry[c - n] = self.nnz_j + k;
         }
+        self.assembled = false;
         self.condensed = Some(Condensed {
             row,
             entry,
@@ -454,6 +509,7 @@ impl KktSystem {
 
     /// Removes the variables [`Self::condense_appended`] added: the analysed system again.
     pub fn drop_condensed(&mut self) {
+        self.assembled = false;
         self.condensed = None;
     }
 
@@ -536,6 +592,25 @@ impl KktSystem {
 
     /// Writes the values of the matrix in place.
     pub fn assemble(&mut self, v: &KktValues<'_>) -> Result<(), LinsolveError> {
+        self.assemble_slots(v, false)
+    }
+
+    /// [`Self::assemble`] for values that differ from the last assembly's in the diagonal,
+    /// `delta_w` and `delta_c` alone (the Hessian, the Jacobian and the low-rank block are
+    /// taken as those assembled last): only the diagonal slots are computed again, with the
+    /// bits of a full assembly. What an inertia correction changes between its attempts. In
+    /// full when nothing has been assembled since the pattern changed, or with a low-rank
+    /// block.
+    pub fn assemble_diagonal(&mut self, v: &KktValues<'_>) -> Result<(), LinsolveError> {
+        self.assemble_slots(v, self.assembled && self.r == 0)
+    }
+
+    /// [`Self::assemble`] of every slot, or of the diagonal slots alone.
+    fn assemble_slots(
+        &mut self,
+        v: &KktValues<'_>,
+        diagonal_only: bool,
+    ) -> Result<(), LinsolveError> {
         let check = |expected: usize, got: usize| {
             if expected == got {
                 Ok(())
@@ -547,6 +622,7 @@ impl KktSystem {
         check(self.nnz_h, v.hessian.len())?;
         check(self.nnz_j + count, v.jacobian.len())?;
         check(self.n + count, v.diagonal.len())?;
+        self.assembled = false;
         let (n, dim) = (self.n, self.n + self.m + self.r);
         if let Some(c) = &mut self.condensed {
             c.shift.fill(0.0);
@@ -577,7 +653,12 @@ impl KktSystem {
                 }
             }
         };
-        self.max_abs = self.gather.fill(&mut self.values, entry);
+        self.max_abs = if diagonal_only {
+            self.gather.fill_diagonal(&mut self.values, entry);
+            None
+        } else {
+            Some(self.gather.fill(&mut self.values, entry))
+        };
         if let Backend::Banded(band) = &mut self.solver {
             // The constraint rows' diagonal is `-delta_c - shift`, and every shift `a^2 / d`
             // is at least zero while the condensed pivots `d` are positive.
@@ -604,8 +685,9 @@ impl KktSystem {
                     k += 1;
                 }
             }
-            self.max_abs = self.values.iter().fold(0.0_f64, |a, x| a.max(x.abs()));
+            self.max_abs = None;
         }
+        self.assembled = true;
         Ok(())
     }
 
@@ -703,11 +785,19 @@ impl KktSystem {
     }
 
     /// Refinement of `x` against the right-hand side held in `self.rhs`.
+    /// The largest magnitude of the assembled values.
+    fn max_abs(&mut self) -> f64 {
+        *self
+            .max_abs
+            .get_or_insert_with(|| self.values.iter().fold(0.0_f64, |a, x| a.max(x.abs())))
+    }
+
     fn refine_in_place(
         &mut self,
         x: &mut [f64],
         refine: Refinement,
     ) -> Result<SolveReport, LinsolveError> {
+        let max_abs = self.max_abs();
         let b = &self.rhs;
         let solver = self.solver.get();
         let norm_b = b.iter().fold(0.0_f64, |a, v| a.max(v.abs()));
@@ -723,7 +813,7 @@ impl KktSystem {
             }
             let norm_r = self.residual.iter().fold(0.0_f64, |a, v| a.max(v.abs()));
             let norm_x = x.iter().fold(0.0_f64, |a, v| a.max(v.abs()));
-            let denom = self.max_abs * norm_x + norm_b;
+            let denom = max_abs * norm_x + norm_b;
             ratio = if denom > 0.0 { norm_r / denom } else { norm_r };
             if !ratio.is_finite() {
                 return Err(LinsolveError::NonFinite { index: 0, col: 0 });
@@ -829,28 +919,52 @@ mod tests {
         .unwrap();
         // The reference: each entry added into its slot, in the order they are listed.
         let (pattern, values) = k.matrix();
+        let (pattern, values) = (pattern.clone(), values.to_vec());
         let slot = |r: usize, c: usize| {
             let (i, j) = (r.min(c), r.max(c));
             let col = &pattern.row_idx[pattern.col_ptr[j]..pattern.col_ptr[j + 1]];
             pattern.col_ptr[j] + col.binary_search(&i).unwrap()
         };
-        let mut expected = vec![0.0; pattern.nnz()];
-        for i in 0..n {
-            expected[slot(i, i)] += diag[i] + delta_w;
-        }
-        for i in 0..m {
-            expected[slot(n + i, n + i)] -= delta_c;
-        }
-        for (&(r, c), &v) in hessian.iter().zip(&hess) {
-            expected[slot(r, c)] += v;
-        }
-        for (&(r, c), &v) in jacobian.iter().zip(&jac) {
-            expected[slot(n + r, c)] += v;
-        }
+        let reference = |diag: &[f64], delta_w: f64, delta_c: f64| {
+            let mut expected = vec![0.0; pattern.nnz()];
+            for i in 0..n {
+                expected[slot(i, i)] += diag[i] + delta_w;
+            }
+            for i in 0..m {
+                expected[slot(n + i, n + i)] -= delta_c;
+            }
+            for (&(r, c), &v) in hessian.iter().zip(&hess) {
+                expected[slot(r, c)] += v;
+            }
+            for (&(r, c), &v) in jacobian.iter().zip(&jac) {
+                expected[slot(n + r, c)] += v;
+            }
+            expected
+        };
+        let expected = reference(&diag, delta_w, delta_c);
         let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-        assert_eq!(bits(values), bits(&expected));
+        assert_eq!(bits(&values), bits(&expected));
         let max_abs = expected.iter().fold(0.0_f64, |a, x| a.max(x.abs()));
-        assert_eq!(k.max_abs, max_abs);
+        assert_eq!(k.max_abs, Some(max_abs));
+        // An inertia correction's next attempt: the diagonal slots alone, the same bits, and
+        // the largest magnitude found again (here on the diagonal) when a residual needs it.
+        let diag: Vec<f64> = diag.iter().map(|d| d * 1e3).collect();
+        let (delta_w, delta_c) = (7.0 / 3.0, 1e-6 / 3.0);
+        k.assemble_diagonal(&KktValues {
+            hessian: &hess,
+            diagonal: &diag,
+            jacobian: &jac,
+            delta_w,
+            delta_c,
+            low_rank: None,
+        })
+        .unwrap();
+        assert_eq!(k.max_abs, None);
+        let expected = reference(&diag, delta_w, delta_c);
+        assert_eq!(bits(&k.values), bits(&expected));
+        let max_abs = expected.iter().fold(0.0_f64, |a, x| a.max(x.abs()));
+        assert!(max_abs > 1e3);
+        assert_eq!(k.max_abs(), max_abs);
     }
 
     /// Two variables, two constraints and their slack pairs `p, n` (restoration's form): the
@@ -1212,6 +1326,25 @@ mod tests {
                     if stages == 12_000 {
                         // Each segment meets a bad stage at its start.
                         assert!(band.positive + band.negative < (n + m) / 4, "{band:?}");
+                        // A value the stopped elimination never loaded is still found.
+                        let mut hv = hv.clone();
+                        hv[stages / 2] = f64::NAN;
+                        let mut k = KktSystem::with_solver(
+                            n,
+                            m,
+                            &hess,
+                            &jac,
+                            0,
+                            &Ordering::Amd,
+                            LinearSolver::Banded,
+                        )
+                        .expect("analysis");
+                        k.assemble(&KktValues {
+                            hessian: &hv,
+                            ..values
+                        })
+                        .expect("assembly");
+                        assert!(matches!(k.factor(), Err(LinsolveError::NonFinite { .. })));
                     }
                 } else {
                     assert_eq!(band, faer, "{stages} {bad:?}");

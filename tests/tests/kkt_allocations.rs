@@ -65,7 +65,12 @@ fn assembly_factorisation_and_solves_do_not_allocate() {
                 delta_c: 1e-8,
                 low_rank: None,
             };
-            k.assemble(&values).expect("assembly");
+            // Odd rounds as an inertia correction's next attempt: the diagonal alone.
+            if round % 2 == 0 {
+                k.assemble(&values).expect("assembly");
+            } else {
+                k.assemble_diagonal(&values).expect("assembly");
+            }
             let inertia = k.factor().expect("factor");
             assert_eq!(inertia.zero, 0);
             rhs.iter_mut()

@@ -517,10 +517,14 @@ impl<'a, 's> Solver<'a, 's> {
         }
     }
 
+    /// Assembles and factors the KKT matrix; `retry`: only the diagonal, `dw` or `dc` differ
+    /// from the matrix factored last (an inertia correction's next attempt).
+    #[allow(clippy::too_many_arguments)]
     fn assemble_factor(
         &mut self,
         sh: &mut Shared<'_>,
         hess_zero: bool,
+        retry: bool,
         diag: &[f64],
         dw: f64,
         dc: f64,
@@ -539,16 +543,20 @@ impl<'a, 's> Solver<'a, 's> {
             None
         };
         let kkt = self.kkt.as_mut().ok_or(LinsolveError::NotFactored)?;
-        let r = kkt
-            .assemble(&KktValues {
-                hessian: hess,
-                diagonal: diag,
-                jacobian: &self.jac,
-                delta_w: dw,
-                delta_c: dc,
-                low_rank,
-            })
-            .and_then(|_| kkt.factor());
+        let values = KktValues {
+            hessian: hess,
+            diagonal: diag,
+            jacobian: &self.jac,
+            delta_w: dw,
+            delta_c: dc,
+            low_rank,
+        };
+        let r = if retry {
+            kkt.assemble_diagonal(&values)
+        } else {
+            kkt.assemble(&values)
+        }
+        .and_then(|_| kkt.factor());
         sh.factorizations += 1;
         sh.la_seconds += t.elapsed().as_secs_f64();
         r
@@ -617,7 +625,7 @@ impl<'a, 's> Solver<'a, 's> {
             &[0.0, 1e-8]
         };
         for &dc in tries {
-            let inertia = match self.assemble_factor(sh, true, &ones, 0.0, dc) {
+            let inertia = match self.assemble_factor(sh, true, false, &ones, 0.0, dc) {
                 Ok(i) => i,
                 Err(_) => break,
             };
@@ -711,9 +719,9 @@ impl<'a, 's> Solver<'a, 's> {
         let dc_value =
             st.jacobian_regularization_value * self.mu.powf(st.jacobian_regularization_exponent);
         let mut dc = if self.jac_degenerate { dc_value } else { 0.0 };
-        loop {
+        for attempt in 0.. {
             let inertia = self
-                .assemble_factor(sh, false, &wk.diag, dw, dc)
+                .assemble_factor(sh, false, attempt > 0, &wk.diag, dw, dc)
                 .map_err(|e| StepFail::Linear(e.to_string()))?;
             let mut singular = inertia.zero > 0;
             if !singular && inertia == expected {
