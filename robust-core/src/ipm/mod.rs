@@ -137,7 +137,7 @@ fn solve_on_pool<P: NlpProblem + ?Sized>(
     ));
     observer.message(&format!(
         "Number of nonzeros in the Jacobian: {:>8}",
-        prep.last_jacobian().0.len()
+        prep.user_jacobian_structure().len()
     ));
     observer.message(&format!(
         "Number of nonzeros in the Hessian.: {:>8}{}\n",
@@ -347,9 +347,11 @@ fn solve_on_pool<P: NlpProblem + ?Sized>(
     // Fixed variables: the multiplier that closes their stationarity row.
     if nx < n {
         let mut r = prep.last_grad_full.clone();
-        let (js, jv) = prep.last_jacobian();
-        for (k, &(row, col)) in js.iter().enumerate() {
-            r[col] += jv[k] * lambda[row];
+        // Kept: with a variable fixed the internal Jacobian is not the user's.
+        if let Some(jv) = prep.last_jacobian() {
+            for (k, &(row, col)) in prep.user_jacobian_structure().iter().enumerate() {
+                r[col] += jv[k] * lambda[row];
+            }
         }
         for i in 0..n {
             if prep.pos[i].is_none() {

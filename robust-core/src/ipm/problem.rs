@@ -12,6 +12,7 @@ use std::time::Instant;
 use super::settings::Settings;
 use super::solution::SolveStats;
 use super::status::SolveError;
+use crate::linsolve::all_finite;
 use crate::nlp::{EvalError, NlpProblem};
 
 /// Why an evaluation failed.
@@ -95,6 +96,10 @@ fn guarded<T>(
 }
 
 fn first_non_finite(v: &[f64]) -> Option<usize> {
+    // The vectorised test first: the search is for the error's message.
+    if all_finite(v) {
+        return None;
+    }
     v.iter().position(|x| !x.is_finite())
 }
 
@@ -130,7 +135,7 @@ pub(crate) struct Prepared<'a, P: NlpProblem + ?Sized> {
     jac_src: Vec<Option<usize>>,
     jac_int: Vec<(usize, usize)>,
     /// The internal Jacobian is the original one, entry for entry and unscaled (`jac_same`
-    /// and every `con_scale` 1): its values are copied as they are.
+    /// and every `con_scale` 1): the user's problem writes it (`jac_buf` is then empty).
     jac_direct: bool,
     hess_orig: Vec<(usize, usize)>,
     hess_src: Vec<usize>,
@@ -298,7 +303,11 @@ impl<'a, P: NlpProblem + ?Sized> Prepared<'a, P> {
             x_full,
             obj_scale: 1.0,
             con_scale: vec![1.0; m],
-            jac_buf: vec![0.0; jac_orig.len()],
+            jac_buf: if jac_same {
+                Vec::new()
+            } else {
+                vec![0.0; jac_orig.len()]
+            },
             hess_buf: if hess_direct {
                 Vec::new()
             } else {
@@ -358,6 +367,10 @@ impl<'a, P: NlpProblem + ?Sized> Prepared<'a, P> {
             };
         }
         self.jac_direct &= self.con_scale.iter().all(|&s| s == 1.0);
+        if !self.jac_direct {
+            // Scaled: the user's values are kept apart from the internal ones.
+            self.jac_buf.resize(self.jac_orig.len(), 0.0);
+        }
         self.set_bounds(settings.bound_relax_factor);
         Ok(())
     }
@@ -553,13 +566,13 @@ impl<P: NlpProblem + ?Sized> Inner for Prepared<'_, P> {
     fn jac(&mut self, w: &[f64], out: &mut [f64]) -> Result<(), EvalFail> {
         self.load(w);
         let x = std::mem::take(&mut self.x_full);
+        // Entry for entry the internal Jacobian: the values go straight to `out`.
         let mut j = std::mem::take(&mut self.jac_buf);
-        let r = self.eval_jac_full(&x, &mut j);
+        let r = self.eval_jac_full(&x, if self.jac_direct { out } else { &mut j });
         self.x_full = x;
         self.jac_buf = j;
         r?;
         if self.jac_direct {
-            out.copy_from_slice(&self.jac_buf);
             return Ok(());
         }
         if self.jac_same {
@@ -620,9 +633,16 @@ impl<P: NlpProblem + ?Sized> Inner for Prepared<'_, P> {
 }
 
 impl<P: NlpProblem + ?Sized> Prepared<'_, P> {
-    /// Full Jacobian values at the last evaluation (fixed columns included), and its structure.
-    pub fn last_jacobian(&self) -> (&[(usize, usize)], &[f64]) {
-        (&self.jac_orig, &self.jac_buf)
+    /// The structure of the user's Jacobian (fixed columns included).
+    pub fn user_jacobian_structure(&self) -> &[(usize, usize)] {
+        &self.jac_orig
+    }
+
+    /// The user's Jacobian values at the last evaluation, in the order of
+    /// [`Self::user_jacobian_structure`]; `None` when they go to the algorithm as they are
+    /// (no variable fixed, no scaling) and are not kept.
+    pub fn last_jacobian(&self) -> Option<&[f64]> {
+        (!self.jac_direct).then_some(&self.jac_buf[..])
     }
 
     /// Direct access to the user's problem (derivative test).

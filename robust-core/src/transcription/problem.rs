@@ -21,6 +21,7 @@
 
 use super::scenario::{HessianMode, Resolved, RobustForm};
 use crate::derivatives::{self, Jacobians, SecondDerivatives};
+use crate::linsolve::all_finite;
 use crate::model::{Model, Scalar};
 use crate::nlp::{EvalError, NlpProblem};
 use crate::robust::{self, RobustDerivatives, Spectrum};
@@ -156,7 +157,7 @@ fn check(ok: bool, what: impl FnOnce() -> String) -> Result<(), EvalError> {
     }
 }
 
-fn all_finite<'a>(v: impl IntoIterator<Item = &'a f64>) -> bool {
+fn all_finite_in<'a>(v: impl IntoIterator<Item = &'a f64>) -> bool {
     v.into_iter().all(|x| x.is_finite())
 }
 
@@ -718,7 +719,7 @@ where
             let (xk, uk) = point::<NX, NU>(x, k, stride);
             let j = derivatives::jacobians(model, &res.disc, &xk, &uk);
             check(
-                all_finite(j.f.iter().chain(j.a.iter()).chain(j.b.iter())),
+                all_finite_in(j.f.iter().chain(j.a.iter()).chain(j.b.iter())),
                 || format!("non-finite dynamics at stage {k}"),
             )?;
             *slot = j;
@@ -767,9 +768,9 @@ where
                     None,
                 )
             };
-            let ok = s.fxx.iter().all(|m| all_finite(m.iter()))
-                && s.fxu.iter().all(|m| all_finite(m.iter()))
-                && s.fuu.iter().all(|m| all_finite(m.iter()));
+            let ok = s.fxx.iter().all(|m| all_finite_in(m.iter()))
+                && s.fxu.iter().all(|m| all_finite_in(m.iter()))
+                && s.fuu.iter().all(|m| all_finite_in(m.iter()));
             check(ok, || format!("non-finite second derivatives at stage {k}"))?;
             *slot = s;
             *curv = c;
@@ -1148,7 +1149,7 @@ where
             out[len - ww.len()..].copy_from_slice(ww);
             ww.fill(0.0);
         }
-        check(all_finite(out.iter().chain(ww.iter())), || {
+        check(all_finite_in(out.iter().chain(ww.iter())), || {
             format!("non-finite Hessian at stage {k}")
         })
     }
@@ -1495,7 +1496,7 @@ where
                 }
             }
         }
-        check(all_finite(grad.iter()), || "non-finite gradient".into())
+        check(all_finite(grad), || "non-finite gradient".into())
     }
 
     fn constraints(&mut self, x: &[f64], c: &mut [f64]) -> Result<(), EvalError> {
@@ -1539,7 +1540,7 @@ where
                 c[r0 + i] = xn[i] - r.goal[i];
             }
         }
-        check(all_finite(c.iter()), || "non-finite constraints".into())
+        check(all_finite(c), || "non-finite constraints".into())
     }
 
     fn jacobian_values(&mut self, x: &[f64], values: &mut [f64]) -> Result<(), EvalError> {
@@ -1561,7 +1562,7 @@ where
             0,
             &|k, out, _| {
                 self.jacobian_stage(x, k, out);
-                check(all_finite(out.iter()), || {
+                check(all_finite(out), || {
                     format!("non-finite Jacobian at stage {k}")
                 })
             },
@@ -1607,7 +1608,7 @@ where
                 p += 1;
             }
         }
-        check(all_finite(values[self.lay.hess[n_st]..].iter()), || {
+        check(all_finite(&values[self.lay.hess[n_st]..]), || {
             "non-finite Hessian".into()
         })
     }
