@@ -67,9 +67,9 @@ const SPLIT_MIN_ROWS: usize = 20_000;
 /// A separator wider than this and the two-segment split is not used.
 const MAX_SEPARATOR: usize = 64;
 
-/// Columns a segment loads from the values at a time, just ahead of their elimination: the
-/// chunk is still in cache when it is factored, and a factorisation that stops early loads
-/// only what it reached.
+/// Columns a segment loads from the values at a time, just ahead of their elimination, so
+/// that a factorisation that stops early loads only what it reached (one that runs to the
+/// end takes the time of a load of everything first).
 const LOAD_COLUMNS: usize = 256;
 
 /// Band `L D L^T` with a dense border, without pivoting.

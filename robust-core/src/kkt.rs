@@ -906,17 +906,17 @@ mod tests {
         let jac: Vec<f64> = (0..jacobian.len()).map(|k| value(k, 0.2)).collect();
         let diag: Vec<f64> = (0..n).map(|k| value(k, 0.3)).collect();
         let (delta_w, delta_c) = (1.0 / 3.0, 1e-8 / 7.0);
-        let mut k = KktSystem::new(n, m, &hessian, &jacobian, 0, &Ordering::Amd).unwrap();
-        assert!(k.pattern.nnz() > GATHER_CHUNK);
-        k.assemble(&KktValues {
+        let values_with = |diagonal, delta_w, delta_c| KktValues {
             hessian: &hess,
-            diagonal: &diag,
+            diagonal,
             jacobian: &jac,
             delta_w,
             delta_c,
             low_rank: None,
-        })
-        .unwrap();
+        };
+        let mut k = KktSystem::new(n, m, &hessian, &jacobian, 0, &Ordering::Amd).unwrap();
+        assert!(k.pattern.nnz() > GATHER_CHUNK);
+        k.assemble(&values_with(&diag, delta_w, delta_c)).unwrap();
         // The reference: each entry added into its slot, in the order they are listed.
         let (pattern, values) = k.matrix();
         let (pattern, values) = (pattern.clone(), values.to_vec());
@@ -950,15 +950,8 @@ mod tests {
         // the largest magnitude found again (here on the diagonal) when a residual needs it.
         let diag: Vec<f64> = diag.iter().map(|d| d * 1e3).collect();
         let (delta_w, delta_c) = (7.0 / 3.0, 1e-6 / 3.0);
-        k.assemble_diagonal(&KktValues {
-            hessian: &hess,
-            diagonal: &diag,
-            jacobian: &jac,
-            delta_w,
-            delta_c,
-            low_rank: None,
-        })
-        .unwrap();
+        k.assemble_diagonal(&values_with(&diag, delta_w, delta_c))
+            .unwrap();
         assert_eq!(k.max_abs, None);
         let expected = reference(&diag, delta_w, delta_c);
         assert_eq!(bits(&k.values), bits(&expected));
