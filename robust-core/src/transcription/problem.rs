@@ -824,20 +824,21 @@ where
             .sum()
     }
 
-    /// The propagation and margin rows of stage `k`.
-    fn extra_constraints(&self, x: &[f64], k: usize, c: &mut [f64]) {
+    /// The propagation and margin rows of stage `k` into `rows`, the stage's rows (from
+    /// `lay.row[k]`).
+    fn extra_constraints(&self, x: &[f64], k: usize, rows: &mut [f64]) {
         let w = self.gain_at(x, k);
         let uk = self.control(x, k);
         let e = self.margin_ellipsoid(x, k);
         if let Some(next) = self.ellipsoid(x, k + 1) {
             let j = &self.jac[k];
             let res = next - super::propagated::propagate(&(j.a + j.b * w), &e, &self.res.sigma_w);
-            let p0 = self.propagation_row(k);
-            super::propagated::pack(&res, &mut c[p0..p0 + self.lay.ne]);
+            let p0 = self.propagation_row(k) - self.lay.row[k];
+            super::propagated::pack(&res, &mut rows[p0..p0 + self.lay.ne]);
         }
-        let m0 = self.margin_row(k);
+        let m0 = self.margin_row(k) - self.lay.row[k];
         for (i, mr) in self.lay.margin.iter().enumerate() {
-            c[m0 + i] = mr.value(self.res.margin, &uk, &w, &e);
+            rows[m0 + i] = mr.value(self.res.margin, &uk, &w, &e);
         }
     }
 
@@ -1508,31 +1509,39 @@ where
         for i in 0..NX {
             c[i] = x0[i] - r.x0[i];
         }
-        for k in 0..r.horizon {
-            let r0 = lay.row[k];
-            let next = self.state(x, k + 1);
-            let f = &self.jac[k].f;
-            for i in 0..NX {
-                c[r0 + i] = next[i] - f[i];
-            }
-            if lay.ng > 0 {
-                let (xk, uk) = self.stage_point(x, k);
-                for g in 0..lay.ng {
-                    c[r0 + NX + g] = self.path.value(g, k, &xk, &uk);
+        // Each stage's rows from `lay.row[k]`, in parallel on long horizons.
+        for_each_block(
+            r.horizon,
+            &|k| lay.row[k],
+            &mut c[lay.row[0]..],
+            &mut [],
+            0,
+            &|k, rows, _| {
+                let next = self.state(x, k + 1);
+                let f = &self.jac[k].f;
+                for i in 0..NX {
+                    rows[i] = next[i] - f[i];
                 }
-            }
-            if let Some(i) = self.robust_index(k) {
-                let row = r0 + NX + lay.ng;
-                match r.form {
-                    RobustForm::Constraint => c[row] = self.spec[i].d_max,
-                    RobustForm::Epigraph => c[row] = x[lay.slack0 + i] - self.spec[i].d_max,
-                    RobustForm::Objective | RobustForm::Propagated | RobustForm::Off => {}
+                if lay.ng > 0 {
+                    let (xk, uk) = self.stage_point(x, k);
+                    for g in 0..lay.ng {
+                        rows[NX + g] = self.path.value(g, k, &xk, &uk);
+                    }
                 }
-            }
-            if lay.ne > 0 || !lay.margin.is_empty() {
-                self.extra_constraints(x, k, c);
-            }
-        }
+                if let Some(i) = self.robust_index(k) {
+                    let row = NX + lay.ng;
+                    match r.form {
+                        RobustForm::Constraint => rows[row] = self.spec[i].d_max,
+                        RobustForm::Epigraph => rows[row] = x[lay.slack0 + i] - self.spec[i].d_max,
+                        RobustForm::Objective | RobustForm::Propagated | RobustForm::Off => {}
+                    }
+                }
+                if lay.ne > 0 || !lay.margin.is_empty() {
+                    self.extra_constraints(x, k, rows);
+                }
+                Ok(())
+            },
+        )?;
         if r.terminal_constraint {
             let r0 = lay.row[r.horizon];
             let xn = self.state(x, r.horizon);
