@@ -247,18 +247,9 @@ impl Segment {
         band[self.start[c0]..self.start[c1]].fill(0.0);
         border[c0 * nd..c1 * nd].fill(0.0);
         let slots = |cut: &[u32]| &self.scatter[cut[j] as usize..cut[j + 1] as usize];
-        let mut finite = true;
-        for &(slot, at) in slots(&self.band_cut) {
-            let v = values[slot as usize];
-            finite &= v.is_finite();
-            band[at as usize] = v;
-        }
-        for &(slot, at) in slots(&self.border_cut) {
-            let v = values[slot as usize];
-            finite &= v.is_finite();
-            border[at as usize - self.band_len] = v;
-        }
-        finite
+        // Both loads run: a value that is not finite ends the factorisation either way.
+        let band_finite = scatter_into(band, 0, slots(&self.band_cut), values);
+        scatter_into(border, self.band_len, slots(&self.border_cut), values) && band_finite
     }
 
     /// Writes the border block from `values` into `dense` (zeros where no slot lands); false
@@ -267,13 +258,7 @@ impl Segment {
         dense.fill(0.0);
         let first = self.border_cut.last().map_or(0, |&c| c as usize);
         let base = self.band_len + self.len * nd;
-        let mut finite = true;
-        for &(slot, at) in &self.scatter[first..] {
-            let v = values[slot as usize];
-            finite &= v.is_finite();
-            dense[at as usize - base] = v;
-        }
-        finite
+        scatter_into(dense, base, &self.scatter[first..], values)
     }
 
     /// Entries of this segment's piece of the store (none for an empty segment).
@@ -587,6 +572,18 @@ impl BandLdlt {
     }
 }
 
+/// Writes `values[slot]` to `dst[at - base]` for every `(slot, at)` of `slots`; false if a
+/// value is not finite.
+fn scatter_into(dst: &mut [f64], base: usize, slots: &[(u32, u32)], values: &[f64]) -> bool {
+    let mut finite = true;
+    for &(slot, at) in slots {
+        let v = values[slot as usize];
+        finite &= v.is_finite();
+        dst[at as usize - base] = v;
+    }
+    finite
+}
+
 /// Runs `top` and `bottom`, one per segment, on two threads when the band is split, else in
 /// turn (the bottom segment is then empty and its work nothing).
 fn per_segment<A: Send, B: Send>(
@@ -882,7 +879,12 @@ impl SymmetricFactorization for BandLdlt {
             || top.factor(top_piece, values, nd, top_checks, stop),
             || bottom.factor(bottom_piece, values, nd, bottom_checks, stop),
         );
-        let (SegmentEnd::Done(a), SegmentEnd::Done(b)) = (a, b) else {
+        let mut inertia = Inertia {
+            positive: a.pivots().positive + b.pivots().positive,
+            negative: a.pivots().negative + b.pivots().negative,
+            zero: 0,
+        };
+        if !matches!((a, b), (SegmentEnd::Done(_), SegmentEnd::Done(_))) {
             // All values were loaded, and checked, only if both segments are done: a value
             // that is not finite is the error, as if all had been loaded first.
             if !all_finite(values) {
@@ -893,18 +895,8 @@ impl SymmetricFactorization for BandLdlt {
             }
             // Stopped: the pivots taken, fewer than the dimension, and more negative ones
             // than a matrix of the watched form with the expected inertia can have.
-            let (a, b) = (a.pivots(), b.pivots());
-            return Ok(Inertia {
-                positive: a.positive + b.positive,
-                negative: a.negative + b.negative,
-                zero: 0,
-            });
-        };
-        let mut inertia = Inertia {
-            positive: a.positive + b.positive,
-            negative: a.negative + b.negative,
-            zero: 0,
-        };
+            return Ok(inertia);
+        }
         // The separator and border block: the sum of both segments' Schur complements.
         let (ns, m) = (self.sep, self.sep + nd);
         let s = &mut self.schur;

@@ -784,7 +784,6 @@ impl KktSystem {
         }
     }
 
-    /// Refinement of `x` against the right-hand side held in `self.rhs`.
     /// The largest magnitude of the assembled values.
     fn max_abs(&mut self) -> f64 {
         *self
@@ -792,6 +791,7 @@ impl KktSystem {
             .get_or_insert_with(|| self.values.iter().fold(0.0_f64, |a, x| a.max(x.abs())))
     }
 
+    /// Refinement of `x` against the right-hand side held in `self.rhs`.
     fn refine_in_place(
         &mut self,
         x: &mut [f64],

@@ -694,8 +694,6 @@ mod tests {
     use rand::{RngExt, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
-    /// The counting sort groups by key and keeps each key's items in their order: the result
-    /// of a stable sort by key, with `start` bounding each key's run (empty keys included).
     #[test]
     fn all_finite_finds_every_kind_of_non_finite_value_anywhere() {
         for len in [0, 7, FINITE_CHUNK + 3, 5 * FINITE_CHUNK] {
@@ -718,6 +716,8 @@ mod tests {
         }
     }
 
+    /// The counting sort groups by key and keeps each key's items in their order: the result
+    /// of a stable sort by key, with `start` bounding each key's run (empty keys included).
     #[test]
     fn group_by_key_is_a_stable_sort_by_key() {
         let mut rng = ChaCha8Rng::seed_from_u64(11);
