@@ -395,6 +395,58 @@ fn finite_points(points: impl Iterator<Item = (f64, f64)>) -> Points {
         .collect()
 }
 
+/// A chart with both axes in `f64`, as [`axes`] builds it.
+type Chart<'a, DB> = ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// The finite `points` without those that fall on the same pixel of `chart` as the point kept
+/// before them. Backends draw between whole pixels, so the path drawn is the same; a long
+/// trajectory that holds still (100,000 stages at the top) draws a few segments instead of
+/// one per stage, which would otherwise take seconds for each figure.
+fn on_pixels<DB: DrawingBackend>(
+    chart: &Chart<'_, DB>,
+    points: impl IntoIterator<Item = (f64, f64)>,
+) -> Points {
+    let mut last = None;
+    let mut kept = Vec::new();
+    for p in points {
+        if !(p.0.is_finite() && p.1.is_finite()) {
+            continue;
+        }
+        let pixel = Some(chart.backend_coord(&p));
+        if pixel != last {
+            last = pixel;
+            kept.push(p);
+        }
+    }
+    kept
+}
+
+/// Points per piece of a polyline in [`polyline`].
+const POLYLINE_PIECE: usize = 64;
+
+/// Draws the polyline through `points` (see [`on_pixels`]) on `chart` in pieces of
+/// [`POLYLINE_PIECE`] points, each piece starting where the one before ends. A thick line is
+/// filled as one polygon, and a polygon of 100,000 vertices that crosses itself (a long noisy
+/// rollout) costs the scanline fill seconds; pieces of a few hundred keep each fill small.
+fn polyline<DB: DrawingBackend>(
+    chart: &mut Chart<'_, DB>,
+    points: impl IntoIterator<Item = (f64, f64)>,
+    style: ShapeStyle,
+) -> DrawResult {
+    let points = on_pixels(chart, points);
+    let mut start = 0;
+    loop {
+        let end = (start + POLYLINE_PIECE).min(points.len());
+        chart
+            .draw_series(LineSeries::new(points[start..end].iter().copied(), style))
+            .map_err(err)?;
+        if end == points.len() {
+            return Ok(());
+        }
+        start = end - 1;
+    }
+}
+
 /// One legend entry: a line sample (solid or dashed) and its label.
 struct Entry {
     label: String,
@@ -496,7 +548,7 @@ fn axes<'a, DB: DrawingBackend>(
     y: Range<f64>,
     x_desc: &str,
     y_desc: &str,
-) -> Result<ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>, String> {
+) -> Result<Chart<'a, DB>, String> {
     let mut chart = ChartBuilder::on(area)
         .margin(18)
         .x_label_area_size(75)
@@ -588,14 +640,10 @@ impl Draw for StateSpace<'_> {
         let mut chart = axes(&area, xr, yr, &x_desc, &y_desc)?;
         for (set, style) in [(&open, open_style), (&closed, closed_style)] {
             for pts in set {
-                chart
-                    .draw_series(LineSeries::new(pts.iter().copied(), style))
-                    .map_err(err)?;
+                polyline(&mut chart, pts.iter().copied(), style)?;
             }
         }
-        chart
-            .draw_series(LineSeries::new(nominal.iter().copied(), nominal_style))
-            .map_err(err)?;
+        polyline(&mut chart, nominal.iter().copied(), nominal_style)?;
         // Start (black) and end (green) of the nominal trajectory.
         if let (Some(first), Some(last)) = (nominal.first(), nominal.last()) {
             chart
@@ -676,19 +724,15 @@ impl Draw for Controls<'_> {
         let mut chart = axes(&area, 0.0..t_end, padded_range(values), "time [s]", &y_desc)?;
         for (j, c) in d.controls.iter().enumerate() {
             for r in &d.closed_loop_controls {
-                let pts = finite_points(r.iter().enumerate().map(|(k, u)| (k as f64 * d.dt, u[j])));
-                chart
-                    .draw_series(LineSeries::new(pts, applied(j)))
-                    .map_err(err)?;
+                let pts = r.iter().enumerate().map(|(k, u)| (k as f64 * d.dt, u[j]));
+                polyline(&mut chart, pts, applied(j))?;
             }
             let pts = d
                 .nominal_controls
                 .iter()
                 .enumerate()
                 .map(|(k, u)| (k as f64 * d.dt, u[j]));
-            chart
-                .draw_series(LineSeries::new(pts, color(j).stroke_width(5)))
-                .map_err(err)?;
+            polyline(&mut chart, pts, color(j).stroke_width(5))?;
             for bound in [c.lower, c.upper].into_iter().filter(|b| bounded(*b)) {
                 chart
                     .draw_series(DashedLineSeries::new(
@@ -759,9 +803,7 @@ impl Draw for Controls<'_> {
                     .iter()
                     .enumerate()
                     .map(|(k, g)| (k as f64 * d.dt, g[j][i]));
-                chart
-                    .draw_series(LineSeries::new(finite_points(pts), solid))
-                    .map_err(err)?;
+                polyline(&mut chart, pts, solid)?;
             }
         }
         Ok(())
@@ -812,11 +854,10 @@ impl Draw for Errors<'_> {
             for (stats, color, _) in policies {
                 let series = &stats.states[i];
                 let (lower, upper) = band(series);
-                let outline: Points = upper
-                    .iter()
-                    .copied()
-                    .chain(lower.iter().rev().copied())
-                    .collect();
+                let outline = on_pixels(
+                    &chart,
+                    upper.iter().copied().chain(lower.iter().rev().copied()),
+                );
                 if outline.len() > 2 {
                     chart
                         .draw_series(std::iter::once(Polygon::new(
@@ -828,16 +869,12 @@ impl Draw for Errors<'_> {
             }
             // Means on top of all bands.
             for (stats, color, _) in policies {
-                let mean = finite_points(
-                    stats.states[i]
-                        .mean
-                        .iter()
-                        .enumerate()
-                        .map(|(k, m)| (k as f64 * d.dt, *m)),
-                );
-                chart
-                    .draw_series(LineSeries::new(mean, color.stroke_width(4)))
-                    .map_err(err)?;
+                let mean = stats.states[i]
+                    .mean
+                    .iter()
+                    .enumerate()
+                    .map(|(k, m)| (k as f64 * d.dt, *m));
+                polyline(&mut chart, mean, color.stroke_width(4))?;
             }
         }
         Ok(())
@@ -952,15 +989,11 @@ impl Draw for Curves<'_> {
             let area = area.titled(name, font(DESC_SIZE)).map_err(err)?;
             let mut chart = axes(&area, 0.0..t_end, 0.0..y_top, "time [s]", &f.y_desc)?;
             for (i, values) in series.iter().enumerate() {
-                let pts = finite_points(
-                    values
-                        .iter()
-                        .enumerate()
-                        .map(|(k, v)| (k as f64 * f.dt, *v)),
-                );
-                chart
-                    .draw_series(LineSeries::new(pts, color(i).stroke_width(4)))
-                    .map_err(err)?;
+                let pts = values
+                    .iter()
+                    .enumerate()
+                    .map(|(k, v)| (k as f64 * f.dt, *v));
+                polyline(&mut chart, pts, color(i).stroke_width(4))?;
             }
         }
         Ok(())
@@ -1102,6 +1135,30 @@ pub fn bars(figure: &BarFigure, path: impl AsRef<Path>) -> Result<(), PlotError>
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A point that lands on the pixel of the point kept before it is dropped, and so is a
+    /// non-finite one; every change of pixel is kept, the last point's included.
+    #[test]
+    fn on_pixels_keeps_one_point_per_pixel_change() {
+        let mut buffer = vec![0u8; 200 * 100 * 3];
+        let root = BitMapBackend::with_buffer(&mut buffer, (200, 100)).into_drawing_area();
+        let chart = ChartBuilder::on(&root)
+            .build_cartesian_2d(0.0..1.0, 0.0..1.0)
+            .unwrap();
+        // A hold: a thousand points within a millionth of each other, one NaN among them.
+        let mut hold: Vec<(f64, f64)> = (0..1000).map(|i| (0.5, 0.5 + 1e-9 * i as f64)).collect();
+        hold[10] = (f64::NAN, 0.5);
+        assert_eq!(on_pixels(&chart, hold), vec![(0.5, 0.5)]);
+        // A diagonal of 10,000 points across 200 x 100 pixels: one point per pixel change.
+        let diagonal: Vec<(f64, f64)> = (0..10_000).map(|i| (i as f64 / 9999.0, 0.3)).collect();
+        let kept = on_pixels(&chart, diagonal.iter().copied());
+        let pixels: Vec<_> = kept.iter().map(|p| chart.backend_coord(p)).collect();
+        assert!(pixels.windows(2).all(|w| w[0] != w[1]));
+        assert_eq!(kept.first(), diagonal.first());
+        assert!((190..=201).contains(&kept.len()), "{} points kept", kept.len());
+        let last = chart.backend_coord(diagonal.last().unwrap());
+        assert_eq!(pixels.last(), Some(&last));
+    }
 
     #[test]
     fn padded_range_is_finite_for_values_near_the_largest_float() {
