@@ -178,7 +178,7 @@ pub fn run_one(
 ) -> Result<BenchRow, CliError> {
     let mut scenario = robust_models::scenarios::default_scenario("pendulum")
         .ok_or_else(|| CliError::NoDefaultScenario("pendulum".to_string()))?;
-    scenario.horizon = horizon;
+    scenario.set_horizon(horizon);
     scenario.dt = 1.0 / 30.0;
     scenario.robust.alpha = 10.0;
     if !robust {

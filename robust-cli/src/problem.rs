@@ -29,7 +29,7 @@ pub fn scenario(args: &ProblemArgs) -> Result<Scenario, CliError> {
             .ok_or_else(|| CliError::NoDefaultScenario(args.model.clone()))?,
     };
     if let Some(n) = args.horizon {
-        scenario.horizon = n;
+        scenario.set_horizon(n);
     }
     if let Some(dt) = args.dt {
         scenario.dt = dt;

@@ -151,6 +151,17 @@ fn absurd_horizon_is_rejected_not_an_allocation_failure() {
         1,
         "invalid scenario: the horizon must be at most 1000000 stages, got 100000000000000000",
     );
+    // A given start is held to the new horizon only below the limit: nothing is allocated.
+    fails_with(
+        &[
+            "solve",
+            "planar-quadrotor",
+            "--horizon",
+            "100000000000000000",
+        ],
+        1,
+        "invalid scenario: the horizon must be at most 1000000 stages, got 100000000000000000",
+    );
 }
 
 #[test]

@@ -1155,7 +1155,11 @@ mod tests {
         let pixels: Vec<_> = kept.iter().map(|p| chart.backend_coord(p)).collect();
         assert!(pixels.windows(2).all(|w| w[0] != w[1]));
         assert_eq!(kept.first(), diagonal.first());
-        assert!((190..=201).contains(&kept.len()), "{} points kept", kept.len());
+        assert!(
+            (190..=201).contains(&kept.len()),
+            "{} points kept",
+            kept.len()
+        );
         let last = chart.backend_coord(diagonal.last().unwrap());
         assert_eq!(pixels.last(), Some(&last));
     }

@@ -298,3 +298,66 @@ fn path_constraint_is_respected() {
     }
     assert!(limited.objective > free.objective);
 }
+
+/// `set_horizon` keeps the task's start on its own clock: a linear guess becomes the line over
+/// the task's stages and then the goal held; a given guess holds its last state and control
+/// beyond its rows, and keeps its first rows on a shorter horizon; zeros do not change.
+#[test]
+fn set_horizon_keeps_the_start_on_the_tasks_clock() {
+    let mut linear = default_scenario("cart-pole").expect("registered");
+    assert_eq!(linear.initial_guess.trajectory, TrajectoryGuess::Linear);
+    let own = linear.horizon;
+    linear.set_horizon(10 * own);
+    assert_eq!(linear.horizon, 10 * own);
+    assert_eq!(linear.initial_guess.trajectory, TrajectoryGuess::Reach(own));
+
+    let mut given = Scenario::new(3, 0.1, vec![0.0], vec![1.0]);
+    let rows = |v: &[f64]| v.iter().map(|&x| vec![x]).collect::<Vec<_>>();
+    given.initial_guess.trajectory = TrajectoryGuess::Given {
+        states: rows(&[0.0, 0.4, 0.8, 1.0]),
+        controls: rows(&[1.0, 2.0, 3.0]),
+    };
+    let mut longer = given.clone();
+    longer.set_horizon(5);
+    let expected = TrajectoryGuess::Given {
+        states: rows(&[0.0, 0.4, 0.8, 1.0, 1.0, 1.0]),
+        controls: rows(&[1.0, 2.0, 3.0, 3.0, 3.0]),
+    };
+    assert_eq!(longer.initial_guess.trajectory, expected);
+    let mut shorter = given.clone();
+    shorter.set_horizon(1);
+    let expected = TrajectoryGuess::Given {
+        states: rows(&[0.0, 0.4]),
+        controls: rows(&[1.0]),
+    };
+    assert_eq!(shorter.initial_guess.trajectory, expected);
+    // An absurd horizon allocates nothing: validation names it.
+    let mut absurd = given.clone();
+    absurd.set_horizon(usize::MAX);
+    assert_eq!(
+        absurd.initial_guess.trajectory,
+        given.initial_guess.trajectory
+    );
+    assert!(matches!(
+        absurd.validate(1, 1),
+        Err(ScenarioError::HorizonTooLong(usize::MAX))
+    ));
+
+    let mut zeros = default_scenario("pendulum").expect("registered");
+    assert_eq!(zeros.initial_guess.trajectory, TrajectoryGuess::Zeros);
+    zeros.set_horizon(5000);
+    assert_eq!(zeros.initial_guess.trajectory, TrajectoryGuess::Zeros);
+}
+
+/// The cart-pole's 3 s swing-up (60 stages) solved over 100 s: with the horizon set by
+/// `set_horizon` the start is the line over the first 60 stages, then upright, and the solve
+/// ends optimal at the goal. (The line stretched over all 2,000 stages, the start of setting
+/// `horizon` alone, ends in "local infeasibility" after some 860 iterations.)
+#[test]
+fn a_swing_up_over_a_long_horizon_solves_from_the_tasks_own_start() {
+    let mut sc = default_scenario("cart-pole").expect("registered");
+    sc.set_horizon(2000);
+    let (status, _, iterations, _, goal_reached) = Solve(sc).visit(CartPole::default());
+    assert_eq!(status, Status::Optimal, "after {iterations} iterations");
+    assert!(goal_reached);
+}

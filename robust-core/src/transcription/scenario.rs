@@ -580,6 +580,36 @@ impl Scenario {
         }
     }
 
+    /// The same task over `horizon` stages, its start on the task's own clock: a linear guess
+    /// becomes [`TrajectoryGuess::Reach`] over the stages the task was set for (the line to the
+    /// goal, then the goal held), and a given guess keeps its rows for those stages and holds
+    /// its last state and control after them (a shorter horizon keeps its first rows).
+    /// Zeros and reach guesses do not depend on the horizon. Without this, a swing-up set for
+    /// 3 s and solved over 100 s would start from a line crawling to the top over 100 s
+    /// (cart-pole: "local infeasibility" after 859 iterations; with this start, optimal in 60).
+    /// A given guess whose rows do not match the current horizon, or a horizon above
+    /// [`MAX_HORIZON`], is left for [`Self::validate`] to report (nothing is allocated for it).
+    pub fn set_horizon(&mut self, horizon: usize) {
+        let own = self.horizon;
+        match &mut self.initial_guess.trajectory {
+            TrajectoryGuess::Linear => {
+                self.initial_guess.trajectory = TrajectoryGuess::Reach(own);
+            }
+            TrajectoryGuess::Given { states, controls }
+                if states.len() == own + 1
+                    && controls.len() == own
+                    && own > 0
+                    && horizon <= MAX_HORIZON =>
+            {
+                let (last_state, last_control) = (states[own].clone(), controls[own - 1].clone());
+                states.resize(horizon + 1, last_state);
+                controls.resize(horizon, last_control);
+            }
+            _ => {}
+        }
+        self.horizon = horizon;
+    }
+
     /// The stages `[start, end)` carrying a robust term (empty when the form is off).
     pub fn robust_stages(&self) -> Range<usize> {
         if self.robust.form == RobustForm::Off {
