@@ -427,7 +427,9 @@ const POLYLINE_PIECE: usize = 64;
 /// Draws the polyline through `points` (see [`on_pixels`]) on `chart` in pieces of
 /// [`POLYLINE_PIECE`] points, each piece starting where the one before ends. A thick line is
 /// filled as one polygon, and a polygon of 100,000 vertices that crosses itself (a long noisy
-/// rollout) costs the scanline fill seconds; pieces of a few hundred keep each fill small.
+/// rollout) costs the scanline fill seconds. Measured on the figures of a 100,000-stage
+/// pendulum whose rollouts wander: 9 s in one piece, 6.4 s in pieces of 512, 5.6 s of 16 to
+/// 64, 7.7 s segment by segment.
 fn polyline<DB: DrawingBackend>(
     chart: &mut Chart<'_, DB>,
     points: impl IntoIterator<Item = (f64, f64)>,
@@ -1149,18 +1151,18 @@ mod tests {
         let mut hold: Vec<(f64, f64)> = (0..1000).map(|i| (0.5, 0.5 + 1e-9 * i as f64)).collect();
         hold[10] = (f64::NAN, 0.5);
         assert_eq!(on_pixels(&chart, hold), vec![(0.5, 0.5)]);
-        // A diagonal of 10,000 points across 200 x 100 pixels: one point per pixel change.
-        let diagonal: Vec<(f64, f64)> = (0..10_000).map(|i| (i as f64 / 9999.0, 0.3)).collect();
-        let kept = on_pixels(&chart, diagonal.iter().copied());
+        // A line of 10,000 points across the 200 pixels: one point per pixel change.
+        let line: Vec<(f64, f64)> = (0..10_000).map(|i| (i as f64 / 9999.0, 0.3)).collect();
+        let kept = on_pixels(&chart, line.iter().copied());
         let pixels: Vec<_> = kept.iter().map(|p| chart.backend_coord(p)).collect();
         assert!(pixels.windows(2).all(|w| w[0] != w[1]));
-        assert_eq!(kept.first(), diagonal.first());
+        assert_eq!(kept.first(), line.first());
         assert!(
             (190..=201).contains(&kept.len()),
             "{} points kept",
             kept.len()
         );
-        let last = chart.backend_coord(diagonal.last().unwrap());
+        let last = chart.backend_coord(line.last().unwrap());
         assert_eq!(pixels.last(), Some(&last));
     }
 
