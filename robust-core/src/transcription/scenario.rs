@@ -584,9 +584,11 @@ impl Scenario {
     /// becomes [`TrajectoryGuess::Reach`] over the stages the task was set for (the line to the
     /// goal, then the goal held), and a given guess keeps its rows for those stages and holds
     /// its last state and control after them (a shorter horizon keeps its first rows).
-    /// Zeros and reach guesses do not depend on the horizon. Without this, a swing-up set for
-    /// 3 s and solved over 100 s would start from a line crawling to the top over 100 s
-    /// (cart-pole: "local infeasibility" after 859 iterations; with this start, optimal in 60).
+    /// Zeros and reach guesses do not depend on the horizon. The clock counts stages: after a
+    /// change of `dt` the reach takes as many stages of the new step. Without this, a swing-up
+    /// set for 3 s and solved over 100 s would start from a line crawling to the top over
+    /// 100 s (cart-pole: "local infeasibility" after 859 iterations; with this start, optimal
+    /// in 60).
     /// A given guess whose rows do not match the current horizon, or a horizon above
     /// [`MAX_HORIZON`], is left for [`Self::validate`] to report (nothing is allocated for it).
     pub fn set_horizon(&mut self, horizon: usize) {
