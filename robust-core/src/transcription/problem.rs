@@ -206,8 +206,9 @@ fn for_each_stage_pair<A: Send, B: Send>(
 /// Stages per task when a stage loop is split over threads.
 const PARALLEL_GRAIN: usize = 256;
 
-/// Runs `eval(k, block, part)` for every stage `k` in `0..n`, where `block` is the stage's own
-/// slice `out[start(k)..start(k + 1)]` and `part` its `width` entries of `parts`.
+/// Runs `eval(k, block, part)` for every stage `k` in `0..n`, where `out` begins at `start(0)`,
+/// `block` is the stage's own slice of it (positions `start(k)..start(k + 1)`) and `part` its
+/// `width` entries of `parts`.
 ///
 /// On long horizons the stages are split in halves on rayon down to [`PARALLEL_GRAIN`]. Each
 /// stage reads the same inputs and writes only its own slices, so the result does not depend on
