@@ -166,6 +166,17 @@ struct Segment {
     border_cut: Vec<u32>,
 }
 
+/// Where an entry of the matrix lands in its segment's piece.
+#[derive(Debug, Clone, Copy)]
+enum Place {
+    /// In the band, at this local column.
+    Band(usize),
+    /// Among the border values of this local column.
+    Border(usize),
+    /// In the border block.
+    Dense,
+}
+
 /// How a segment's elimination ended.
 #[derive(Debug, Clone, Copy)]
 enum SegmentEnd {
@@ -209,28 +220,45 @@ impl Segment {
         }
     }
 
-    /// Takes the slots of this segment's piece, `(slot, index in the piece)`, and finds
-    /// where each chunk of columns begins among them.
-    fn attach(&mut self, mut scatter: Vec<(u32, u32)>, nd: usize) {
-        // Room was reserved for every slot on either side.
-        scatter.shrink_to_fit();
-        scatter.sort_unstable_by_key(|&(_, at)| at);
-        let chunks = self.len.div_ceil(LOAD_COLUMNS);
-        let column = |j: usize| (j * LOAD_COLUMNS).min(self.len);
-        // Indices fit in 32 bits (checked with the factor's size).
-        let first = |p: usize| scatter.partition_point(|&(_, at)| (at as usize) < p) as u32;
-        // (An empty segment has no column starts.)
-        let band_start = |c: usize| self.start.get(c).copied().unwrap_or(0);
-        self.band_cut = (0..=chunks).map(|j| first(band_start(column(j)))).collect();
-        self.border_cut = (0..=chunks)
-            .map(|j| first(self.band_len + column(j) * nd))
-            .collect();
-        for cut in [&self.band_cut, &self.border_cut] {
-            for w in cut.windows(2) {
-                scatter[w[0] as usize..w[1] as usize].sort_unstable_by_key(|&(slot, _)| slot);
-            }
+    /// Chunks of [`LOAD_COLUMNS`] columns.
+    fn chunks(&self) -> usize {
+        self.len.div_ceil(LOAD_COLUMNS)
+    }
+
+    /// The load group of a slot of this piece: chunk `c` of the band columns is group `c`,
+    /// chunk `c` of their border values group `chunks + c`, the border block group
+    /// `2 chunks` (the order of the piece).
+    fn group(&self, place: Place) -> u32 {
+        let chunks = self.chunks();
+        (match place {
+            Place::Band(col) => col / LOAD_COLUMNS,
+            Place::Border(col) => chunks + col / LOAD_COLUMNS,
+            Place::Dense => 2 * chunks,
+        }) as u32
+    }
+
+    /// Takes the slots of this segment's piece, `(slot, index in the piece)` in slot order,
+    /// with the load group of each ([`Self::group`]), and orders them by group, slot order
+    /// kept within each (a counting sort).
+    fn attach(&mut self, scatter: Vec<(u32, u32)>, groups: &[u32]) {
+        let chunks = self.chunks();
+        let mut first = vec![0u32; 2 * chunks + 2];
+        for &g in groups {
+            first[g as usize + 1] += 1;
         }
-        self.scatter = scatter;
+        for g in 1..first.len() {
+            first[g] += first[g - 1];
+        }
+        let mut next = first.clone();
+        let mut ordered = vec![(0, 0); scatter.len()];
+        for (&e, &g) in scatter.iter().zip(groups) {
+            let at = &mut next[g as usize];
+            ordered[*at as usize] = e;
+            *at += 1;
+        }
+        self.band_cut = first[..=chunks].to_vec();
+        self.border_cut = first[chunks..=2 * chunks].to_vec();
+        self.scatter = ordered;
     }
 
     /// Writes chunk `j` of the columns from `values` into `band` and `border` (this segment's
@@ -799,39 +827,43 @@ impl SymmetricFactorization for BandLdlt {
                 pattern.nnz()
             )));
         }
+        // Each entry's segment, index in the store and place in its segment's piece.
         let place = entries().map(|(row, col)| {
             if row < nb {
                 if row < top.len {
-                    top.band_at(row, col)
+                    (0, top.band_at(row, col), Place::Band(col))
                 } else {
-                    bottom.band_at(nb - 1 - col, nb - 1 - row)
+                    let (r, c) = (nb - 1 - col, nb - 1 - row);
+                    (1, bottom.band_at(r, c), Place::Band(c))
                 }
             } else if col < nb {
                 if col < top.len {
-                    top.border_at(nbord, col, row - nb)
+                    (0, top.border_at(nbord, col, row - nb), Place::Border(col))
                 } else {
-                    bottom.border_at(nbord, nb - 1 - col, row - nb)
+                    let c = nb - 1 - col;
+                    (1, bottom.border_at(nbord, c, row - nb), Place::Border(c))
                 }
             } else {
-                top.offset + top.band_len + top.len * nbord + (row - nb) * nbord + (col - nb)
+                let at =
+                    top.offset + top.band_len + top.len * nbord + (row - nb) * nbord + (col - nb);
+                (0, at, Place::Dense)
             }
         });
-        let top_len = top.store_len(nbord);
+        let segments = [&top, &bottom];
         // Room for every slot on either side: pages are only touched as they fill.
         let mut scatter = [0, 1].map(|_| Vec::with_capacity(pattern.nnz()));
-        for (slot, p) in place.enumerate() {
+        let mut groups = [0, 1].map(|_| Vec::with_capacity(pattern.nnz()));
+        for (slot, (side, p, at)) in place.enumerate() {
+            let seg = segments[side];
             // Both fit in 32 bits (checked above).
-            let (side, at) = if p < top_len {
-                (0, p)
-            } else {
-                (1, p - top_len)
-            };
-            scatter[side].push((slot as u32, at as u32));
+            scatter[side].push((slot as u32, (p - seg.offset) as u32));
+            groups[side].push(seg.group(at));
         }
         let [top_scatter, bottom_scatter] = scatter;
         let (mut top, mut bottom) = (top, bottom);
-        top.attach(top_scatter, nbord);
-        bottom.attach(bottom_scatter, nbord);
+        top.attach(top_scatter, &groups[0]);
+        bottom.attach(bottom_scatter, &groups[1]);
+        drop(groups);
         self.n = n;
         self.nb = nb;
         self.nbord = nbord;

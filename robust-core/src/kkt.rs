@@ -22,7 +22,7 @@
 
 use crate::band_ldlt::BandLdlt;
 use crate::linsolve::{
-    AUTO_BAND_MIN_DIM, FaerLdlt, Grouping, Inertia, LinearSolver, LinsolveError, Ordering,
+    self, AUTO_BAND_MIN_DIM, FaerLdlt, Grouping, Inertia, LinearSolver, LinsolveError, Ordering,
     RowMatvec, SymmetricFactorization, SymmetricPattern, Variant, group_by_key, pattern_from_fn,
 };
 
@@ -788,7 +788,7 @@ impl KktSystem {
     fn max_abs(&mut self) -> f64 {
         *self
             .max_abs
-            .get_or_insert_with(|| self.values.iter().fold(0.0_f64, |a, x| a.max(x.abs())))
+            .get_or_insert_with(|| linsolve::max_abs(&self.values))
     }
 
     /// Refinement of `x` against the right-hand side held in `self.rhs`.
@@ -798,21 +798,27 @@ impl KktSystem {
         refine: Refinement,
     ) -> Result<SolveReport, LinsolveError> {
         let max_abs = self.max_abs();
-        let b = &self.rhs;
         let solver = self.solver.get();
-        let norm_b = b.iter().fold(0.0_f64, |a, v| a.max(v.abs()));
+        let norm_b = linsolve::max_abs(&self.rhs);
         let mut steps = 0;
         let mut ratio;
         loop {
-            match &self.matvec {
-                Some(mv) => mv.apply(&self.pattern, &self.values, x, &mut self.residual),
-                None => self.pattern.sym_matvec(&self.values, x, &mut self.residual),
-            }
-            for i in 0..b.len() {
-                self.residual[i] = b[i] - self.residual[i];
-            }
-            let norm_r = self.residual.iter().fold(0.0_f64, |a, v| a.max(v.abs()));
-            let norm_x = x.iter().fold(0.0_f64, |a, v| a.max(v.abs()));
+            let (norm_r, norm_x) = match &self.matvec {
+                Some(mv) => mv.residual(
+                    &self.pattern,
+                    &self.values,
+                    x,
+                    &self.rhs,
+                    &mut self.residual,
+                ),
+                None => {
+                    self.pattern.sym_matvec(&self.values, x, &mut self.residual);
+                    for (r, b) in self.residual.iter_mut().zip(&self.rhs) {
+                        *r = b - *r;
+                    }
+                    (linsolve::max_abs(&self.residual), linsolve::max_abs(x))
+                }
+            };
             let denom = max_abs * norm_x + norm_b;
             ratio = if denom > 0.0 { norm_r / denom } else { norm_r };
             if !ratio.is_finite() {
@@ -825,8 +831,8 @@ impl KktSystem {
             }
             self.correction.copy_from_slice(&self.residual);
             solver.solve_in_place(&mut self.correction)?;
-            for i in 0..b.len() {
-                x[i] += self.correction[i];
+            for (xi, c) in x.iter_mut().zip(&self.correction) {
+                *xi += c;
             }
             steps += 1;
         }

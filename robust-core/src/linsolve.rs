@@ -222,7 +222,7 @@ pub(crate) fn all_finite(values: &[f64]) -> bool {
 /// Rows from which [`RowMatvec`] splits its product over threads.
 const MATVEC_PARALLEL_ROWS: usize = 20_000;
 
-/// Rows per parallel task of [`RowMatvec::apply`].
+/// Rows per parallel task of [`RowMatvec::residual`].
 const MATVEC_CHUNK: usize = 4096;
 
 /// `y = A x` for a symmetric matrix in a [`SymmetricPattern`], row by row: each row's value is
@@ -274,40 +274,72 @@ impl RowMatvec {
         })
     }
 
-    /// `y = A x` for the values of `pattern` (the one this index was built from).
-    pub fn apply(&self, pattern: &SymmetricPattern, values: &[f64], x: &[f64], y: &mut [f64]) {
-        let row = |r: usize| {
-            let (above, diag) = pattern.column_split(r);
-            let mut col = 0.0;
-            for (&i, &a) in pattern.row_idx[above.clone()].iter().zip(&values[above]) {
-                col += a * x[i];
+    /// Row `r` of `A x` for the values of `pattern` (the one this index was built from).
+    fn row(&self, pattern: &SymmetricPattern, values: &[f64], x: &[f64], r: usize) -> f64 {
+        let (above, diag) = pattern.column_split(r);
+        let mut col = 0.0;
+        for (&i, &a) in pattern.row_idx[above.clone()].iter().zip(&values[above]) {
+            col += a * x[i];
+        }
+        if let Some(d) = diag {
+            col += values[d] * x[r];
+        }
+        // From zero, as the column-wise product's `y[r]` (a `-0.0` sum becomes `0.0`).
+        let mut v = 0.0;
+        v += col;
+        let (a, b) = (self.row_ptr[r] as usize, self.row_ptr[r + 1] as usize);
+        for &(j, pos) in &self.right[a..b] {
+            v += values[pos as usize] * x[j as usize];
+        }
+        v
+    }
+
+    /// The residual `r = b - A x` for the values of `pattern` (the one this index was built
+    /// from), and `(max |r|, max |x|)` as [`max_abs`] gives them, in one pass over the rows.
+    pub fn residual(
+        &self,
+        pattern: &SymmetricPattern,
+        values: &[f64],
+        x: &[f64],
+        b: &[f64],
+        r: &mut [f64],
+    ) -> (f64, f64) {
+        let rows = |first: usize, out: &mut [f64]| {
+            let (mut norm_r, mut norm_x) = (0.0_f64, 0.0_f64);
+            for (t, v) in out.iter_mut().enumerate() {
+                let i = first + t;
+                *v = b[i] - self.row(pattern, values, x, i);
+                norm_r = norm_r.max(v.abs());
+                norm_x = norm_x.max(x[i].abs());
             }
-            if let Some(d) = diag {
-                col += values[d] * x[r];
-            }
-            // From zero, as the column-wise product's `y[r]` (a `-0.0` sum becomes `0.0`).
-            let mut v = 0.0;
-            v += col;
-            let (a, b) = (self.row_ptr[r] as usize, self.row_ptr[r + 1] as usize);
-            for &(j, pos) in &self.right[a..b] {
-                v += values[pos as usize] * x[j as usize];
-            }
-            v
+            (norm_r, norm_x)
         };
-        if self.chunk >= y.len() {
-            for (r, v) in y.iter_mut().enumerate() {
-                *v = row(r);
-            }
+        if self.chunk >= r.len() {
+            rows(0, r)
         } else {
             use rayon::prelude::*;
-            y.par_chunks_mut(self.chunk)
+            r.par_chunks_mut(self.chunk)
                 .enumerate()
-                .for_each(|(c, ys)| {
-                    for (t, v) in ys.iter_mut().enumerate() {
-                        *v = row(c * self.chunk + t);
-                    }
-                });
+                .map(|(c, out)| rows(c * self.chunk, out))
+                .reduce(|| (0.0, 0.0), |a, b| (a.0.max(b.0), a.1.max(b.1)))
         }
+    }
+}
+
+/// Entries from which [`max_abs`] runs on the pool.
+const MAX_ABS_PARALLEL: usize = 1 << 17;
+
+/// `max |v_i|`, ignoring NaN as `f64::max` does (0 for an empty slice); the maximum does not
+/// depend on the order, so long slices are split over threads with the same result.
+pub fn max_abs(v: &[f64]) -> f64 {
+    let serial = |v: &[f64]| v.iter().fold(0.0_f64, |a, x| a.max(x.abs()));
+    if v.len() < MAX_ABS_PARALLEL {
+        serial(v)
+    } else {
+        use rayon::prelude::*;
+        v.par_chunks(MAX_ABS_PARALLEL / 2)
+            .map(serial)
+            .reduce(|| 0.0, f64::max)
     }
 }
 
@@ -745,10 +777,11 @@ mod tests {
         assert_eq!((start, grouped), (vec![0; 4], Vec::new()));
     }
 
-    /// The row-wise product gives the bits of `sym_matvec`, serial and in parallel chunks,
-    /// on random patterns with and without diagonal entries and with empty columns.
+    /// The row-wise residual gives the bits of `b - sym_matvec` and the maxima of a serial
+    /// fold, serial and in parallel chunks, on random patterns with and without diagonal
+    /// entries and with empty columns.
     #[test]
-    fn row_matvec_gives_the_bits_of_sym_matvec() {
+    fn row_residual_gives_the_bits_of_sym_matvec() {
         let mut rng = ChaCha8Rng::seed_from_u64(5);
         for case in 0..30 {
             let n = rng.random_range(1..300);
@@ -769,14 +802,24 @@ mod tests {
                 .map(|_| rng.random_range(-1.0..1.0) * 10f64.powi(rng.random_range(-8..8)))
                 .collect();
             let x: Vec<f64> = (0..n).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let b: Vec<f64> = (0..n).map(|_| rng.random_range(-1.0..1.0)).collect();
             let mut expected = vec![0.0; n];
             pattern.sym_matvec(&values, &x, &mut expected);
+            for (e, bi) in expected.iter_mut().zip(&b) {
+                *e = bi - *e;
+            }
+            let fold = |v: &[f64]| v.iter().fold(0.0_f64, |a, x| a.max(x.abs()));
             for chunk in [usize::MAX, 1, 7, 64] {
                 let mv = RowMatvec::with_chunk(&pattern, chunk).unwrap();
-                let mut y = vec![f64::NAN; n];
-                mv.apply(&pattern, &values, &x, &mut y);
+                let mut r = vec![f64::NAN; n];
+                let norms = mv.residual(&pattern, &values, &x, &b, &mut r);
                 let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-                assert_eq!(bits(&y), bits(&expected), "case {case}, chunk {chunk}");
+                assert_eq!(bits(&r), bits(&expected), "case {case}, chunk {chunk}");
+                assert_eq!(
+                    norms,
+                    (fold(&expected), fold(&x)),
+                    "case {case}, chunk {chunk}"
+                );
             }
         }
     }

@@ -700,6 +700,7 @@ pub fn exact_hessian<M: Model<NX, NU>, const NX: usize, const NU: usize>(
 /// [`exact_hessian`] with the [`Curvature`] already computed, as
 /// [`second_derivatives_with_curvature`] gives it (`None` at a repeated top eigenvalue, where
 /// the result is the Gauss-Newton Hessian of the cluster average).
+#[inline(always)]
 pub fn exact_hessian_with_curvature<const NX: usize, const NU: usize>(
     sd: &SecondDerivatives<NX, NU>,
     gain: &SMatrix<f64, NU, NX>,
@@ -734,6 +735,9 @@ pub fn spectral_gauss_newton<const NX: usize, const NU: usize>(
 }
 
 /// Gauss-Newton plus eigenvector sensitivity, plus (with `third`) the curvature of `M w`.
+// Inlined into its callers, so that the result is built in place: as a call, each stage's
+// Hessian (a few hundred bytes) was copied several times on its way out.
+#[inline(always)]
 fn assemble<const NX: usize, const NU: usize>(
     sd: &SecondDerivatives<NX, NU>,
     gain: &SMatrix<f64, NU, NX>,

@@ -153,6 +153,9 @@ struct Work {
     lam_new: Vec<f64>,
     /// Iterate saved before a soft-restoration step.
     saved: SavedIterate,
+    /// The barrier's logarithms, two per variable (filled only from
+    /// [`PARALLEL_BARRIER_MIN`] variables).
+    logs: Vec<f64>,
 }
 
 /// A copy of the iterate, its multipliers and its first derivatives, in buffers allocated once
@@ -224,8 +227,77 @@ impl Work {
             jac_new: vec![0.0; nnz_j],
             lam_new: vec![0.0; m],
             saved: SavedIterate::new(n, m, nnz_j),
+            logs: Vec::new(),
         }
     }
+}
+
+/// Variables from which the barrier function's logarithms are taken in parallel.
+const PARALLEL_BARRIER_MIN: usize = 1 << 16;
+
+/// Variables per task of the barrier function's logarithms.
+const BARRIER_CHUNK: usize = 1 << 14;
+
+/// The bounds of the internal variables, as the barrier function reads them.
+struct BarrierBounds<'b> {
+    lo: &'b [f64],
+    hi: &'b [f64],
+    has_lo: &'b [bool],
+    has_hi: &'b [bool],
+}
+
+/// `f - mu sum ln(slack)` over the finite bounds plus `kd * slack` for each bound whose
+/// variable has no other. With `logs` the logarithms are first taken on the pool into that
+/// buffer and then summed in the serial loop's order, so the value has the same bits.
+fn barrier_value(
+    b: &BarrierBounds<'_>,
+    w: &[f64],
+    f: f64,
+    mu: f64,
+    kd: f64,
+    logs: Option<&mut Vec<f64>>,
+) -> f64 {
+    let n = w.len();
+    let logs = logs.map(|logs| {
+        use rayon::prelude::*;
+        logs.resize(2 * n, 0.0);
+        logs.par_chunks_mut(2 * BARRIER_CHUNK)
+            .enumerate()
+            .for_each(|(c, out)| {
+                for (t, pair) in out.chunks_exact_mut(2).enumerate() {
+                    let i = c * BARRIER_CHUNK + t;
+                    pair[0] = if b.has_lo[i] {
+                        (w[i] - b.lo[i]).ln()
+                    } else {
+                        0.0
+                    };
+                    pair[1] = if b.has_hi[i] {
+                        (b.hi[i] - w[i]).ln()
+                    } else {
+                        0.0
+                    };
+                }
+            });
+        &logs[..]
+    });
+    let mut phi = f;
+    for i in 0..n {
+        if b.has_lo[i] {
+            let s = w[i] - b.lo[i];
+            phi -= mu * logs.map_or_else(|| s.ln(), |l| l[2 * i]);
+            if !b.has_hi[i] {
+                phi += kd * s;
+            }
+        }
+        if b.has_hi[i] {
+            let s = b.hi[i] - w[i];
+            phi -= mu * logs.map_or_else(|| s.ln(), |l| l[2 * i + 1]);
+            if !b.has_lo[i] {
+                phi += kd * s;
+            }
+        }
+    }
+    phi
 }
 
 /// Sets `v` to `len` zeros, reusing its allocation.
@@ -316,26 +388,25 @@ impl<'a, 's> Solver<'a, 's> {
         (sl, su)
     }
 
-    /// The barrier function `phi_mu` (with IPOPT's linear damping for one-sided bounds).
-    pub fn barrier(&self, w: &[f64], f: f64, mu: f64) -> f64 {
-        let kd = self.st.kappa_d * mu;
-        let mut phi = f;
-        for i in 0..self.n {
-            if self.has_lo[i] {
-                let s = w[i] - self.lo[i];
-                phi -= mu * s.ln();
-                if !self.has_hi[i] {
-                    phi += kd * s;
-                }
-            }
-            if self.has_hi[i] {
-                let s = self.hi[i] - w[i];
-                phi -= mu * s.ln();
-                if !self.has_lo[i] {
-                    phi += kd * s;
-                }
-            }
-        }
+    /// The barrier function `phi_mu` (with IPOPT's linear damping for one-sided bounds); from
+    /// [`PARALLEL_BARRIER_MIN`] variables its logarithms go through `logs`, a buffer kept by
+    /// the caller ([`barrier_value`]).
+    fn barrier(&self, w: &[f64], f: f64, mu: f64, logs: &mut Vec<f64>) -> f64 {
+        let bounds = BarrierBounds {
+            lo: &self.lo,
+            hi: &self.hi,
+            has_lo: &self.has_lo,
+            has_hi: &self.has_hi,
+        };
+        let logs = (self.n >= PARALLEL_BARRIER_MIN).then_some(logs);
+        barrier_value(&bounds, w, f, mu, self.st.kappa_d * mu, logs)
+    }
+
+    /// [`Self::barrier`] at the current iterate.
+    fn barrier_at_iterate(&mut self) -> f64 {
+        let mut logs = std::mem::take(&mut self.work.logs);
+        let phi = self.barrier(&self.w, self.f, self.mu, &mut logs);
+        self.work.logs = logs;
         phi
     }
 
@@ -899,7 +970,9 @@ impl<'a, 's> Solver<'a, 's> {
         zero(&mut t.g, self.m);
         self.inner.g(&t.w, &mut t.g)?;
         t.theta = norm_1(&t.g);
-        t.phi = self.barrier(&t.w, t.f, self.mu);
+        let mut logs = std::mem::take(&mut self.work.logs);
+        t.phi = self.barrier(&t.w, t.f, self.mu, &mut logs);
+        self.work.logs = logs;
         if !t.phi.is_finite() {
             return Err(EvalFail::Invalid("barrier function is not finite".into()));
         }
@@ -1530,7 +1603,7 @@ pub(crate) fn run(
         } else {
             Reference {
                 theta: norm_1(&s.g),
-                phi: s.barrier(&s.w, s.f, s.mu),
+                phi: s.barrier_at_iterate(),
                 gd: s.barrier_slope(&dir.dx),
                 alpha: s.primal_ftb(&dir.dx),
                 alpha_z: s.dual_ftb(&dir.dzl, &dir.dzu),
@@ -2314,7 +2387,7 @@ fn enter_restoration(
     info: &mut StepInfo,
 ) -> Result<(), Box<Outcome>> {
     let theta = norm_1(&s.g);
-    let phi = s.barrier(&s.w, s.f, s.mu);
+    let phi = s.barrier_at_iterate();
     s.augment_filter(theta, phi);
     // The restoration factors this KKT system with its slack pairs condensed and gives it
     // back; where it cannot (L-BFGS), it analyses its own and this one is released meanwhile
@@ -2391,6 +2464,39 @@ mod tests {
         assert_eq!(norm_inf(&[1.0, -3.0]), 3.0);
         assert_eq!(norm_1(&[1.0, -3.0]), 4.0);
         assert_eq!(dot(&[1.0, 2.0], &[3.0, 4.0]), 11.0);
+    }
+
+    /// The barrier function with its logarithms taken on the pool has the serial loop's bits,
+    /// with bounds on either side, both, none, and a slack that is negative (NaN) or zero.
+    #[test]
+    fn barrier_logarithms_on_the_pool_give_the_serial_bits() {
+        let n = 3 * BARRIER_CHUNK + 123;
+        let v = |i: usize, k: f64| ((i as f64 * k).sin() * 1e3).fract();
+        let lo: Vec<f64> = (0..n).map(|i| v(i, 0.37) - 2.0).collect();
+        let hi: Vec<f64> = (0..n).map(|i| v(i, 0.71) + 2.0).collect();
+        let has_lo: Vec<bool> = (0..n).map(|i| i % 3 != 0).collect();
+        let has_hi: Vec<bool> = (0..n).map(|i| i % 5 < 2).collect();
+        let mut w: Vec<f64> = (0..n).map(|i| v(i, 0.13)).collect();
+        let b = BarrierBounds {
+            lo: &lo,
+            hi: &hi,
+            has_lo: &has_lo,
+            has_hi: &has_hi,
+        };
+        let mut logs = Vec::new();
+        let (mu, kd) = (0.1, 1e-5);
+        let serial = barrier_value(&b, &w, 2.5, mu, kd, None);
+        let pooled = barrier_value(&b, &w, 2.5, mu, kd, Some(&mut logs));
+        assert!(serial.is_finite());
+        assert_eq!(serial.to_bits(), pooled.to_bits());
+        // A slack at zero gives +inf, a negative one NaN, either way.
+        for (i, at) in [(1, lo[1]), (n - 1, lo[n - 1] - 1.0)] {
+            w[i] = at;
+            let serial = barrier_value(&b, &w, 2.5, mu, kd, None);
+            let pooled = barrier_value(&b, &w, 2.5, mu, kd, Some(&mut logs));
+            assert!(!serial.is_finite());
+            assert_eq!(serial.to_bits(), pooled.to_bits());
+        }
     }
 
     #[test]

@@ -433,10 +433,20 @@ impl<'a, P: NlpProblem + ?Sized> Prepared<'a, P> {
         x
     }
 
-    fn load(&mut self, w: &[f64]) {
+    /// Runs `eval` on the user's `x` for the internal `w`: `w`'s first `n_orig` entries
+    /// when no variable is fixed, else `x_full` with `w`'s values loaded (a copy per callback
+    /// saved on long horizons).
+    fn with_x<T>(&mut self, w: &[f64], eval: impl FnOnce(&mut Self, &[f64]) -> T) -> T {
+        if self.hess_direct {
+            return eval(self, &w[..self.n_orig]);
+        }
         for (k, &i) in self.free.iter().enumerate() {
             self.x_full[i] = w[k];
         }
+        let x = std::mem::take(&mut self.x_full);
+        let r = eval(self, &x);
+        self.x_full = x;
+        r
     }
 
     fn eval_grad_full(&mut self, x: &[f64], out: &mut [f64]) -> Result<(), EvalFail> {
@@ -515,12 +525,12 @@ impl<P: NlpProblem + ?Sized> Inner for Prepared<'_, P> {
     }
 
     fn f(&mut self, w: &[f64]) -> Result<f64, EvalFail> {
-        self.load(w);
         self.stats.objective_evals += 1;
-        let p = &mut *self.problem;
-        let x = &self.x_full;
-        let v = guarded(&mut self.stats.function_seconds, "objective", || {
-            p.objective(x)
+        let v = self.with_x(w, |s, x| {
+            let p = &mut *s.problem;
+            guarded(&mut s.stats.function_seconds, "objective", || {
+                p.objective(x)
+            })
         })?;
         if !v.is_finite() {
             return Err(EvalFail::Invalid(format!("objective is {v}")));
@@ -529,11 +539,8 @@ impl<P: NlpProblem + ?Sized> Inner for Prepared<'_, P> {
     }
 
     fn grad(&mut self, w: &[f64], out: &mut [f64]) -> Result<(), EvalFail> {
-        self.load(w);
-        let x = std::mem::take(&mut self.x_full);
         let mut g = std::mem::take(&mut self.last_grad_full);
-        let r = self.eval_grad_full(&x, &mut g);
-        self.x_full = x;
+        let r = self.with_x(w, |s, x| s.eval_grad_full(x, &mut g));
         self.last_grad_full = g;
         r?;
         let nx = self.nx();
@@ -545,11 +552,8 @@ impl<P: NlpProblem + ?Sized> Inner for Prepared<'_, P> {
     }
 
     fn g(&mut self, w: &[f64], out: &mut [f64]) -> Result<(), EvalFail> {
-        self.load(w);
-        let x = std::mem::take(&mut self.x_full);
         let mut c = std::mem::take(&mut self.c_buf);
-        let r = self.eval_c_full(&x, &mut c);
-        self.x_full = x;
+        let r = self.with_x(w, |s, x| s.eval_c_full(x, &mut c));
         self.c_buf = c;
         r?;
         let nx = self.nx();
@@ -564,12 +568,12 @@ impl<P: NlpProblem + ?Sized> Inner for Prepared<'_, P> {
     }
 
     fn jac(&mut self, w: &[f64], out: &mut [f64]) -> Result<(), EvalFail> {
-        self.load(w);
-        let x = std::mem::take(&mut self.x_full);
         // Entry for entry the internal Jacobian: the values go straight to `out`.
         let mut j = std::mem::take(&mut self.jac_buf);
-        let r = self.eval_jac_full(&x, if self.jac_direct { out } else { &mut j });
-        self.x_full = x;
+        let direct = self.jac_direct;
+        let r = self.with_x(w, |s, x| {
+            s.eval_jac_full(x, if direct { &mut *out } else { &mut j })
+        });
         self.jac_buf = j;
         r?;
         if self.jac_direct {
@@ -597,31 +601,33 @@ impl<P: NlpProblem + ?Sized> Inner for Prepared<'_, P> {
         lam: &[f64],
         out: &mut [f64],
     ) -> Result<(), EvalFail> {
-        self.load(w);
         for i in 0..self.m {
             self.lam_buf[i] = lam[i] * self.con_scale[i];
         }
         self.stats.hessian_evals += 1;
-        let p = &mut *self.problem;
-        let x = &self.x_full;
-        let lb = &self.lam_buf;
-        // Entry for entry the internal Hessian: the values go straight to `out`.
-        let hb: &mut [f64] = if self.hess_direct {
-            out
-        } else {
-            &mut self.hess_buf
-        };
         let sigma = obj_factor * self.obj_scale;
-        guarded(&mut self.stats.function_seconds, "Hessian", || {
-            p.hessian_values(x, sigma, lb, hb)
-        })?;
-        if let Some(k) = first_non_finite(hb) {
-            let (r, c) = self.hess_orig[k];
-            return Err(EvalFail::Invalid(format!(
-                "Hessian entry {k} (row {r}, column {c}) is {}",
-                hb[k]
-            )));
-        }
+        let direct = self.hess_direct;
+        let mut buf = std::mem::take(&mut self.hess_buf);
+        let r = self.with_x(w, |s, x| {
+            // Entry for entry the internal Hessian: the values go straight to `out`.
+            let hb: &mut [f64] = if direct { &mut *out } else { &mut buf };
+            let (p, lb) = (&mut *s.problem, &s.lam_buf);
+            guarded(&mut s.stats.function_seconds, "Hessian", || {
+                p.hessian_values(x, sigma, lb, hb)
+            })?;
+            match first_non_finite(hb) {
+                Some(k) => {
+                    let (r, c) = s.hess_orig[k];
+                    Err(EvalFail::Invalid(format!(
+                        "Hessian entry {k} (row {r}, column {c}) is {}",
+                        hb[k]
+                    )))
+                }
+                None => Ok(()),
+            }
+        });
+        self.hess_buf = buf;
+        r?;
         if self.hess_direct {
             return Ok(());
         }

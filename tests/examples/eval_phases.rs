@@ -1,0 +1,102 @@
+//! Benchmark: the callbacks of the robust pendulum's transcription, one by one.
+//!
+//! In: the default pendulum scenario at the horizons given (second argument, comma-separated,
+//! default `1000,10000,100000`), two perturbed start points taken in turn (so that no call
+//! finds its point's values cached), fixed multipliers; the number of timed rounds (first
+//! argument, default 20). Out: per horizon the fastest round of each callback in
+//! milliseconds, in the order the solver calls them at a new point: the objective (the values
+//! pass: `A`, `B` and the spectrum per stage), the constraints, the gradient (the derivative
+//! pass: second derivatives, the exact Hessian's curvature and the robust derivatives), the
+//! Jacobian and the Hessian; and a checksum of the last Hessian that changes with any change
+//! of its bits. Run it optimised:
+//! `cargo run -p robust-tests --release --example eval_phases -- 20 100000`.
+
+use std::time::Instant;
+
+use robust_core::Model;
+use robust_core::nlp::NlpProblem;
+use robust_core::transcription::TrajectoryProblem;
+use robust_models::Pendulum;
+use robust_models::scenarios::default_scenario;
+
+fn usage() -> ! {
+    eprintln!("usage: eval_phases [rounds > 0] [N,N,...]");
+    std::process::exit(2);
+}
+
+fn fail(e: impl std::fmt::Display) -> ! {
+    eprintln!("eval_phases: {e}");
+    std::process::exit(1);
+}
+
+/// Wall seconds of `f`, kept if below `best`.
+fn time_min<T>(best: &mut f64, f: impl FnOnce() -> T) -> T {
+    let t = Instant::now();
+    let v = f();
+    *best = best.min(t.elapsed().as_secs_f64());
+    v
+}
+
+fn main() {
+    let mut args = std::env::args().skip(1);
+    let rounds = match args.next().map(|s| s.parse::<usize>()) {
+        None => 20,
+        Some(Ok(r)) if r > 0 => r,
+        Some(_) => usage(),
+    };
+    let horizons: Vec<usize> = match args.next() {
+        None => vec![1000, 10_000, 100_000],
+        Some(list) => list
+            .split(',')
+            .map(|v| v.parse().unwrap_or_else(|_| usage()))
+            .collect(),
+    };
+    println!(
+        "| N | objective (ms) | constraints (ms) | gradient (ms) | Jacobian (ms) | Hessian (ms) | checksum |"
+    );
+    println!("|---:|---:|---:|---:|---:|---:|---|");
+    for horizon in horizons {
+        let mut scenario = default_scenario("pendulum").expect("registered");
+        scenario.horizon = horizon;
+        let resolved = scenario
+            .resolve::<2, 1>(Pendulum::info())
+            .unwrap_or_else(|e| fail(e));
+        let mut nlp = TrajectoryProblem::new(Pendulum::default(), resolved);
+        let (n, m) = (nlp.num_variables(), nlp.num_constraints());
+        let mut x0 = vec![0.0; n];
+        nlp.initial_point(&mut x0);
+        let point = |phase: f64| -> Vec<f64> {
+            x0.iter()
+                .enumerate()
+                .map(|(i, v)| v + 0.05 * (0.37 * i as f64 + phase).sin())
+                .collect()
+        };
+        let points = [point(0.0), point(1.0)];
+        let lambda: Vec<f64> = (0..m).map(|i| (0.77 * i as f64).cos()).collect();
+        let (mut g, mut grad) = (vec![0.0; m], vec![0.0; n]);
+        let mut jv = vec![0.0; nlp.jacobian_structure().len()];
+        let mut hv = vec![0.0; nlp.hessian_structure().len()];
+        let mut best = [f64::INFINITY; 5];
+        for r in 0..rounds {
+            let x = &points[r % 2];
+            let evaluated = time_min(&mut best[0], || nlp.objective(x))
+                .and_then(|_| time_min(&mut best[1], || nlp.constraints(x, &mut g)))
+                .and_then(|_| time_min(&mut best[2], || nlp.gradient(x, &mut grad)))
+                .and_then(|_| time_min(&mut best[3], || nlp.jacobian_values(x, &mut jv)))
+                .and_then(|_| {
+                    time_min(&mut best[4], || {
+                        nlp.hessian_values(x, 1.0, &lambda, &mut hv)
+                    })
+                });
+            if let Err(e) = evaluated {
+                fail(e);
+            }
+        }
+        let checksum: f64 = hv.iter().sum();
+        let ms = best.map(|s| s * 1e3);
+        println!(
+            "| {horizon} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {checksum:.17e} |",
+            ms[0], ms[1], ms[2], ms[3], ms[4]
+        );
+    }
+}
