@@ -137,6 +137,8 @@ pub(crate) struct Prepared<'a, P: NlpProblem + ?Sized> {
     /// The internal Jacobian is the original one, entry for entry and unscaled (`jac_same`
     /// and every `con_scale` 1): the user's problem writes it (`jac_buf` is then empty).
     jac_direct: bool,
+    /// Every `con_scale` is 1: the Hessian takes the solver's multipliers as they are.
+    rows_unscaled: bool,
     hess_orig: Vec<(usize, usize)>,
     hess_src: Vec<usize>,
     hess_int: Vec<(usize, usize)>,
@@ -318,6 +320,7 @@ impl<'a, P: NlpProblem + ?Sized> Prepared<'a, P> {
             jac_src,
             jac_int,
             jac_direct: jac_same,
+            rows_unscaled: true,
             hess_orig,
             hess_src,
             hess_int,
@@ -366,7 +369,8 @@ impl<'a, P: NlpProblem + ?Sized> Prepared<'a, P> {
                 1.0
             };
         }
-        self.jac_direct &= self.con_scale.iter().all(|&s| s == 1.0);
+        self.rows_unscaled = self.con_scale.iter().all(|&s| s == 1.0);
+        self.jac_direct &= self.rows_unscaled;
         if !self.jac_direct {
             // Scaled: the user's values are kept apart from the internal ones.
             self.jac_buf.resize(self.jac_orig.len(), 0.0);
@@ -601,8 +605,10 @@ impl<P: NlpProblem + ?Sized> Inner for Prepared<'_, P> {
         lam: &[f64],
         out: &mut [f64],
     ) -> Result<(), EvalFail> {
-        for i in 0..self.m {
-            self.lam_buf[i] = lam[i] * self.con_scale[i];
+        if !self.rows_unscaled {
+            for i in 0..self.m {
+                self.lam_buf[i] = lam[i] * self.con_scale[i];
+            }
         }
         self.stats.hessian_evals += 1;
         let sigma = obj_factor * self.obj_scale;
@@ -611,7 +617,8 @@ impl<P: NlpProblem + ?Sized> Inner for Prepared<'_, P> {
         let r = self.with_x(w, |s, x| {
             // Entry for entry the internal Hessian: the values go straight to `out`.
             let hb: &mut [f64] = if direct { &mut *out } else { &mut buf };
-            let (p, lb) = (&mut *s.problem, &s.lam_buf);
+            let lb = if s.rows_unscaled { lam } else { &s.lam_buf };
+            let p = &mut *s.problem;
             guarded(&mut s.stats.function_seconds, "Hessian", || {
                 p.hessian_values(x, sigma, lb, hb)
             })?;

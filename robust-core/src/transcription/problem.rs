@@ -392,6 +392,9 @@ pub struct TrajectoryProblem<M, const NX: usize, const NU: usize, C = NoCost, G 
     /// Per-stage partial sums into the `W` entries of the gradient and the Hessian, reduced in
     /// stage order (allocated once).
     parts: Vec<f64>,
+    /// Per stage, its quadratic cost and its user cost, summed in stage order by the objective
+    /// (allocated once).
+    stage_costs: Vec<[f64; 2]>,
 }
 
 impl<M: Model<NX, NU>, const NX: usize, const NU: usize>
@@ -455,6 +458,7 @@ where
             curvature: vec![None; n_stages],
             rob: vec![zero_rob; nr],
             parts: vec![0.0; n_stages * lay.nw * (lay.nw + 1) / 2],
+            stage_costs: vec![[0.0; 2]; n_stages],
             lay,
             res,
         }
@@ -1433,15 +1437,24 @@ where
         if robust_value {
             self.ensure_values(x)?;
         }
-        let r = &self.res;
-        let mut f = 0.0;
-        for k in 0..r.horizon {
-            let (xk, uk) = self.stage_point(x, k);
+        // The stages' costs on the pool, summed here in stage order: the bits of one loop.
+        let (r, cost, stride) = (&self.res, &self.cost, self.lay.stride);
+        let active = cost.is_active();
+        for_each_stage(&mut self.stage_costs, |k, slot| {
+            let (xk, uk) = point::<NX, NU>(x, k, stride);
             let dx = SVector::<f64, NX>::from(xk) - r.goal;
             let u = SVector::<f64, NU>::from(uk);
-            f += dx.dot(&(r.q * dx)) + u.dot(&(r.r * u));
-            if self.cost.is_active() {
-                f += self.cost.cost(k, &xk, &uk);
+            slot[0] = dx.dot(&(r.q * dx)) + u.dot(&(r.r * u));
+            if active {
+                slot[1] = cost.cost(k, &xk, &uk);
+            }
+            Ok(())
+        })?;
+        let mut f = 0.0;
+        for &[quadratic, user] in &self.stage_costs {
+            f += quadratic;
+            if active {
+                f += user;
             }
         }
         let dx = SVector::<f64, NX>::from(self.state(x, r.horizon)) - r.goal;
