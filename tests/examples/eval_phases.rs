@@ -11,46 +11,20 @@
 //! of its bits. Run it optimised:
 //! `cargo run -p robust-tests --release --example eval_phases -- 20 100000`.
 
-use std::time::Instant;
-
 use robust_core::Model;
 use robust_core::nlp::NlpProblem;
 use robust_core::transcription::TrajectoryProblem;
 use robust_models::Pendulum;
 use robust_models::scenarios::default_scenario;
-
-fn usage() -> ! {
-    eprintln!("usage: eval_phases [rounds > 0] [N,N,...]");
-    std::process::exit(2);
-}
+use robust_tests::bench::{rounds_and_horizons, time_min};
 
 fn fail(e: impl std::fmt::Display) -> ! {
     eprintln!("eval_phases: {e}");
     std::process::exit(1);
 }
 
-/// Wall seconds of `f`, kept if below `best`.
-fn time_min<T>(best: &mut f64, f: impl FnOnce() -> T) -> T {
-    let t = Instant::now();
-    let v = f();
-    *best = best.min(t.elapsed().as_secs_f64());
-    v
-}
-
 fn main() {
-    let mut args = std::env::args().skip(1);
-    let rounds = match args.next().map(|s| s.parse::<usize>()) {
-        None => 20,
-        Some(Ok(r)) if r > 0 => r,
-        Some(_) => usage(),
-    };
-    let horizons: Vec<usize> = match args.next() {
-        None => vec![1000, 10_000, 100_000],
-        Some(list) => list
-            .split(',')
-            .map(|v| v.parse().unwrap_or_else(|_| usage()))
-            .collect(),
-    };
+    let (rounds, horizons) = rounds_and_horizons("eval_phases [rounds > 0] [N,N,...]");
     println!(
         "| N | objective (ms) | constraints (ms) | gradient (ms) | Jacobian (ms) | Hessian (ms) | checksum |"
     );

@@ -10,8 +10,6 @@
 //! norms), and a checksum of the solution that changes with any change of its bits. Run it
 //! optimised: `cargo run -p robust-tests --release --example kkt_phases -- 150 1000`.
 
-use std::time::Instant;
-
 use robust_core::Model;
 use robust_core::kkt::{KktSystem, KktValues, Refinement};
 use robust_core::linsolve::{LinearSolver, Ordering};
@@ -19,33 +17,10 @@ use robust_core::nlp::NlpProblem;
 use robust_core::transcription::TrajectoryProblem;
 use robust_models::Pendulum;
 use robust_models::scenarios::default_scenario;
-
-fn usage() -> ! {
-    eprintln!("usage: kkt_phases [rounds > 0] [N,N,...]");
-    std::process::exit(2);
-}
-
-/// Wall seconds of `f`, kept if below `best`.
-fn time_min(best: &mut f64, f: impl FnOnce()) {
-    let t = Instant::now();
-    f();
-    *best = best.min(t.elapsed().as_secs_f64());
-}
+use robust_tests::bench::{rounds_and_horizons, time_min};
 
 fn main() {
-    let mut args = std::env::args().skip(1);
-    let rounds = match args.next().map(|s| s.parse::<usize>()) {
-        None => 20,
-        Some(Ok(r)) if r > 0 => r,
-        Some(_) => usage(),
-    };
-    let horizons: Vec<usize> = match args.next() {
-        None => vec![1000, 10_000, 100_000],
-        Some(list) => list
-            .split(',')
-            .map(|v| v.parse().unwrap_or_else(|_| usage()))
-            .collect(),
-    };
+    let (rounds, horizons) = rounds_and_horizons("kkt_phases [rounds > 0] [N,N,...]");
     println!("| N | assemble (ms) | factor (ms) | solve (ms) | residual (ms) | checksum |");
     println!("|---:|---:|---:|---:|---:|---|");
     for horizon in horizons {

@@ -1,3 +1,5 @@
-//! Shared helpers for the integration tests in `tests/tests/`.
+//! Shared helpers for the integration tests in `tests/tests/` and the benchmark examples in
+//! `tests/examples/`.
 
+pub mod bench;
 pub mod hs;
