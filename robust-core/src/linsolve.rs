@@ -225,11 +225,11 @@ const MATVEC_PARALLEL_ROWS: usize = 20_000;
 /// Rows per parallel task of [`RowMatvec::residual`].
 const MATVEC_CHUNK: usize = 4096;
 
-/// `y = A x` for a symmetric matrix in a [`SymmetricPattern`], row by row: each row's value is
-/// summed in the order [`SymmetricPattern::sym_matvec`] adds into it (its column's entries and
-/// diagonal, then the entries to its right in column order), so the bits are the same, and
-/// the rows are independent, so long matrices are split over threads (in fixed chunks: the
-/// same bits on any number of threads).
+/// The residual `b - A x` for a symmetric matrix in a [`SymmetricPattern`], row by row: each
+/// row of `A x` is summed in the order [`SymmetricPattern::sym_matvec`] adds into it (its
+/// column's entries and diagonal, then the entries to its right in column order), so the bits
+/// are the same, and the rows are independent, so long matrices are split over threads (in
+/// fixed chunks: the same bits on any number of threads).
 #[derive(Debug, Clone)]
 pub struct RowMatvec {
     /// Where row `r`'s entries to the right of the diagonal start in `right`.
