@@ -700,6 +700,7 @@ pub fn exact_hessian<M: Model<NX, NU>, const NX: usize, const NU: usize>(
 /// [`exact_hessian`] with the [`Curvature`] already computed, as
 /// [`second_derivatives_with_curvature`] gives it (`None` at a repeated top eigenvalue, where
 /// the result is the Gauss-Newton Hessian of the cluster average).
+// Inlined with `assemble`, for the same reason: the stage's Hessian is built in its caller.
 #[inline(always)]
 pub fn exact_hessian_with_curvature<const NX: usize, const NU: usize>(
     sd: &SecondDerivatives<NX, NU>,
