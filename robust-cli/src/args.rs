@@ -123,6 +123,10 @@ pub struct ProblemArgs {
     /// Input margin: keep `KAPPA * sqrt((W E_k W^T)_aa)` between the controls and their bounds.
     #[arg(long, value_name = "KAPPA")]
     pub margin: Option<f64>,
+    /// Replace `d_max = lambda_max` by the smoothed maximum `MU ln sum_j exp(lambda_j / MU)`
+    /// (smooth where eigenvalues cross; at most `MU ln nx` above `d_max`).
+    #[arg(long, value_name = "MU")]
+    pub smoothing: Option<f64>,
     /// The feedback policy class: constant (the paper's W), time-varying (one gain per stage),
     /// mlp:H (a tanh network of H units fed the nominal state and the deviation), scheduled
     /// (a gain affine in the nominal state) or scheduled:trig (in its sines and cosines).
@@ -229,6 +233,10 @@ pub struct BenchArgs {
     /// Hessian of the robust term (default: the scenario's, exact).
     #[arg(long, value_enum)]
     pub hessian: Option<HessianArg>,
+    /// Width of the smoothed maximum of the robust term's eigenvalues (default 0: the exact
+    /// `d_max`).
+    #[arg(long, value_name = "MU", default_value_t = 0.0)]
+    pub smoothing: f64,
     /// Maximum number of interior-point iterations.
     #[arg(long, value_name = "N")]
     pub max_iter: Option<usize>,

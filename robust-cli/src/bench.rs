@@ -13,7 +13,9 @@ use crate::args::{BenchArgs, BenchStart, HessianArg, LinearSolverArg, RobustChoi
 use crate::error::CliError;
 use robust_core::ipm::{self, Settings};
 use robust_core::report::{status_name, variant_name};
-use robust_core::transcription::{self, HessianMode, RobustForm, TrajectoryGuess};
+use robust_core::transcription::{
+    self, HessianMode, RobustForm, ScenarioError, TrajectoryGuess,
+};
 use robust_models::Pendulum;
 use serde::{Deserialize, Serialize};
 use std::io::Write;
@@ -32,6 +34,9 @@ pub struct BenchRow {
     pub robust: bool,
     /// The Hessian of the robust term, snake case.
     pub hessian: String,
+    /// The width of the smoothed maximum (0: the exact `d_max`).
+    #[serde(default)]
+    pub smoothing: f64,
     /// The KKT factorisation that ran (`banded` or `faer`).
     #[serde(default)]
     pub linear_solver: String,
@@ -75,8 +80,14 @@ impl BenchRow {
 /// `robust bench`: the runs asked for, each in its own child process, then the table.
 pub fn run(args: &BenchArgs) -> Result<(), CliError> {
     let horizons = parse_horizons(&args.horizons)?;
-    // Checked here once, so a bad option is reported before any child runs.
+    // Checked here once, so a bad option or width is reported before any child runs.
     crate::problem::apply_options(&mut Settings::default(), &args.options)?;
+    if !(args.smoothing.is_finite() && args.smoothing >= 0.0) {
+        return Err(transcription::TrajectoryError::from(ScenarioError::InvalidSmoothing(
+            format!("must be non-negative and finite, got {}", args.smoothing),
+        ))
+        .into());
+    }
     let robust: &[bool] = match args.robust {
         RobustChoice::On => &[true],
         RobustChoice::Off => &[false],
@@ -84,16 +95,16 @@ pub fn run(args: &BenchArgs) -> Result<(), CliError> {
     };
     if args.single {
         // The child: the first horizon and setting only, its row as one JSON line.
-        let solver = args.linear_solver.unwrap_or(LinearSolverArg::Auto);
-        let row = run_one(
-            horizons[0],
-            robust[0],
-            args.hessian,
-            args.max_iter,
-            solver,
-            args.start,
-            &args.options,
-        )?;
+        let row = run_one(&Case {
+            horizon: horizons[0],
+            robust: robust[0],
+            hessian: args.hessian,
+            smoothing: args.smoothing,
+            max_iter: args.max_iter,
+            linear_solver: args.linear_solver.unwrap_or(LinearSolverArg::Auto),
+            start: args.start,
+            options: &args.options,
+        })?;
         let line = serde_json::to_string(&row).map_err(std::io::Error::other)?;
         println!("{line}");
         return Ok(());
@@ -116,6 +127,9 @@ pub fn run(args: &BenchArgs) -> Result<(), CliError> {
                 .arg(args.start.name());
             if let Some(max_iter) = args.max_iter {
                 command.arg("--max-iter").arg(max_iter.to_string());
+            }
+            if args.smoothing != 0.0 {
+                command.arg("--smoothing").arg(args.smoothing.to_string());
             }
             if let Some(solver) = args.linear_solver {
                 command.arg("--linear-solver").arg(solver.name());
@@ -166,16 +180,38 @@ pub fn run(args: &BenchArgs) -> Result<(), CliError> {
     Ok(())
 }
 
-/// Solve the benchmark pendulum with `horizon` stages in this process and measure it.
-pub fn run_one(
-    horizon: usize,
-    robust: bool,
-    hessian: Option<HessianArg>,
-    max_iter: Option<usize>,
-    linear_solver: LinearSolverArg,
-    start: BenchStart,
-    options: &[String],
-) -> Result<BenchRow, CliError> {
+/// One run of the benchmark.
+pub struct Case<'a> {
+    /// Number of stages.
+    pub horizon: usize,
+    /// Whether the robust term is in the objective.
+    pub robust: bool,
+    /// The Hessian of the robust term (`None`: the scenario's).
+    pub hessian: Option<HessianArg>,
+    /// The width of the smoothed maximum (0: the exact `d_max`).
+    pub smoothing: f64,
+    /// The solver's iteration limit (`None`: its default).
+    pub max_iter: Option<usize>,
+    /// The KKT factorisation.
+    pub linear_solver: LinearSolverArg,
+    /// The starting trajectory.
+    pub start: BenchStart,
+    /// Solver options by their IPOPT names, `NAME=VALUE`.
+    pub options: &'a [String],
+}
+
+/// Solve the benchmark pendulum of `case` in this process and measure it.
+pub fn run_one(case: &Case) -> Result<BenchRow, CliError> {
+    let &Case {
+        horizon,
+        robust,
+        hessian,
+        smoothing,
+        max_iter,
+        linear_solver,
+        start,
+        options,
+    } = case;
     let mut scenario = robust_models::scenarios::default_scenario("pendulum")
         .ok_or_else(|| CliError::NoDefaultScenario("pendulum".to_string()))?;
     scenario.set_horizon(horizon);
@@ -183,6 +219,8 @@ pub fn run_one(
     scenario.robust.alpha = 10.0;
     if !robust {
         scenario.robust.form = RobustForm::Off;
+    } else {
+        scenario.robust.smoothing = smoothing;
     }
     if start == BenchStart::Reach {
         scenario.initial_guess.trajectory = TrajectoryGuess::Reach(REACH_STAGES);
@@ -215,6 +253,7 @@ pub fn run_one(
         horizon,
         robust,
         hessian: variant_name(&scenario.hessian),
+        smoothing: scenario.robust.smoothing,
         linear_solver: variant_name(&stats.linear_solver),
         start: start.name().to_string(),
         options: options.to_vec(),
@@ -255,10 +294,11 @@ fn peak_memory_bytes() -> Option<u64> {
 fn print_header(out: &mut impl Write) -> std::io::Result<()> {
     writeln!(
         out,
-        "{:>8} {:>6} {:<12} {:<6} {:<6} {:<28} {:>5} {:>5} {:>10} {:>10} {:>6} {:>6} {:>6} {:>9}",
+        "{:>8} {:>6} {:<12} {:>6} {:<6} {:<6} {:<28} {:>5} {:>5} {:>10} {:>10} {:>6} {:>6} {:>6} {:>9}",
         "N",
         "robust",
         "hessian",
+        "mu",
         "kkt",
         "start",
         "status",
@@ -288,10 +328,11 @@ fn print_row(out: &mut impl Write, row: &BenchRow) -> std::io::Result<()> {
     );
     writeln!(
         out,
-        "{:>8} {:>6} {:<12} {:<6} {:<6} {:<28} {:>5} {:>5} {:>10.3} {:>10.5} {:>5.1}% {:>5.1}% {:>5.1}% {:>9}",
+        "{:>8} {:>6} {:<12} {:>6} {:<6} {:<6} {:<28} {:>5} {:>5} {:>10.3} {:>10.5} {:>5.1}% {:>5.1}% {:>5.1}% {:>9}",
         row.horizon,
         if row.robust { "on" } else { "off" },
         row.hessian,
+        row.smoothing,
         row.linear_solver,
         row.start,
         row.status,
@@ -328,18 +369,21 @@ mod tests {
 
     #[test]
     fn a_short_run_reports_its_measurements() {
-        let row = run_one(
-            30,
-            true,
-            Some(HessianArg::GaussNewton),
-            None,
-            LinearSolverArg::Banded,
-            BenchStart::Reach,
-            &["mu_init=0.01".to_string()],
-        )
+        let row = run_one(&Case {
+            horizon: 30,
+            robust: true,
+            hessian: Some(HessianArg::GaussNewton),
+            smoothing: 0.01,
+            max_iter: None,
+            linear_solver: LinearSolverArg::Banded,
+            start: BenchStart::Reach,
+            options: &["mu_init=0.01".to_string()],
+        })
         .expect("the short pendulum solves");
         assert_eq!(row.horizon, 30);
         assert_eq!(row.hessian, "gauss_newton");
+        assert_eq!(row.smoothing, 0.01);
+        assert_eq!(row.status, "optimal");
         assert_eq!(row.linear_solver, "banded");
         assert_eq!(row.start, "reach");
         assert_eq!(row.options, ["mu_init=0.01"]);

@@ -62,6 +62,9 @@ pub fn scenario(args: &ProblemArgs) -> Result<Scenario, CliError> {
     if let Some(kappa) = args.margin {
         scenario.robust.margin = kappa;
     }
+    if let Some(mu) = args.smoothing {
+        scenario.robust.smoothing = mu;
+    }
     if let Some(class) = &args.policy {
         scenario.policy = Some(class.parse()?);
     }

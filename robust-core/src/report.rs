@@ -61,6 +61,10 @@ pub struct RobustReport {
     /// The input margin `kappa` (omitted when there is none).
     #[serde(skip_serializing_if = "Option::is_none", default)]
     pub margin: Option<f64>,
+    /// The width of the smoothed maximum that replaced `d_max` in the program (omitted for
+    /// the exact maximum; the report's `d_max` is always the exact one).
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub smoothing: Option<f64>,
 }
 
 /// The report of one solve (`robust solve --json`).
@@ -249,6 +253,7 @@ impl SolveReport {
                 p: weight(&scenario.robust.p),
                 eps,
                 margin: (scenario.robust.margin > 0.0).then_some(scenario.robust.margin),
+                smoothing: (scenario.robust.smoothing > 0.0).then_some(scenario.robust.smoothing),
             },
             status: status_name(solution.status),
             iterations: solution.iterations,

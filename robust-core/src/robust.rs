@@ -25,6 +25,10 @@ use thiserror::Error;
 /// The default relative eigengap below which the top eigenvalues are treated as one cluster.
 pub const DEFAULT_EIGENGAP_TOL: f64 = 1e-8;
 
+/// Shares of a smoothed maximum at or below this get no curvature pass (their terms are that
+/// small a fraction of the largest share's).
+const CURVATURE_SHARE_MIN: f64 = 1e-20;
+
 /// Iteration cap of the symmetric eigensolver (it converges in a few sweeps for small matrices).
 const EIGEN_MAX_ITER: usize = 10_000;
 
@@ -194,6 +198,56 @@ pub struct Spectrum<const NX: usize> {
     /// `S^-1/2 v_j` for the unit eigenvectors `v_j`, in the order of `eigenvalues`; the first
     /// `cluster` are the worst deviations on the ellipsoid boundary.
     pub directions: [SVector<f64, NX>; NX],
+    /// The width `mu` of the smoothed maximum (0: the exact maximum `d_max`); see
+    /// [`Spectrum::value`].
+    pub smoothing: f64,
+}
+
+impl<const NX: usize> Spectrum<NX> {
+    /// This spectrum with the smoothed maximum of width `mu` as its [`value`](Self::value)
+    /// (`mu = 0`: the exact maximum).
+    pub fn smoothed(mut self, mu: f64) -> Self {
+        self.smoothing = mu;
+        self
+    }
+
+    /// The value the robust term takes: `d_max`, or for a width `mu > 0` the smoothed maximum
+    /// `mu ln sum_j exp(lambda_j / mu)`, which lies in `[d_max, d_max + mu ln nx]` and is smooth
+    /// and convex in `H` (computed as `lambda_1 + mu ln sum_j exp((lambda_j - lambda_1) / mu)`,
+    /// without overflow).
+    pub fn value(&self) -> f64 {
+        if self.smoothing > 0.0 {
+            let l1 = self.eigenvalues[0];
+            let sum: f64 = self
+                .eigenvalues
+                .iter()
+                .map(|&l| ((l - l1) / self.smoothing).exp())
+                .sum();
+            l1 + self.smoothing * sum.ln()
+        } else {
+            self.d_max
+        }
+    }
+
+    /// The weight of each eigenvalue in the gradient of [`value`](Self::value), in the order of
+    /// `eigenvalues` (they sum to 1): the softmax `exp(lambda_j / mu) / sum_i exp(lambda_i / mu)`
+    /// of the smoothed maximum, or for the exact maximum `1 / cluster` on the top cluster (the
+    /// cluster average's gradient) and 0 elsewhere.
+    pub fn shares(&self) -> [f64; NX] {
+        let mut shares = [0.0; NX];
+        if self.smoothing > 0.0 {
+            let l1 = self.eigenvalues[0];
+            for (s, &l) in shares.iter_mut().zip(self.eigenvalues.iter()) {
+                *s = ((l - l1) / self.smoothing).exp();
+            }
+            let sum: f64 = shares.iter().sum();
+            shares.iter_mut().for_each(|s| *s /= sum);
+        } else {
+            let scale = 1.0 / self.cluster as f64;
+            shares[..self.cluster].fill(scale);
+        }
+        shares
+    }
 }
 
 /// `M = A + B W`.
@@ -258,6 +312,7 @@ pub fn spectrum<const NX: usize, const NU: usize>(
         cluster,
         eigenvalues: SVector::from_fn(|i, _| lambda(i)),
         directions,
+        smoothing: 0.0,
     })
 }
 
@@ -289,13 +344,17 @@ fn directional_second<const NX: usize, const NU: usize>(
 /// One direction's share of the Gauss-Newton Hessian (for the `W` rows).
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct GnMember<const NX: usize, const NU: usize> {
+    /// The direction's weight: 1 in a cluster average (the divisor takes the cluster's size),
+    /// its share in a smoothed maximum.
+    weight: f64,
     w: SVector<f64, NX>,
     btp_gx: SMatrix<f64, NU, NX>,
     btp_gu: SMatrix<f64, NU, NU>,
 }
 
-/// The Gauss-Newton Hessian `2 J_r^T J_r` of the robust term (averaged over the top cluster), in
-/// blocks over `x_k`, `u_k` and `W` (row-major, index `q = a * nx + b` for `W[(a, b)]`).
+/// The Gauss-Newton Hessian `2 J_r^T J_r` of the robust term (averaged over the top cluster, or
+/// weighted by the shares of a smoothed maximum), in blocks over `x_k`, `u_k` and `W` (row-major,
+/// index `q = a * nx + b` for `W[(a, b)]`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GaussNewton<const NX: usize, const NU: usize> {
     /// Block `x x`.
@@ -306,6 +365,8 @@ pub struct GaussNewton<const NX: usize, const NU: usize> {
     pub huu: SMatrix<f64, NU, NU>,
     members: [GnMember<NX, NU>; NX],
     count: usize,
+    /// What the members' weighted sum is divided by: the cluster's size, or 1 for shares.
+    divisor: f64,
     btpb: SMatrix<f64, NU, NU>,
 }
 
@@ -315,9 +376,9 @@ impl<const NX: usize, const NU: usize> GaussNewton<NX, NU> {
         let (a, b) = (q / NX, q % NX);
         let s: f64 = self.members[..self.count]
             .iter()
-            .map(|m| m.w[b] * m.btp_gx[(a, j)])
+            .map(|m| m.weight * m.w[b] * m.btp_gx[(a, j)])
             .sum();
-        2.0 * s / self.count as f64
+        2.0 * s / self.divisor
     }
 
     /// Entry `(W_q, u_j)`.
@@ -325,9 +386,9 @@ impl<const NX: usize, const NU: usize> GaussNewton<NX, NU> {
         let (a, b) = (q / NX, q % NX);
         let s: f64 = self.members[..self.count]
             .iter()
-            .map(|m| m.w[b] * m.btp_gu[(a, j)])
+            .map(|m| m.weight * m.w[b] * m.btp_gu[(a, j)])
             .sum();
-        2.0 * s / self.count as f64
+        2.0 * s / self.divisor
     }
 
     /// Entry `(W_q, W_r)`.
@@ -336,9 +397,9 @@ impl<const NX: usize, const NU: usize> GaussNewton<NX, NU> {
         let (c, d) = (r / NX, r % NX);
         let s: f64 = self.members[..self.count]
             .iter()
-            .map(|m| m.w[b] * m.w[d])
+            .map(|m| m.weight * m.w[b] * m.w[d])
             .sum();
-        2.0 * s * self.btpb[(a, c)] / self.count as f64
+        2.0 * s * self.btpb[(a, c)] / self.divisor
     }
 }
 
@@ -361,6 +422,7 @@ impl<const NX: usize, const NU: usize> RobustDerivatives<NX, NU> {
     /// The derivatives of a term that is identically zero (a placeholder for buffers).
     pub fn zero() -> Self {
         let blank = GnMember {
+            weight: 0.0,
             w: SVector::zeros(),
             btp_gx: SMatrix::zeros(),
             btp_gu: SMatrix::zeros(),
@@ -372,6 +434,7 @@ impl<const NX: usize, const NU: usize> RobustDerivatives<NX, NU> {
                 cluster: 1,
                 eigenvalues: SVector::zeros(),
                 directions: [SVector::zeros(); NX],
+                smoothing: 0.0,
             },
             grad_x: SVector::zeros(),
             grad_u: SVector::zeros(),
@@ -382,6 +445,7 @@ impl<const NX: usize, const NU: usize> RobustDerivatives<NX, NU> {
                 huu: SMatrix::zeros(),
                 members: [blank; NX],
                 count: 1,
+                divisor: 1.0,
                 btpb: SMatrix::zeros(),
             },
         }
@@ -428,31 +492,40 @@ pub fn derivatives_with_spectrum<const NX: usize, const NU: usize>(
     let mut hxu = SMatrix::<f64, NX, NU>::zeros();
     let mut huu = SMatrix::<f64, NU, NU>::zeros();
     let blank = GnMember {
+        weight: 0.0,
         w: SVector::zeros(),
         btp_gx: SMatrix::zeros(),
         btp_gu: SMatrix::zeros(),
     };
     let mut members = [blank; NX];
-    let count = spectrum.cluster;
-    let scale = 1.0 / count as f64;
-    for c in 0..count {
-        let w = spectrum.directions[c];
+    let smoothed = spectrum.smoothing > 0.0;
+    let shares = spectrum.shares();
+    let mut count = 0;
+    // The top cluster's directions (each with share 1 / cluster), or every direction with a
+    // share that did not underflow for a smoothed maximum.
+    for (&share, &w) in shares.iter().zip(spectrum.directions.iter()) {
+        if share == 0.0 {
+            continue;
+        }
         let py = p * (m * w);
         let (gx, gu) = directional_second(sd, gain, &w);
-        grad_x += gx.transpose() * py * (2.0 * scale);
-        grad_u += gu.transpose() * py * (2.0 * scale);
-        grad_w += (b.transpose() * py) * w.transpose() * (2.0 * scale);
+        grad_x += gx.transpose() * py * (2.0 * share);
+        grad_u += gu.transpose() * py * (2.0 * share);
+        grad_w += (b.transpose() * py) * w.transpose() * (2.0 * share);
         let pgx = p * gx;
         let pgu = p * gu;
-        hxx += gx.transpose() * pgx * (2.0 * scale);
-        hxu += gx.transpose() * pgu * (2.0 * scale);
-        huu += gu.transpose() * pgu * (2.0 * scale);
-        members[c] = GnMember {
+        hxx += gx.transpose() * pgx * (2.0 * share);
+        hxu += gx.transpose() * pgu * (2.0 * share);
+        huu += gu.transpose() * pgu * (2.0 * share);
+        members[count] = GnMember {
+            weight: if smoothed { share } else { 1.0 },
             w,
             btp_gx: btp * gx,
             btp_gu: btp * gu,
         };
+        count += 1;
     }
+    let divisor = if smoothed { 1.0 } else { count as f64 };
     RobustDerivatives {
         spectrum,
         grad_x,
@@ -464,6 +537,7 @@ pub fn derivatives_with_spectrum<const NX: usize, const NU: usize>(
             huu,
             members,
             count,
+            divisor,
             btpb: btp * b,
         },
     }
@@ -641,7 +715,9 @@ fn second_with_curvature<M: Model<NX, NU>, const NX: usize, const NU: usize>(
 /// The second derivatives of `F` at `(x, u)` and, where the top eigenvalue of `spectrum` is
 /// simple, the [`Curvature`] the exact Hessian of `d_max` needs, in one set of passes (about
 /// the cost of the curvature alone). At a repeated top eigenvalue the exact Hessian falls back
-/// to Gauss-Newton, so only the second derivatives are computed. `first` holds `F`, `A`, `B`
+/// to Gauss-Newton, so only the second derivatives are computed. For a smoothed spectrum the
+/// curvature is the shares' sum `sum_j p_j` of each direction's, one pass per direction whose
+/// share exceeds `1e-20` (the one [`smoothed_hessian`] takes). `first` holds `F`, `A`, `B`
 /// at the same point, from [`jacobians`](crate::derivatives::jacobians), and `spectrum` comes
 /// from [`spectrum`] there with `gain`.
 #[allow(clippy::too_many_arguments)]
@@ -655,6 +731,27 @@ pub fn second_derivatives_with_curvature<M: Model<NX, NU>, const NX: usize, cons
     weights: &StageWeights<NX>,
     spectrum: &Spectrum<NX>,
 ) -> (SecondDerivatives<NX, NU>, Option<Curvature<NX, NU>>) {
+    if spectrum.smoothing > 0.0 {
+        // Every direction with a share that counts, weighted by it; the first (the largest
+        // share) also gives the second derivatives.
+        let shares = spectrum.shares();
+        let pass = |w| second_with_curvature(model, disc, x, u, first, gain, weights, w);
+        let (sd, c) = pass(&spectrum.directions[0]);
+        let mut curv = Curvature {
+            hxx: c.hxx * shares[0],
+            hxu: c.hxu * shares[0],
+            huu: c.huu * shares[0],
+        };
+        for j in 1..NX {
+            if shares[j] > CURVATURE_SHARE_MIN {
+                let (_, c) = pass(&spectrum.directions[j]);
+                curv.hxx += c.hxx * shares[j];
+                curv.hxu += c.hxu * shares[j];
+                curv.huu += c.huu * shares[j];
+            }
+        }
+        return (sd, Some(curv));
+    }
     if spectrum.cluster > 1 {
         return (
             crate::derivatives::second_derivatives(model, disc, x, u),
@@ -806,6 +903,220 @@ fn assemble<const NX: usize, const NU: usize>(
         .chain(hxu.iter())
         .chain(huu.iter())
         .any(|v| !v.is_finite())
+    {
+        return Err(RobustError::NonFinite("robust-term Hessian"));
+    }
+    Ok(h)
+}
+
+/// One stage's Hessian of the robust term as the transcription writes it: blocks over `x_k`
+/// and `u_k`, and the `W` rows entry by entry (`q = a * nx + b` for `W[(a, b)]`).
+pub trait StageHessian<const NX: usize, const NU: usize> {
+    /// Block `x x`.
+    fn xx(&self) -> &SMatrix<f64, NX, NX>;
+    /// Block `x u`.
+    fn xu(&self) -> &SMatrix<f64, NX, NU>;
+    /// Block `u u`.
+    fn uu(&self) -> &SMatrix<f64, NU, NU>;
+    /// Entry `(W_q, x_j)`.
+    fn wx(&self, q: usize, j: usize) -> f64;
+    /// Entry `(W_q, u_j)`.
+    fn wu(&self, q: usize, j: usize) -> f64;
+    /// Entry `(W_q, W_r)`.
+    fn ww(&self, q: usize, r: usize) -> f64;
+}
+
+impl<const NX: usize, const NU: usize> StageHessian<NX, NU> for RobustHessian<NX, NU> {
+    fn xx(&self) -> &SMatrix<f64, NX, NX> {
+        &self.hxx
+    }
+    fn xu(&self) -> &SMatrix<f64, NX, NU> {
+        &self.hxu
+    }
+    fn uu(&self) -> &SMatrix<f64, NU, NU> {
+        &self.huu
+    }
+    fn wx(&self, q: usize, j: usize) -> f64 {
+        RobustHessian::wx(self, q, j)
+    }
+    fn wu(&self, q: usize, j: usize) -> f64 {
+        RobustHessian::wu(self, q, j)
+    }
+    fn ww(&self, q: usize, r: usize) -> f64 {
+        RobustHessian::ww(self, q, r)
+    }
+}
+
+/// The Hessian of the smoothed maximum at one stage ([`smoothed_hessian`]), its `W` rows as
+/// dense blocks.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SmoothedHessian<const NX: usize, const NU: usize> {
+    /// Block `x x`.
+    pub hxx: SMatrix<f64, NX, NX>,
+    /// Block `x u`.
+    pub hxu: SMatrix<f64, NX, NU>,
+    /// Block `u u`.
+    pub huu: SMatrix<f64, NU, NU>,
+    /// `wx[j][(a, b)]` is entry `(W[(a, b)], x_j)`.
+    wx: [SMatrix<f64, NU, NX>; NX],
+    /// `wu[j][(a, b)]` is entry `(W[(a, b)], u_j)`.
+    wu: [SMatrix<f64, NU, NX>; NU],
+    /// `ww[c][d][(a, b)]` is entry `(W[(a, b)], W[(c, d)])`.
+    ww: [[SMatrix<f64, NU, NX>; NX]; NU],
+}
+
+impl<const NX: usize, const NU: usize> SmoothedHessian<NX, NU> {
+    /// Adds `coef e e^T` for the gradient-shaped `e = (ex, eu, ew)`.
+    fn add_outer(
+        &mut self,
+        coef: f64,
+        ex: &SVector<f64, NX>,
+        eu: &SVector<f64, NU>,
+        ew: &SMatrix<f64, NU, NX>,
+    ) {
+        self.hxx += ex * ex.transpose() * coef;
+        self.hxu += ex * eu.transpose() * coef;
+        self.huu += eu * eu.transpose() * coef;
+        let cw = ew * coef;
+        for j in 0..NX {
+            self.wx[j] += cw * ex[j];
+        }
+        for j in 0..NU {
+            self.wu[j] += cw * eu[j];
+        }
+        for c in 0..NU {
+            for d in 0..NX {
+                self.ww[c][d] += cw * ew[(c, d)];
+            }
+        }
+    }
+}
+
+impl<const NX: usize, const NU: usize> StageHessian<NX, NU> for SmoothedHessian<NX, NU> {
+    fn xx(&self) -> &SMatrix<f64, NX, NX> {
+        &self.hxx
+    }
+    fn xu(&self) -> &SMatrix<f64, NX, NU> {
+        &self.hxu
+    }
+    fn uu(&self) -> &SMatrix<f64, NU, NU> {
+        &self.huu
+    }
+    fn wx(&self, q: usize, j: usize) -> f64 {
+        self.wx[j][(q / NX, q % NX)]
+    }
+    fn wu(&self, q: usize, j: usize) -> f64 {
+        self.wu[j][(q / NX, q % NX)]
+    }
+    fn ww(&self, q: usize, r: usize) -> f64 {
+        self.ww[r / NX][r % NX][(q / NX, q % NX)]
+    }
+}
+
+/// The Hessian of the smoothed maximum ([`Spectrum::value`] with a width `mu > 0`) at
+/// `(x_k, u_k, W)`, by Lewis' formula for a spectral function:
+///
+/// ```text
+/// sum_j p_j v_j^T d2H v_j + sum_{i<j} 2 (p_i - p_j) / (lambda_i - lambda_j) e_ij e_ij^T
+///                         + (1 / mu) sum_j p_j (g_j - g) (g_j - g)^T
+/// ```
+///
+/// with `p` the shares, `e_ij = v_i^T dH v_j`, `g_j = e_jj` the gradient of `lambda_j` and `g`
+/// the term's gradient. The first sum is the shares' Gauss-Newton Hessian `2 J_j^T P J_j` plus,
+/// with `curvature` (from [`second_derivatives_with_curvature`] for the same smoothed spectrum),
+/// the shares' curvature of `M w_j`; without it the result is the exact Hessian of the smoothed
+/// maximum of `M` linearised at the point, which is convex, so positive semidefinite (the
+/// Gauss-Newton mode). The divided differences are taken as `p_i (1 - exp(-gap / mu)) / gap`,
+/// which does not cancel and tends to `p_i / mu` at a tie, where the formula stays exact.
+///
+/// `rd` must come from [`derivatives_with_spectrum`] (or [`derivatives`]) with the smoothed
+/// spectrum, and `sd` be its second derivatives.
+pub fn smoothed_hessian<const NX: usize, const NU: usize>(
+    sd: &SecondDerivatives<NX, NU>,
+    gain: &SMatrix<f64, NU, NX>,
+    weights: &StageWeights<NX>,
+    rd: &RobustDerivatives<NX, NU>,
+    curvature: Option<&Curvature<NX, NU>>,
+) -> Result<SmoothedHessian<NX, NU>, RobustError> {
+    let sp = &rd.spectrum;
+    let mu = sp.smoothing;
+    if !(mu > 0.0 && mu.is_finite()) {
+        return Err(RobustError::NonFinite("smoothing width"));
+    }
+    let shares = sp.shares();
+    let gn = &rd.gauss_newton;
+    let mut h = SmoothedHessian {
+        hxx: gn.hxx,
+        hxu: gn.hxu,
+        huu: gn.huu,
+        wx: std::array::from_fn(|j| SMatrix::from_fn(|a, b| gn.wx(a * NX + b, j))),
+        wu: std::array::from_fn(|j| SMatrix::from_fn(|a, b| gn.wu(a * NX + b, j))),
+        ww: std::array::from_fn(|c| {
+            std::array::from_fn(|d| SMatrix::from_fn(|a, b| gn.ww(a * NX + b, c * NX + d)))
+        }),
+    };
+    let b = &sd.first.b;
+    let m = closed_loop(&sd.first.a, b, gain);
+    let w = &sp.directions;
+    // `P M w_j` and `dM/dz w_j` for every direction.
+    let y: [SVector<f64, NX>; NX] = std::array::from_fn(|j| weights.p * (m * w[j]));
+    let dm: [_; NX] = std::array::from_fn(|j| directional_second(sd, gain, &w[j]));
+    if let Some(c) = curvature {
+        h.hxx += c.hxx;
+        h.hxu += c.hxu;
+        h.huu += c.huu;
+        // The (z, W) rows of each direction's curvature: 2 p_j w_j[b] (P M w_j)^T dB/dz e_a.
+        for j in (0..NX).filter(|&j| shares[j] > CURVATURE_SHARE_MIN) {
+            let c2 = y[j] * (2.0 * shares[j]);
+            let mut cx = SMatrix::<f64, NU, NX>::zeros();
+            let mut cu = SMatrix::<f64, NU, NU>::zeros();
+            for i in 0..NX {
+                cx += sd.fxu[i].transpose() * c2[i];
+                cu += sd.fuu[i].transpose() * c2[i];
+            }
+            for l in 0..NX {
+                h.wx[l] += cx.column(l) * w[j].transpose();
+            }
+            for l in 0..NU {
+                h.wu[l] += cu.column(l) * w[j].transpose();
+            }
+        }
+    }
+    // e_ij = v_i^T dH v_j over (x, u, W).
+    let pair = |i: usize, j: usize| {
+        let ex = dm[i].0.transpose() * y[j] + dm[j].0.transpose() * y[i];
+        let eu = dm[i].1.transpose() * y[j] + dm[j].1.transpose() * y[i];
+        let ew = (b.transpose() * y[j]) * w[i].transpose() + (b.transpose() * y[i]) * w[j].transpose();
+        (ex, eu, ew)
+    };
+    let lambda = &sp.eigenvalues;
+    for i in 0..NX {
+        for j in i + 1..NX {
+            let gap = lambda[i] - lambda[j];
+            let divided = if gap > 0.0 {
+                -shares[i] * (-gap / mu).exp_m1() / gap
+            } else {
+                shares[i] / mu
+            };
+            if divided != 0.0 {
+                let (ex, eu, ew) = pair(i, j);
+                h.add_outer(2.0 * divided, &ex, &eu, &ew);
+            }
+        }
+    }
+    for j in (0..NX).filter(|&j| shares[j] > 0.0) {
+        // pair(j, j) = v_j^T dH v_j, the gradient of lambda_j.
+        let (ex, eu, ew) = pair(j, j);
+        let (ex, eu, ew) = (ex - rd.grad_x, eu - rd.grad_u, ew - rd.grad_w);
+        h.add_outer(shares[j] / mu, &ex, &eu, &ew);
+    }
+    let finite = |m: &[f64]| m.iter().all(|v| v.is_finite());
+    if !(finite(h.hxx.as_slice())
+        && finite(h.hxu.as_slice())
+        && finite(h.huu.as_slice())
+        && h.wx.iter().all(|m| finite(m.as_slice()))
+        && h.wu.iter().all(|m| finite(m.as_slice()))
+        && h.ww.iter().flatten().all(|m| finite(m.as_slice())))
     {
         return Err(RobustError::NonFinite("robust-term Hessian"));
     }

@@ -339,6 +339,7 @@ fn solve_report(eps: Option<Vec<f64>>, s: StageMatrices) -> SolveReport {
             p: matrix_rows(&Matrix2::<f64>::identity()),
             eps,
             margin: None,
+            smoothing: None,
         },
         status: "optimal".into(),
         iterations: 24,

@@ -24,7 +24,7 @@ use crate::derivatives::{self, Jacobians, SecondDerivatives};
 use crate::linsolve::all_finite;
 use crate::model::{Model, Scalar};
 use crate::nlp::{EvalError, NlpProblem};
-use crate::robust::{self, RobustDerivatives, Spectrum};
+use crate::robust::{self, RobustDerivatives, Spectrum, StageHessian};
 use nalgebra::{Const, SMatrix, SVector, U1};
 use num_dual::{Dual2SVec64, DualSVec64, HyperDualSVec64};
 use rayon::prelude::*;
@@ -735,7 +735,8 @@ where
             let j = &jac[start + i];
             let w = gains.at(x, start + i);
             *slot = robust::spectrum(&j.a, &j.b, &w, &res.weights[i], res.eigengap_tol)
-                .map_err(|e| EvalError::new(format!("robust term at stage {}: {e}", start + i)))?;
+                .map_err(|e| EvalError::new(format!("robust term at stage {}: {e}", start + i)))?
+                .smoothed(res.smoothing);
             Ok(())
         })?;
         self.values_ok = true;
@@ -1062,47 +1063,51 @@ where
         }
         if let Some(i) = self.robust_index(k) {
             let coef = self.robust_coef(k, obj_factor, lambda);
-            let gn = match r.hessian {
-                HessianMode::ResidualGaussNewton => {
-                    robust::RobustHessian::gauss_newton(&self.rob[i].gauss_newton)
-                }
-                HessianMode::GaussNewton => robust::spectral_gauss_newton(
-                    &self.second[k],
-                    gain,
-                    &r.weights[i],
-                    &self.rob[i],
-                )
-                .map_err(|e| EvalError::new(format!("robust Hessian at stage {k}: {e}")))?,
-                HessianMode::Exact => robust::exact_hessian_with_curvature(
-                    &self.second[k],
-                    gain,
-                    &r.weights[i],
-                    &self.rob[i],
-                    self.curvature[k].as_ref(),
-                )
-                .map_err(|e| EvalError::new(format!("robust Hessian at stage {k}: {e}")))?,
+            let failed = |e: robust::RobustError| {
+                EvalError::new(format!("robust Hessian at stage {k}: {e}"))
             };
-            hxx += gn.hxx * coef;
-            hxu += gn.hxu * coef;
-            huu += gn.huu * coef;
-            let cross = &mut out[tri..];
-            let mut p = 0;
-            for q in 0..nw {
-                for j in 0..NX {
-                    cross[p] = coef * gn.wx(q, j);
-                    p += 1;
+            let (sd, weights, rd) = (&self.second[k], &r.weights[i], &self.rob[i]);
+            let blocks = (&mut hxx, &mut hxu, &mut huu);
+            let (cross, nw) = (&mut out[tri..], nw);
+            match r.hessian {
+                HessianMode::ResidualGaussNewton => add_robust_hessian(
+                    &robust::RobustHessian::gauss_newton(&rd.gauss_newton),
+                    coef,
+                    blocks,
+                    cross,
+                    ww,
+                    nw,
+                ),
+                _ if r.smoothing > 0.0 => {
+                    // The curvature is there in the exact mode only.
+                    let curvature = self.curvature[k].as_ref();
+                    let h = robust::smoothed_hessian(sd, gain, weights, rd, curvature)
+                        .map_err(failed)?;
+                    add_robust_hessian(&h, coef, blocks, cross, ww, nw);
                 }
-                for j in 0..NU {
-                    cross[p] = coef * gn.wu(q, j);
-                    p += 1;
-                }
-            }
-            let mut p = 0;
-            for q in 0..nw {
-                for s in 0..=q {
-                    ww[p] += coef * gn.ww(q, s);
-                    p += 1;
-                }
+                HessianMode::GaussNewton => add_robust_hessian(
+                    &robust::spectral_gauss_newton(sd, gain, weights, rd).map_err(failed)?,
+                    coef,
+                    blocks,
+                    cross,
+                    ww,
+                    nw,
+                ),
+                HessianMode::Exact => add_robust_hessian(
+                    &robust::exact_hessian_with_curvature(
+                        sd,
+                        gain,
+                        weights,
+                        rd,
+                        self.curvature[k].as_ref(),
+                    )
+                    .map_err(failed)?,
+                    coef,
+                    blocks,
+                    cross,
+                    ww,
+                    nw,
+                ),
             }
         }
         if lay.ne > 0 || !lay.margin.is_empty() {
@@ -1167,6 +1172,45 @@ where
             RobustForm::Constraint => lambda[self.lay.row[k] + NX + self.lay.ng],
             RobustForm::Epigraph => -lambda[self.lay.row[k] + NX + self.lay.ng],
             RobustForm::Propagated | RobustForm::Off => 0.0,
+        }
+    }
+}
+
+/// Adds `coef` times a stage's robust Hessian: its `(x, u)` blocks into `blocks`, its `W`-`(x, u)`
+/// rows into `cross` (row by row, `W` entries first) and the lower triangle of its `W`-`W` block
+/// into `ww`.
+#[inline(always)]
+fn add_robust_hessian<H: StageHessian<NX, NU>, const NX: usize, const NU: usize>(
+    h: &H,
+    coef: f64,
+    blocks: (
+        &mut SMatrix<f64, NX, NX>,
+        &mut SMatrix<f64, NX, NU>,
+        &mut SMatrix<f64, NU, NU>,
+    ),
+    cross: &mut [f64],
+    ww: &mut [f64],
+    nw: usize,
+) {
+    *blocks.0 += h.xx() * coef;
+    *blocks.1 += h.xu() * coef;
+    *blocks.2 += h.uu() * coef;
+    let mut p = 0;
+    for q in 0..nw {
+        for j in 0..NX {
+            cross[p] = coef * h.wx(q, j);
+            p += 1;
+        }
+        for j in 0..NU {
+            cross[p] = coef * h.wu(q, j);
+            p += 1;
+        }
+    }
+    let mut p = 0;
+    for q in 0..nw {
+        for s in 0..=q {
+            ww[p] += coef * h.ww(q, s);
+            p += 1;
         }
     }
 }
@@ -1460,7 +1504,7 @@ where
         let dx = SVector::<f64, NX>::from(self.state(x, r.horizon)) - r.goal;
         f += dx.dot(&(r.qn * dx));
         match r.form {
-            RobustForm::Objective => f += r.alpha * self.spec.iter().map(|s| s.d_max).sum::<f64>(),
+            RobustForm::Objective => f += r.alpha * self.spec.iter().map(|s| s.value()).sum::<f64>(),
             RobustForm::Epigraph => {
                 f += r.alpha * x[self.lay.slack0..self.lay.w0].iter().sum::<f64>()
             }
@@ -1545,8 +1589,8 @@ where
                 if let Some(i) = self.robust_index(k) {
                     let row = NX + lay.ng;
                     match r.form {
-                        RobustForm::Constraint => rows[row] = self.spec[i].d_max,
-                        RobustForm::Epigraph => rows[row] = x[lay.slack0 + i] - self.spec[i].d_max,
+                        RobustForm::Constraint => rows[row] = self.spec[i].value(),
+                        RobustForm::Epigraph => rows[row] = x[lay.slack0 + i] - self.spec[i].value(),
                         RobustForm::Objective | RobustForm::Propagated | RobustForm::Off => {}
                     }
                 }

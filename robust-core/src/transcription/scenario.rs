@@ -158,6 +158,12 @@ pub struct RobustSpec {
     /// from their bounds (`E_k = S_k^-1` for the paper's forms); zero for none.
     #[serde(default)]
     pub margin: f64,
+    /// Width `mu >= 0` of the smoothed maximum `mu ln sum_j exp(lambda_j / mu)` that replaces
+    /// `d_max,k = lambda_1` in the program (zero: the exact maximum, the paper's term). Smooth
+    /// where eigenvalues cross, within `mu ln nx` above `d_max`; for the objective, constraint
+    /// and epigraph forms with the constant gain. See [`crate::robust::Spectrum::value`].
+    #[serde(default)]
+    pub smoothing: f64,
 }
 
 fn default_gap_tol() -> f64 {
@@ -176,6 +182,7 @@ impl Default for RobustSpec {
             stages: None,
             eigengap_tol: default_gap_tol(),
             margin: 0.0,
+            smoothing: 0.0,
         }
     }
 }
@@ -408,6 +415,9 @@ pub enum ScenarioError {
     /// A negative or non-finite margin, or a margin without a robust form.
     #[error("robust.margin: {0}")]
     InvalidMargin(String),
+    /// A negative or non-finite smoothing width, or one where the term is not `d_max`.
+    #[error("robust.smoothing: {0}")]
+    InvalidSmoothing(String),
     /// A noise entry that is negative, NaN or infinite.
     #[error("{0}")]
     InvalidNoise(String),
@@ -555,6 +565,8 @@ pub struct Resolved<const NX: usize, const NU: usize> {
     pub sigma_w: SMatrix<f64, NX, NX>,
     /// The input margin `kappa` (zero for none).
     pub margin: f64,
+    /// The width of the smoothed maximum (zero: the exact `d_max`).
+    pub smoothing: f64,
     /// `S_k^-1` for `k = 0..N-1` when a margin is set with one of the paper's forms, else empty.
     pub s_inv: Vec<SMatrix<f64, NX, NX>>,
 }
@@ -723,6 +735,7 @@ impl Scenario {
             ));
         }
         self.validate_policy()?;
+        self.validate_smoothing()?;
         if rb.form == RobustForm::Constraint {
             match &rb.eps {
                 None => {
@@ -767,6 +780,33 @@ impl Scenario {
                 dims(&format!("initial_guess.gain[{a}]"), nx, r.len())?;
                 finite("initial_guess.gain", r)?;
             }
+        }
+        Ok(())
+    }
+
+    /// A smoothing width is finite and non-negative, and a positive one needs the paper's
+    /// `d_max` (objective, constraint or epigraph form) with the constant gain.
+    fn validate_smoothing(&self) -> Result<(), ScenarioError> {
+        let mu = self.robust.smoothing;
+        let fail = |why: String| Err(ScenarioError::InvalidSmoothing(why));
+        if !(mu.is_finite() && mu >= 0.0) {
+            return fail(format!("must be non-negative and finite, got {mu}"));
+        }
+        if mu == 0.0 {
+            return Ok(());
+        }
+        match self.robust.form {
+            RobustForm::Off => return fail("needs a robust form (it smooths d_max)".into()),
+            RobustForm::Propagated => {
+                return fail("the propagated form has no d_max to smooth".into());
+            }
+            _ => {}
+        }
+        if self.has_policy_class() {
+            return fail("needs the constant gain (no policy class)".into());
+        }
+        if self.worst_case_samples.is_some() {
+            return fail("cannot be combined with the sampled worst case".into());
         }
         Ok(())
     }
@@ -996,6 +1036,7 @@ impl Scenario {
             e0,
             sigma_w,
             margin: rb.margin,
+            smoothing: rb.smoothing,
             s_inv,
         })
     }
