@@ -13,9 +13,7 @@ use crate::args::{BenchArgs, BenchStart, HessianArg, LinearSolverArg, RobustChoi
 use crate::error::CliError;
 use robust_core::ipm::{self, Settings};
 use robust_core::report::{status_name, variant_name};
-use robust_core::transcription::{
-    self, HessianMode, RobustForm, ScenarioError, TrajectoryGuess,
-};
+use robust_core::transcription::{self, HessianMode, RobustForm, ScenarioError, TrajectoryGuess};
 use robust_models::Pendulum;
 use serde::{Deserialize, Serialize};
 use std::io::Write;
@@ -83,10 +81,13 @@ pub fn run(args: &BenchArgs) -> Result<(), CliError> {
     // Checked here once, so a bad option or width is reported before any child runs.
     crate::problem::apply_options(&mut Settings::default(), &args.options)?;
     if !(args.smoothing.is_finite() && args.smoothing >= 0.0) {
-        return Err(transcription::TrajectoryError::from(ScenarioError::InvalidSmoothing(
-            format!("must be non-negative and finite, got {}", args.smoothing),
-        ))
-        .into());
+        return Err(
+            transcription::TrajectoryError::from(ScenarioError::InvalidSmoothing(format!(
+                "must be non-negative and finite, got {}",
+                args.smoothing
+            )))
+            .into(),
+        );
     }
     let robust: &[bool] = match args.robust {
         RobustChoice::On => &[true],

@@ -1086,7 +1086,8 @@ pub fn smoothed_hessian<const NX: usize, const NU: usize>(
     let pair = |i: usize, j: usize| {
         let ex = dm[i].0.transpose() * y[j] + dm[j].0.transpose() * y[i];
         let eu = dm[i].1.transpose() * y[j] + dm[j].1.transpose() * y[i];
-        let ew = (b.transpose() * y[j]) * w[i].transpose() + (b.transpose() * y[i]) * w[j].transpose();
+        let ew =
+            (b.transpose() * y[j]) * w[i].transpose() + (b.transpose() * y[i]) * w[j].transpose();
         (ex, eu, ew)
     };
     let lambda = &sp.eigenvalues;

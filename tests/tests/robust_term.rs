@@ -10,7 +10,7 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use robust_core::derivatives::{self, Discretization, Integrator};
 use robust_core::nlp::NlpProblem;
-use robust_core::robust::{self, StageWeights};
+use robust_core::robust::{self, StageHessian, StageWeights};
 use robust_core::transcription::{
     Eps, HessianMode, PathConstraints, RobustForm, Scenario, StageCost, TrajectoryProblem, Weight,
 };
@@ -107,6 +107,11 @@ fn hessian<M: Model<NX, NU>, const NX: usize, const NU: usize>(
         Kind::Spectral => robust::spectral_gauss_newton(&sd, &w, weights, &rd).expect("finite"),
         Kind::Residual => robust::RobustHessian::gauss_newton(&rd.gauss_newton),
     };
+    dense(&h)
+}
+
+/// A stage Hessian as a dense matrix over `z = (x, u, W row-major)`.
+fn dense<H: StageHessian<NX, NU>, const NX: usize, const NU: usize>(h: &H) -> DMatrix<f64> {
     let ns = NX + NU;
     let nw = NX * NU;
     let n = ns + nw;
@@ -114,10 +119,10 @@ fn hessian<M: Model<NX, NU>, const NX: usize, const NU: usize>(
     for i in 0..ns {
         for j in 0..ns {
             out[(i, j)] = match (i < NX, j < NX) {
-                (true, true) => h.hxx[(i, j)],
-                (true, false) => h.hxu[(i, j - NX)],
-                (false, true) => h.hxu[(j, i - NX)],
-                (false, false) => h.huu[(i - NX, j - NX)],
+                (true, true) => h.xx()[(i, j)],
+                (true, false) => h.xu()[(i, j - NX)],
+                (false, true) => h.xu()[(j, i - NX)],
+                (false, false) => h.uu()[(i - NX, j - NX)],
             };
         }
     }
@@ -184,6 +189,87 @@ fn check_fused_passes<M: Model<NX, NU>, const NX: usize, const NU: usize>(
     close(fused_h.hxx.as_slice(), separate.hxx.as_slice(), "hxx");
     close(fused_h.hxu.as_slice(), separate.hxu.as_slice(), "hxu");
     close(fused_h.huu.as_slice(), separate.huu.as_slice(), "huu");
+}
+
+/// The robust term with `M = A + B W` linearised at a point `z`: `M(z)`, its central differences
+/// along each coordinate of `z`, `S^-1/2` and `P`.
+struct Linearised<const NX: usize> {
+    m0: SMatrix<f64, NX, NX>,
+    dm: Vec<SMatrix<f64, NX, NX>>,
+    s_is: SMatrix<f64, NX, NX>,
+    p: SMatrix<f64, NX, NX>,
+}
+
+impl<const NX: usize> Linearised<NX> {
+    fn at<M: Model<NX, NU>, const NU: usize>(
+        model: &M,
+        disc: &Discretization,
+        s: &SMatrix<f64, NX, NX>,
+        p: &SMatrix<f64, NX, NX>,
+        z: &[f64],
+        h: f64,
+    ) -> Self {
+        let m_at = |z: &[f64]| -> SMatrix<f64, NX, NX> {
+            let (x, u, w) = split::<NX, NU>(z);
+            let j = derivatives::jacobians(model, disc, &x, &u);
+            j.a + j.b * w
+        };
+        let dm = (0..z.len())
+            .map(|i| {
+                let mut zp = z.to_vec();
+                let mut zm = z.to_vec();
+                zp[i] += h;
+                zm[i] -= h;
+                (m_at(&zp) - m_at(&zm)) / (2.0 * h)
+            })
+            .collect();
+        let (svals, svecs) = robust::symmetric_eigen(s).expect("eigen");
+        let s_is = svecs
+            * SMatrix::<f64, NX, NX>::from_diagonal(&svals.map(|l| 1.0 / l.sqrt()))
+            * svecs.transpose();
+        Linearised {
+            m0: m_at(z),
+            dm,
+            s_is,
+            p: *p,
+        }
+    }
+
+    /// The gradient, at the offset `d`, of `lambda_max(S^-1/2 M_lin^T P M_lin S^-1/2)` (Danskin,
+    /// `smoothing = None`) or of its smoothed maximum of width `mu` (the softmax-weighted
+    /// Danskin gradients), from nalgebra's dense symmetric eigensolver.
+    fn gradient(&self, d: &[f64], smoothing: Option<f64>) -> Vec<f64> {
+        let mut m = self.m0;
+        for (dm, di) in self.dm.iter().zip(d) {
+            m += dm * *di;
+        }
+        let hm = self.s_is * m.transpose() * self.p * m * self.s_is;
+        let eig = DMatrix::from_fn(NX, NX, |i, j| hm[(i, j)]).symmetric_eigen();
+        let top = eig.eigenvalues.max();
+        let weights: Vec<f64> = match smoothing {
+            None => (0..NX)
+                .map(|j| f64::from(u8::from(j == eig.eigenvalues.imax())))
+                .collect(),
+            Some(mu) => {
+                let e: Vec<f64> = eig
+                    .eigenvalues
+                    .iter()
+                    .map(|l| ((l - top) / mu).exp())
+                    .collect();
+                let sum: f64 = e.iter().sum();
+                e.iter().map(|v| v / sum).collect()
+            }
+        };
+        let mut g = vec![0.0; self.dm.len()];
+        for (j, wj) in weights.iter().enumerate() {
+            let wv = self.s_is * SVector::<f64, NX>::from_fn(|i, _| eig.eigenvectors[(i, j)]);
+            let pmw = self.p * (m * wv);
+            for (gi, dm) in g.iter_mut().zip(&self.dm) {
+                *gi += wj * 2.0 * (dm * wv).dot(&pmw);
+            }
+        }
+        g
+    }
 }
 
 /// Value, gradient, exact Hessian and Gauss-Newton Hessian at a few random points.
@@ -284,42 +370,8 @@ fn check_model<M: Model<NX, NU>, const NX: usize, const NU: usize>(model: M, see
 
             // Spectral Gauss-Newton: the Hessian of d_max with M linearised at z, by second
             // differences of values of that (convex) function.
-            let m_at = |z: &[f64]| -> SMatrix<f64, NX, NX> {
-                let (x, u, w) = split::<NX, NU>(z);
-                let j = derivatives::jacobians(&model, &disc, &x, &u);
-                j.a + j.b * w
-            };
-            let m0 = m_at(&z);
-            let dm: Vec<SMatrix<f64, NX, NX>> = (0..n)
-                .map(|i| {
-                    let mut zp = z.clone();
-                    let mut zm = z.clone();
-                    zp[i] += h;
-                    zm[i] -= h;
-                    (m_at(&zp) - m_at(&zm)) / (2.0 * h)
-                })
-                .collect();
-            // Danskin gradient of lambda_max(S^-1/2 M_lin^T P M_lin S^-1/2) at the offset d,
-            // from nalgebra's dense symmetric eigensolver.
-            let (svals, svecs) = robust::symmetric_eigen(&s).expect("eigen");
-            let s_is = svecs
-                * SMatrix::<f64, NX, NX>::from_diagonal(&svals.map(|l| 1.0 / l.sqrt()))
-                * svecs.transpose();
-            let grad_lin = |d: &[f64]| -> Vec<f64> {
-                let mut m = m0;
-                for i in 0..n {
-                    m += dm[i] * d[i];
-                }
-                let hm = s_is * m.transpose() * p * m * s_is;
-                let hd = DMatrix::from_fn(NX, NX, |i, j| hm[(i, j)]);
-                let eig = hd.symmetric_eigen();
-                let top = eig.eigenvalues.imax();
-                let v = SVector::<f64, NX>::from_fn(|i, _| eig.eigenvectors[(i, top)]);
-                let wv = s_is * v;
-                (0..n)
-                    .map(|i| 2.0 * (dm[i] * wv).dot(&(p * (m * wv))))
-                    .collect()
-            };
+            let lin = Linearised::at(&model, &disc, &s, &p, &z, h);
+            let grad_lin = |d: &[f64]| lin.gradient(d, None);
             let spec = hessian(&model, &disc, &weights, &z, Kind::Spectral);
             for i in 0..n {
                 let mut dp = vec![0.0; n];
@@ -813,4 +865,265 @@ fn long_horizon_parallel_evaluations_match_differences() {
             );
         }
     }
+}
+
+/// The smoothed maximum of width `mu` at `z`: its spectrum, derivatives and second derivatives
+/// (with the curvature of the exact Hessian), through the passes the transcription uses.
+struct Smoothed<const NX: usize, const NU: usize> {
+    sd: derivatives::SecondDerivatives<NX, NU>,
+    rd: robust::RobustDerivatives<NX, NU>,
+    curvature: Option<robust::Curvature<NX, NU>>,
+    gain: SMatrix<f64, NU, NX>,
+}
+
+impl<const NX: usize, const NU: usize> Smoothed<NX, NU> {
+    fn at<M: Model<NX, NU>>(
+        model: &M,
+        disc: &Discretization,
+        weights: &StageWeights<NX>,
+        z: &[f64],
+        mu: f64,
+    ) -> Self {
+        let (x, u, gain) = split::<NX, NU>(z);
+        let j = derivatives::jacobians(model, disc, &x, &u);
+        let sp = robust::spectrum(&j.a, &j.b, &gain, weights, robust::DEFAULT_EIGENGAP_TOL)
+            .expect("finite")
+            .smoothed(mu);
+        let (sd, curvature) =
+            robust::second_derivatives_with_curvature(model, disc, &x, &u, &j, &gain, weights, &sp);
+        let rd = robust::derivatives_with_spectrum(&sd, &gain, weights, sp);
+        Smoothed {
+            sd,
+            rd,
+            curvature,
+            gain,
+        }
+    }
+
+    fn gradient(&self) -> Vec<f64> {
+        let rd = &self.rd;
+        let mut g: Vec<f64> = rd.grad_x.iter().chain(rd.grad_u.iter()).copied().collect();
+        for a in 0..NU {
+            for b in 0..NX {
+                g.push(rd.grad_w[(a, b)]);
+            }
+        }
+        g
+    }
+
+    /// The exact Hessian (`exact`) or the Gauss-Newton mode's (no curvature of `M`).
+    fn hessian(&self, weights: &StageWeights<NX>, exact: bool) -> DMatrix<f64> {
+        let curvature = if exact { self.curvature.as_ref() } else { None };
+        let h = robust::smoothed_hessian(&self.sd, &self.gain, weights, &self.rd, curvature)
+            .expect("finite");
+        dense(&h)
+    }
+}
+
+/// `mu ln sum_j exp(sigma_j^2 / mu)` over the singular values of `L_P^T M L_S^-T` (whose
+/// squares are the eigenvalues of `H`), shifted by the largest so that nothing overflows.
+fn smoothed_independent<const NX: usize>(
+    m: &SMatrix<f64, NX, NX>,
+    s: &SMatrix<f64, NX, NX>,
+    p: &SMatrix<f64, NX, NX>,
+    mu: f64,
+) -> f64 {
+    let ls_inv_t = s
+        .cholesky()
+        .expect("SPD")
+        .l()
+        .try_inverse()
+        .expect("invertible");
+    let k = p.cholesky().expect("SPD").l().transpose() * m * ls_inv_t.transpose();
+    let sv = DMatrix::from_fn(NX, NX, |i, j| k[(i, j)]).singular_values();
+    let top = sv.max().powi(2);
+    let sum: f64 = sv.iter().map(|v| ((v * v - top) / mu).exp()).sum();
+    top + mu * sum.ln()
+}
+
+/// Central differences of `f` along each coordinate of `z`, compared with `expected` (a vector
+/// of the same length for a scalar `f`, or the columns of a matrix for a vector `f`).
+fn assert_differences(
+    z: &[f64],
+    f: impl Fn(&[f64]) -> Vec<f64>,
+    expected: &DMatrix<f64>,
+    tol: f64,
+    what: &str,
+) {
+    let h = 1e-6;
+    for i in 0..z.len() {
+        let mut zp = z.to_vec();
+        let mut zm = z.to_vec();
+        zp[i] += h;
+        zm[i] -= h;
+        let (fp, fm) = (f(&zp), f(&zm));
+        for k in 0..fp.len() {
+            let fd = (fp[k] - fm[k]) / (2.0 * h);
+            let got = expected[(k, i)];
+            assert!(
+                (got - fd).abs() <= tol * (1.0 + fd.abs()),
+                "{what}: [{k},{i}] {got} vs {fd}"
+            );
+        }
+    }
+}
+
+/// The smoothed maximum's value against the singular values, its gradient against differences
+/// of the value, its exact Hessian against differences of the gradient, its Gauss-Newton mode
+/// against differences of the linearised term's independent gradient (and positive
+/// semidefinite), and its residual Gauss-Newton Hessian against the shares' `2 J_j^T P J_j` by
+/// differences, at random points and two widths relative to the top eigengap.
+fn check_smoothed<M: Model<NX, NU>, const NX: usize, const NU: usize>(model: M, seed: u64) {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let disc = Discretization {
+        integrator: Integrator::Rk4,
+        dt: 0.05,
+    };
+    for trial in 0..3 {
+        let s = random_spd::<NX>(&mut rng);
+        let p = random_spd::<NX>(&mut rng);
+        let weights = StageWeights::new(&s, &p).expect("SPD");
+        let z = random_point::<NX, NU>(&mut rng);
+        let (x, u, w) = split::<NX, NU>(&z);
+        let j = derivatives::jacobians(&model, &disc, &x, &u);
+        let exact = robust::spectrum(&j.a, &j.b, &w, &weights, robust::DEFAULT_EIGENGAP_TOL)
+            .expect("finite");
+        // Widths of twice and a third of the gap between the two largest eigenvalues.
+        let gap = exact.eigenvalues[0] - exact.eigenvalues[1];
+        for relative in [2.0, 0.3] {
+            let mu = relative * gap;
+            let what = format!("trial {trial}, mu = {relative} gap");
+            let sp = exact.smoothed(mu);
+            let value = sp.value();
+            let reference = smoothed_independent(&(j.a + j.b * w), &s, &p, mu);
+            assert!(
+                (value - reference).abs() <= 1e-10 * reference.max(1.0),
+                "{what}: value {value} vs {reference}"
+            );
+            assert!(value >= sp.d_max && value <= sp.d_max + mu * (NX as f64).ln() + 1e-12);
+            let shares = sp.shares();
+            assert!((shares.iter().sum::<f64>() - 1.0).abs() < 1e-14);
+            assert!(shares[1] > 1e-6, "{what}: the second share should count");
+
+            let here = Smoothed::at(&model, &disc, &weights, &z, mu);
+            let value_at = |z: &[f64]| {
+                let (x, u, w) = split::<NX, NU>(z);
+                let j = derivatives::jacobians(&model, &disc, &x, &u);
+                let sp = robust::spectrum(&j.a, &j.b, &w, &weights, robust::DEFAULT_EIGENGAP_TOL);
+                vec![sp.expect("finite").smoothed(mu).value()]
+            };
+            let g = DMatrix::from_row_slice(1, z.len(), &here.gradient());
+            assert_differences(&z, value_at, &g, 1e-6, &format!("{what}: gradient"));
+
+            let gradient_at = |z: &[f64]| Smoothed::at(&model, &disc, &weights, z, mu).gradient();
+            let hx = here.hessian(&weights, true);
+            assert_differences(
+                &z,
+                gradient_at,
+                &hx,
+                1e-5,
+                &format!("{what}: exact Hessian"),
+            );
+
+            let h = 1e-6;
+            let lin = Linearised::at(&model, &disc, &s, &p, &z, h);
+            let grad_lin = |d: &[f64]| {
+                let offset: Vec<f64> = d.iter().zip(&z).map(|(a, b)| a - b).collect();
+                lin.gradient(&offset, Some(mu))
+            };
+            let gn = here.hessian(&weights, false);
+            assert_differences(&z, grad_lin, &gn, 1e-5, &format!("{what}: Gauss-Newton"));
+            let min_eig = gn.clone().symmetric_eigen().eigenvalues.min();
+            assert!(
+                min_eig >= -1e-8 * (1.0 + gn.amax()),
+                "{what}: Gauss-Newton not PSD: {min_eig}"
+            );
+
+            // Residual Gauss-Newton: sum_j p_j 2 J_j^T P J_j, J_j = d(M w_j)/dz at fixed w_j.
+            let n = z.len();
+            let pd = DMatrix::from_fn(NX, NX, |i, j| p[(i, j)]);
+            let mut reference = DMatrix::<f64>::zeros(n, n);
+            for (share, wdir) in shares.iter().zip(sp.directions.iter()) {
+                let jr = DMatrix::from_fn(NX, n, |r, i| (lin.dm[i] * wdir)[r]);
+                reference += jr.transpose() * &pd * &jr * (2.0 * share);
+            }
+            let residual = dense(&robust::RobustHessian::gauss_newton(&here.rd.gauss_newton));
+            let err = (&residual - &reference).amax();
+            assert!(
+                err <= 1e-6 * (1.0 + reference.amax()),
+                "{what}: residual Gauss-Newton off by {err}"
+            );
+        }
+    }
+}
+
+#[test]
+fn smoothed_maximum_pendulum() {
+    check_smoothed(Pendulum::default(), 31);
+}
+
+#[test]
+fn smoothed_maximum_cart_pole() {
+    check_smoothed(CartPole::default(), 32);
+}
+
+#[test]
+fn smoothed_maximum_planar_quadrotor() {
+    check_smoothed(robust_models::PlanarQuadrotor::default(), 33);
+}
+
+/// At an exact tie of the two eigenvalues (where `d_max` has a kink) the smoothed maximum is
+/// `d_max + mu ln 2`, and its gradient and exact Hessian still match differences across the tie.
+#[test]
+fn smoothed_maximum_is_smooth_through_a_tie() {
+    let model = DoubleIntegrator::default();
+    let disc = Discretization {
+        integrator: Integrator::Euler,
+        dt: 0.1,
+    };
+    // M = [[1, dt], [-dt, 1]] (see `repeated_eigenvalue_gives_cluster_average`): M^T M is a
+    // multiple of the identity.
+    let weights = StageWeights::new(&SMatrix::identity(), &SMatrix::identity()).expect("SPD");
+    let z = [0.3, -0.2, 0.1, -1.0, 0.0];
+    let mu = 0.05;
+    let here = Smoothed::at(&model, &disc, &weights, &z, mu);
+    let sp = &here.rd.spectrum;
+    assert_eq!(sp.cluster, 2);
+    let d_max = 1.0 + disc.dt * disc.dt;
+    assert!((sp.d_max - d_max).abs() < 1e-14);
+    assert!((sp.value() - (d_max + mu * 2f64.ln())).abs() < 1e-14);
+    assert_eq!(sp.shares(), [0.5, 0.5]);
+    let value_at = |z: &[f64]| {
+        let (x, u, w) = split::<2, 1>(z);
+        let j = derivatives::jacobians(&model, &disc, &x, &u);
+        let sp = robust::spectrum(&j.a, &j.b, &w, &weights, robust::DEFAULT_EIGENGAP_TOL);
+        vec![sp.expect("finite").smoothed(mu).value()]
+    };
+    let g = DMatrix::from_row_slice(1, z.len(), &here.gradient());
+    assert_differences(&z, value_at, &g, 1e-6, "gradient at the tie");
+    let gradient_at = |z: &[f64]| Smoothed::at(&model, &disc, &weights, z, mu).gradient();
+    let hx = here.hessian(&weights, true);
+    assert_differences(&z, gradient_at, &hx, 1e-5, "exact Hessian at the tie");
+}
+
+/// The transcribed NLP's derivatives with the smoothed maximum, for the three forms that carry
+/// `d_max` (exact Hessian), against central differences.
+#[test]
+fn transcription_derivatives_with_the_smoothed_maximum() {
+    fn check<M: Model<NX, NU>, const NX: usize, const NU: usize>(model: M, seed: u64) {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        for form in [
+            RobustForm::Objective,
+            RobustForm::Constraint,
+            RobustForm::Epigraph,
+        ] {
+            let mut sc = small_scenario(NX, NU, form, HessianMode::Exact);
+            sc.robust.smoothing = 0.3;
+            let res = sc.resolve::<NX, NU>(M::info()).expect("valid scenario");
+            let mut nlp = TrajectoryProblem::new(model.clone(), res);
+            check_nlp_derivatives(&mut nlp, &mut rng, &format!("{form:?}, smoothed"));
+        }
+    }
+    check(Pendulum::default(), 41);
+    check(CartPole::default(), 42);
 }

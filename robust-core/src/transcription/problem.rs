@@ -1504,7 +1504,9 @@ where
         let dx = SVector::<f64, NX>::from(self.state(x, r.horizon)) - r.goal;
         f += dx.dot(&(r.qn * dx));
         match r.form {
-            RobustForm::Objective => f += r.alpha * self.spec.iter().map(|s| s.value()).sum::<f64>(),
+            RobustForm::Objective => {
+                f += r.alpha * self.spec.iter().map(|s| s.value()).sum::<f64>()
+            }
             RobustForm::Epigraph => {
                 f += r.alpha * x[self.lay.slack0..self.lay.w0].iter().sum::<f64>()
             }
@@ -1590,7 +1592,9 @@ where
                     let row = NX + lay.ng;
                     match r.form {
                         RobustForm::Constraint => rows[row] = self.spec[i].value(),
-                        RobustForm::Epigraph => rows[row] = x[lay.slack0 + i] - self.spec[i].value(),
+                        RobustForm::Epigraph => {
+                            rows[row] = x[lay.slack0 + i] - self.spec[i].value()
+                        }
                         RobustForm::Objective | RobustForm::Propagated | RobustForm::Off => {}
                     }
                 }
