@@ -165,6 +165,36 @@ fn absurd_horizon_is_rejected_not_an_allocation_failure() {
 }
 
 #[test]
+fn negative_smoothing_is_rejected() {
+    fails_with(
+        &["solve", "pendulum", "--smoothing", "-1"],
+        1,
+        "invalid scenario: robust.smoothing: must be non-negative and finite, got -1",
+    );
+    fails_with(
+        &["bench", "--horizons", "30", "--smoothing", "NaN"],
+        1,
+        "invalid scenario: robust.smoothing: must be non-negative and finite, got NaN",
+    );
+}
+
+#[test]
+fn smoothing_without_d_max_is_rejected() {
+    fails_with(
+        &[
+            "solve",
+            "pendulum",
+            "--robust",
+            "propagated",
+            "--smoothing",
+            "0.01",
+        ],
+        1,
+        "invalid scenario: robust.smoothing: the propagated form has no d_max to smooth",
+    );
+}
+
+#[test]
 fn constraint_form_without_eps_is_rejected() {
     fails_with(
         &["solve", "pendulum", "--robust", "constraint"],

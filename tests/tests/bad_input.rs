@@ -509,6 +509,46 @@ fn eigengap_tolerance_of_one_is_rejected() {
 }
 
 #[test]
+fn smoothing_widths_that_are_negative_or_not_finite_are_rejected() {
+    for (mu, shown) in [(-0.1, "-0.1"), (f64::NAN, "NaN"), (f64::INFINITY, "inf")] {
+        let mut sc = pendulum_scenario();
+        sc.robust.smoothing = mu;
+        rejected_with(
+            &sc,
+            &format!(
+                "invalid scenario: robust.smoothing: must be non-negative and finite, got {shown}"
+            ),
+        );
+    }
+}
+
+#[test]
+fn smoothing_needs_the_paper_term_and_the_constant_gain() {
+    let with = |edit: fn(&mut Scenario)| {
+        let mut sc = pendulum_scenario();
+        sc.robust.smoothing = 0.01;
+        edit(&mut sc);
+        sc
+    };
+    rejected_with(
+        &with(|sc| sc.robust.form = RobustForm::Off),
+        "invalid scenario: robust.smoothing: needs a robust form (it smooths d_max)",
+    );
+    rejected_with(
+        &with(|sc| sc.robust.form = RobustForm::Propagated),
+        "invalid scenario: robust.smoothing: the propagated form has no d_max to smooth",
+    );
+    rejected_with(
+        &with(|sc| sc.policy = Some(robust_core::policy::Builtin::TimeVarying)),
+        "invalid scenario: robust.smoothing: needs the constant gain (no policy class)",
+    );
+    rejected_with(
+        &with(|sc| sc.worst_case_samples = Some(4)),
+        "invalid scenario: robust.smoothing: cannot be combined with the sampled worst case",
+    );
+}
+
+#[test]
 fn invalid_solver_setting_stops_a_trajectory_solve() {
     let settings = Settings {
         max_wall_time: -1.0,

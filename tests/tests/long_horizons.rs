@@ -136,6 +136,15 @@ fn epigraph_form_with_margins_parallel_equals_serial_bit_for_bit() {
 }
 
 #[test]
+fn smoothed_maximum_parallel_equals_serial_bit_for_bit() {
+    for (hessian, seed) in [(HessianMode::Exact, 15), (HessianMode::GaussNewton, 16)] {
+        let mut sc = scenario(RobustForm::Objective, hessian, 0.0);
+        sc.robust.smoothing = 0.05;
+        check_threads(&sc, seed);
+    }
+}
+
+#[test]
 fn propagated_form_parallel_equals_serial_bit_for_bit() {
     check_threads(
         &scenario(RobustForm::Propagated, HessianMode::Exact, 0.0),
