@@ -15,6 +15,11 @@
 //! function `trace(V_c^T H V_c) / m`) and the average of their Gauss-Newton Hessians, and report
 //! the gap and the cluster size. The value stays `lambda_1`. Nothing here returns NaN: non-finite
 //! input is an error.
+//!
+//! A spectrum with a smoothing width `mu > 0` ([`Spectrum::smoothed`]) stands for the smoothed
+//! maximum `mu ln sum_j exp(lambda_j / mu)` instead, smooth where eigenvalues cross: its gradient
+//! weights every direction's Danskin gradient by its softmax share, and [`smoothed_hessian`]
+//! gives its Hessian.
 
 use crate::derivatives::{Discretization, Jacobians, SecondDerivatives, dual2, hyper};
 use crate::model::Model;
@@ -217,13 +222,8 @@ impl<const NX: usize> Spectrum<NX> {
     /// without overflow).
     pub fn value(&self) -> f64 {
         if self.smoothing > 0.0 {
-            let l1 = self.eigenvalues[0];
-            let sum: f64 = self
-                .eigenvalues
-                .iter()
-                .map(|&l| ((l - l1) / self.smoothing).exp())
-                .sum();
-            l1 + self.smoothing * sum.ln()
+            let sum: f64 = self.shifted_exponentials().iter().sum();
+            self.eigenvalues[0] + self.smoothing * sum.ln()
         } else {
             self.d_max
         }
@@ -234,19 +234,23 @@ impl<const NX: usize> Spectrum<NX> {
     /// of the smoothed maximum, or for the exact maximum `1 / cluster` on the top cluster (the
     /// cluster average's gradient) and 0 elsewhere.
     pub fn shares(&self) -> [f64; NX] {
-        let mut shares = [0.0; NX];
         if self.smoothing > 0.0 {
-            let l1 = self.eigenvalues[0];
-            for (s, &l) in shares.iter_mut().zip(self.eigenvalues.iter()) {
-                *s = ((l - l1) / self.smoothing).exp();
-            }
+            let mut shares = self.shifted_exponentials();
             let sum: f64 = shares.iter().sum();
             shares.iter_mut().for_each(|s| *s /= sum);
+            shares
         } else {
-            let scale = 1.0 / self.cluster as f64;
-            shares[..self.cluster].fill(scale);
+            let mut shares = [0.0; NX];
+            shares[..self.cluster].fill(1.0 / self.cluster as f64);
+            shares
         }
-        shares
+    }
+
+    /// `exp((lambda_j - lambda_1) / mu)` for each eigenvalue: at most 1, so their sum does not
+    /// overflow.
+    fn shifted_exponentials(&self) -> [f64; NX] {
+        let l1 = self.eigenvalues[0];
+        std::array::from_fn(|j| ((self.eigenvalues[j] - l1) / self.smoothing).exp())
     }
 }
 

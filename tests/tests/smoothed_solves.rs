@@ -1,10 +1,11 @@
-//! Long holds at the kink of `lambda_max`, solved with its smoothed maximum.
+//! Long holds solved with the smoothed maximum of the robust term.
 //!
-//! In: the planar quadrotor's and the acrobot's default scenarios over longer horizons (the
-//! task's own start held, as `--horizon` does), where the exact maximum's solves stall: the
-//! iterates sit where the two largest eigenvalues of `H_k` cross at many stages at once. Out:
-//! with `robust.smoothing = 0.01` each solve ends optimal in under 100 iterations at the goal,
-//! and the reported `d_max` (always the exact maximum) stays below the smoothed term's bound.
+//! In: the planar quadrotor's (200 stages), the acrobot's and the ball and beam's (2,000 each)
+//! default scenarios over longer horizons, the task's own start held as `--horizon` does. With
+//! the exact maximum these solves fail or stall (restoration failed; no end within 120 s),
+//! the quadrotor's where the two largest eigenvalues of `H_k` cross at many stages at once.
+//! Out: with `robust.smoothing = 0.01` each ends optimal in under 100 iterations at the goal,
+//! with a finite, non-negative `d_max` (the exact maximum) at every stage.
 
 use robust_core::ipm::{Settings, Silent, Status};
 use robust_core::transcription::{TrajectorySolution, solve_trajectory};
@@ -61,6 +62,18 @@ fn a_smoothed_maximum_solves_the_acrobot_over_2000_stages() {
         "acrobot",
         &Case {
             name: "acrobot",
+            horizon: 2000,
+        },
+    )
+    .expect("registered");
+}
+
+#[test]
+fn a_smoothed_maximum_solves_the_ball_and_beam_over_2000_stages() {
+    robust_models::visit(
+        "ball-and-beam",
+        &Case {
+            name: "ball-and-beam",
             horizon: 2000,
         },
     )
