@@ -970,7 +970,8 @@ pub struct SmoothedHessian<const NX: usize, const NU: usize> {
 }
 
 impl<const NX: usize, const NU: usize> SmoothedHessian<NX, NU> {
-    /// Adds `coef e e^T` for the gradient-shaped `e = (ex, eu, ew)`.
+    /// Adds `coef e e^T` for the gradient-shaped `e = (ex, eu, ew)`. A zero `e` adds nothing,
+    /// also with an infinite `coef` (a share over a subnormal width), which would make NaN.
     fn add_outer(
         &mut self,
         coef: f64,
@@ -978,6 +979,14 @@ impl<const NX: usize, const NU: usize> SmoothedHessian<NX, NU> {
         eu: &SVector<f64, NU>,
         ew: &SMatrix<f64, NU, NX>,
     ) {
+        if ex
+            .iter()
+            .chain(eu.iter())
+            .chain(ew.iter())
+            .all(|&v| v == 0.0)
+        {
+            return;
+        }
         self.hxx += ex * ex.transpose() * coef;
         self.hxu += ex * eu.transpose() * coef;
         self.huu += eu * eu.transpose() * coef;

@@ -145,7 +145,7 @@ fn value_for(key: &'static str) -> BoxedStrategy<String> {
             Just("-1".to_string()),
         ]
         .boxed(),
-        "dt" | "alpha" | "eigengap_tol" => number().boxed(),
+        "dt" | "alpha" | "eigengap_tol" | "margin" | "smoothing" => number().boxed(),
         "integrator" => word(&["euler", "rk4", "midpoint"]),
         "hessian" => word(&["exact", "gauss_newton", "residual_gauss_newton", "newton"]),
         "form" => word(&["objective", "constraint", "epigraph", "off", "both"]),
@@ -202,6 +202,8 @@ const SECTIONS: &[(&str, &[&str])] = &[
             "eps",
             "stages",
             "eigengap_tol",
+            "margin",
+            "smoothing",
         ],
     ),
     ("initial_guess", &["trajectory", "gain"]),

@@ -1068,33 +1068,22 @@ where
             };
             let (sd, weights, rd) = (&self.second[k], &r.weights[i], &self.rob[i]);
             let blocks = (&mut hxx, &mut hxu, &mut huu);
-            let (cross, nw) = (&mut out[tri..], nw);
-            match r.hessian {
-                HessianMode::ResidualGaussNewton => add_robust_hessian(
-                    &robust::RobustHessian::gauss_newton(&rd.gauss_newton),
-                    coef,
-                    blocks,
-                    cross,
-                    ww,
-                    nw,
-                ),
-                _ if r.smoothing > 0.0 => {
-                    // The curvature is there in the exact mode only.
-                    let curvature = self.curvature[k].as_ref();
-                    let h = robust::smoothed_hessian(sd, gain, weights, rd, curvature)
-                        .map_err(failed)?;
-                    add_robust_hessian(&h, coef, blocks, cross, ww, nw);
-                }
-                HessianMode::GaussNewton => add_robust_hessian(
-                    &robust::spectral_gauss_newton(sd, gain, weights, rd).map_err(failed)?,
-                    coef,
-                    blocks,
-                    cross,
-                    ww,
-                    nw,
-                ),
-                HessianMode::Exact => add_robust_hessian(
-                    &robust::exact_hessian_with_curvature(
+            let cross = &mut out[tri..];
+            if r.smoothing > 0.0 && r.hessian != HessianMode::ResidualGaussNewton {
+                // The curvature is there in the exact mode only.
+                let curvature = self.curvature[k].as_ref();
+                let h =
+                    robust::smoothed_hessian(sd, gain, weights, rd, curvature).map_err(failed)?;
+                add_robust_hessian(&h, coef, blocks, cross, ww, nw);
+            } else {
+                let h = match r.hessian {
+                    HessianMode::ResidualGaussNewton => {
+                        robust::RobustHessian::gauss_newton(&rd.gauss_newton)
+                    }
+                    HessianMode::GaussNewton => {
+                        robust::spectral_gauss_newton(sd, gain, weights, rd).map_err(failed)?
+                    }
+                    HessianMode::Exact => robust::exact_hessian_with_curvature(
                         sd,
                         gain,
                         weights,
@@ -1102,12 +1091,8 @@ where
                         self.curvature[k].as_ref(),
                     )
                     .map_err(failed)?,
-                    coef,
-                    blocks,
-                    cross,
-                    ww,
-                    nw,
-                ),
+                };
+                add_robust_hessian(&h, coef, blocks, cross, ww, nw);
             }
         }
         if lay.ne > 0 || !lay.margin.is_empty() {
