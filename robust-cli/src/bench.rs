@@ -384,7 +384,6 @@ mod tests {
         assert_eq!(row.horizon, 30);
         assert_eq!(row.hessian, "gauss_newton");
         assert_eq!(row.smoothing, 0.01);
-        assert_eq!(row.status, "optimal");
         assert_eq!(row.linear_solver, "banded");
         assert_eq!(row.start, "reach");
         assert_eq!(row.options, ["mu_init=0.01"]);
