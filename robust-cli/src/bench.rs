@@ -13,7 +13,7 @@ use crate::args::{BenchArgs, BenchStart, HessianArg, LinearSolverArg, RobustChoi
 use crate::error::CliError;
 use robust_core::ipm::{self, Settings};
 use robust_core::report::{status_name, variant_name};
-use robust_core::transcription::{self, HessianMode, RobustForm, ScenarioError, TrajectoryGuess};
+use robust_core::transcription::{self, HessianMode, RobustForm, Scenario, TrajectoryGuess};
 use robust_models::Pendulum;
 use serde::{Deserialize, Serialize};
 use std::io::Write;
@@ -80,15 +80,9 @@ pub fn run(args: &BenchArgs) -> Result<(), CliError> {
     let horizons = parse_horizons(&args.horizons)?;
     // Checked here once, so a bad option or width is reported before any child runs.
     crate::problem::apply_options(&mut Settings::default(), &args.options)?;
-    if !(args.smoothing.is_finite() && args.smoothing >= 0.0) {
-        return Err(
-            transcription::TrajectoryError::from(ScenarioError::InvalidSmoothing(format!(
-                "must be non-negative and finite, got {}",
-                args.smoothing
-            )))
-            .into(),
-        );
-    }
+    scenario(horizons[0], true, args.hessian, args.smoothing, args.start)?
+        .validate(2, 1)
+        .map_err(transcription::TrajectoryError::from)?;
     let robust: &[bool] = match args.robust {
         RobustChoice::On => &[true],
         RobustChoice::Off => &[false],
@@ -213,27 +207,7 @@ pub fn run_one(case: &Case) -> Result<BenchRow, CliError> {
         start,
         options,
     } = case;
-    let mut scenario = robust_models::scenarios::default_scenario("pendulum")
-        .ok_or_else(|| CliError::NoDefaultScenario("pendulum".to_string()))?;
-    scenario.set_horizon(horizon);
-    scenario.dt = 1.0 / 30.0;
-    scenario.robust.alpha = 10.0;
-    if !robust {
-        scenario.robust.form = RobustForm::Off;
-    } else {
-        scenario.robust.smoothing = smoothing;
-    }
-    if start == BenchStart::Reach {
-        scenario.initial_guess.trajectory = TrajectoryGuess::Reach(REACH_STAGES);
-    }
-    match hessian {
-        Some(HessianArg::Exact) => scenario.hessian = HessianMode::Exact,
-        Some(HessianArg::GaussNewton) => scenario.hessian = HessianMode::GaussNewton,
-        Some(HessianArg::ResidualGaussNewton) => {
-            scenario.hessian = HessianMode::ResidualGaussNewton;
-        }
-        None => {}
-    }
+    let scenario = scenario(horizon, robust, hessian, smoothing, start)?;
     let mut settings = Settings {
         linear_solver: linear_solver.setting(),
         ..Settings::default()
@@ -269,6 +243,39 @@ pub fn run_one(case: &Case) -> Result<BenchRow, CliError> {
         repeat_totals: Vec::new(),
         peak_memory_bytes: peak_memory_bytes(),
     })
+}
+
+/// The benchmark pendulum: the default scenario at `dt = 1/30`, `alpha = 10` over `horizon`
+/// stages, with the robust term (and its smoothing width) or without.
+fn scenario(
+    horizon: usize,
+    robust: bool,
+    hessian: Option<HessianArg>,
+    smoothing: f64,
+    start: BenchStart,
+) -> Result<Scenario, CliError> {
+    let mut scenario = robust_models::scenarios::default_scenario("pendulum")
+        .ok_or_else(|| CliError::NoDefaultScenario("pendulum".to_string()))?;
+    scenario.set_horizon(horizon);
+    scenario.dt = 1.0 / 30.0;
+    scenario.robust.alpha = 10.0;
+    if !robust {
+        scenario.robust.form = RobustForm::Off;
+    } else {
+        scenario.robust.smoothing = smoothing;
+    }
+    if start == BenchStart::Reach {
+        scenario.initial_guess.trajectory = TrajectoryGuess::Reach(REACH_STAGES);
+    }
+    match hessian {
+        Some(HessianArg::Exact) => scenario.hessian = HessianMode::Exact,
+        Some(HessianArg::GaussNewton) => scenario.hessian = HessianMode::GaussNewton,
+        Some(HessianArg::ResidualGaussNewton) => {
+            scenario.hessian = HessianMode::ResidualGaussNewton;
+        }
+        None => {}
+    }
+    Ok(scenario)
 }
 
 /// `120,1000` to a list of positive horizons.
