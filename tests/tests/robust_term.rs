@@ -47,17 +47,20 @@ fn split<const NX: usize, const NU: usize>(
     (x, u, w)
 }
 
+/// The robust term's value at `z`: `d_max`, or its smoothed maximum for a width `mu > 0`.
 fn value<M: Model<NX, NU>, const NX: usize, const NU: usize>(
     model: &M,
     disc: &Discretization,
     weights: &StageWeights<NX>,
     z: &[f64],
+    mu: f64,
 ) -> f64 {
     let (x, u, w) = split::<NX, NU>(z);
     let j = derivatives::jacobians(model, disc, &x, &u);
     robust::spectrum(&j.a, &j.b, &w, weights, robust::DEFAULT_EIGENGAP_TOL)
         .expect("finite")
-        .d_max
+        .smoothed(mu)
+        .value()
 }
 
 fn gradient<M: Model<NX, NU>, const NX: usize, const NU: usize>(
@@ -69,6 +72,11 @@ fn gradient<M: Model<NX, NU>, const NX: usize, const NU: usize>(
     let (x, u, w) = split::<NX, NU>(z);
     let sd = derivatives::second_derivatives(model, disc, &x, &u);
     let rd = robust::derivatives(&sd, &w, weights, robust::DEFAULT_EIGENGAP_TOL).expect("finite");
+    flat(&rd)
+}
+
+/// The gradient of a stage's robust term over `z = (x, u, W row-major)`.
+fn flat<const NX: usize, const NU: usize>(rd: &robust::RobustDerivatives<NX, NU>) -> Vec<f64> {
     let mut g: Vec<f64> = rd.grad_x.iter().chain(rd.grad_u.iter()).copied().collect();
     for a in 0..NU {
         for b in 0..NX {
@@ -308,8 +316,8 @@ fn check_model<M: Model<NX, NU>, const NX: usize, const NU: usize>(model: M, see
                 let mut zm = z.clone();
                 zp[i] += h;
                 zm[i] -= h;
-                let fd = (value(&model, &disc, &weights, &zp)
-                    - value(&model, &disc, &weights, &zm))
+                let fd = (value(&model, &disc, &weights, &zp, 0.0)
+                    - value(&model, &disc, &weights, &zm, 0.0))
                     / (2.0 * h);
                 assert!(
                     (g[i] - fd).abs() <= 1e-6 * (1.0 + fd.abs()),
@@ -901,14 +909,7 @@ impl<const NX: usize, const NU: usize> Smoothed<NX, NU> {
     }
 
     fn gradient(&self) -> Vec<f64> {
-        let rd = &self.rd;
-        let mut g: Vec<f64> = rd.grad_x.iter().chain(rd.grad_u.iter()).copied().collect();
-        for a in 0..NU {
-            for b in 0..NX {
-                g.push(rd.grad_w[(a, b)]);
-            }
-        }
-        g
+        flat(&self.rd)
     }
 
     /// The exact Hessian (`exact`) or the Gauss-Newton mode's (no curvature of `M`).
@@ -994,24 +995,19 @@ fn check_smoothed<M: Model<NX, NU>, const NX: usize, const NU: usize>(model: M, 
             let mu = relative * gap;
             let what = format!("trial {trial}, mu = {relative} gap");
             let sp = exact.smoothed(mu);
-            let value = sp.value();
+            let d_mu = sp.value();
             let reference = smoothed_independent(&(j.a + j.b * w), &s, &p, mu);
             assert!(
-                (value - reference).abs() <= 1e-10 * reference.max(1.0),
-                "{what}: value {value} vs {reference}"
+                (d_mu - reference).abs() <= 1e-10 * reference.max(1.0),
+                "{what}: value {d_mu} vs {reference}"
             );
-            assert!(value >= sp.d_max && value <= sp.d_max + mu * (NX as f64).ln() + 1e-12);
+            assert!(d_mu >= sp.d_max && d_mu <= sp.d_max + mu * (NX as f64).ln() + 1e-12);
             let shares = sp.shares();
             assert!((shares.iter().sum::<f64>() - 1.0).abs() < 1e-14);
             assert!(shares[1] > 1e-6, "{what}: the second share should count");
 
             let here = Smoothed::at(&model, &disc, &weights, &z, mu);
-            let value_at = |z: &[f64]| {
-                let (x, u, w) = split::<NX, NU>(z);
-                let j = derivatives::jacobians(&model, &disc, &x, &u);
-                let sp = robust::spectrum(&j.a, &j.b, &w, &weights, robust::DEFAULT_EIGENGAP_TOL);
-                vec![sp.expect("finite").smoothed(mu).value()]
-            };
+            let value_at = |z: &[f64]| vec![value(&model, &disc, &weights, z, mu)];
             let g = DMatrix::from_row_slice(1, z.len(), &here.gradient());
             assert_differences(&z, value_at, &g, 1e-6, &format!("{what}: gradient"));
 
@@ -1093,12 +1089,7 @@ fn smoothed_maximum_is_smooth_through_a_tie() {
     assert!((sp.d_max - d_max).abs() < 1e-14);
     assert!((sp.value() - (d_max + mu * 2f64.ln())).abs() < 1e-14);
     assert_eq!(sp.shares(), [0.5, 0.5]);
-    let value_at = |z: &[f64]| {
-        let (x, u, w) = split::<2, 1>(z);
-        let j = derivatives::jacobians(&model, &disc, &x, &u);
-        let sp = robust::spectrum(&j.a, &j.b, &w, &weights, robust::DEFAULT_EIGENGAP_TOL);
-        vec![sp.expect("finite").smoothed(mu).value()]
-    };
+    let value_at = |z: &[f64]| vec![value(&model, &disc, &weights, z, mu)];
     let g = DMatrix::from_row_slice(1, z.len(), &here.gradient());
     assert_differences(&z, value_at, &g, 1e-6, "gradient at the tie");
     let gradient_at = |z: &[f64]| Smoothed::at(&model, &disc, &weights, z, mu).gradient();
