@@ -345,6 +345,66 @@ fn directional_second<const NX: usize, const NU: usize>(
     (gx, gu)
 }
 
+/// One eigen-direction of `H` as the Hessians use it: `w = S^-1/2 v`, `P M w` and
+/// `(dM/dx w, dM/du w)` (from [`directional_second`]).
+struct Direction<const NX: usize, const NU: usize> {
+    w: SVector<f64, NX>,
+    pmw: SVector<f64, NX>,
+    dmx: SMatrix<f64, NX, NX>,
+    dmu: SMatrix<f64, NX, NU>,
+}
+
+impl<const NX: usize, const NU: usize> Direction<NX, NU> {
+    #[inline(always)]
+    fn new(
+        sd: &SecondDerivatives<NX, NU>,
+        gain: &SMatrix<f64, NU, NX>,
+        m: &SMatrix<f64, NX, NX>,
+        p: &SMatrix<f64, NX, NX>,
+        w: SVector<f64, NX>,
+    ) -> Self {
+        let (dmx, dmu) = directional_second(sd, gain, &w);
+        Direction {
+            w,
+            pmw: p * (m * w),
+            dmx,
+            dmu,
+        }
+    }
+
+    /// `v_i^T dH v_j` over `(x, u, W)` for this direction `i` and `other` `j`: the gradient of
+    /// `lambda_i` when both are the same, the eigenvector sensitivity's direction otherwise.
+    #[inline(always)]
+    fn pair(
+        &self,
+        other: &Self,
+        b: &SMatrix<f64, NX, NU>,
+    ) -> (SVector<f64, NX>, SVector<f64, NU>, SMatrix<f64, NU, NX>) {
+        let ex = self.dmx.transpose() * other.pmw + other.dmx.transpose() * self.pmw;
+        let eu = self.dmu.transpose() * other.pmw + other.dmu.transpose() * self.pmw;
+        let ew = (b.transpose() * other.pmw) * self.w.transpose()
+            + (b.transpose() * self.pmw) * other.w.transpose();
+        (ex, eu, ew)
+    }
+}
+
+/// The `(z, W)` rows' factors of the curvature of `M w`, `sum_i c_i dB_i/dx` and
+/// `sum_i c_i dB_i/du` (as `nu x nx` and `nu x nu`), for `c = 2 (weight) P M w`: entry
+/// `(W_ab, x_j)` of the curvature is `w_b` times entry `(a, j)` of the first.
+#[inline(always)]
+fn curvature_cross<const NX: usize, const NU: usize>(
+    sd: &SecondDerivatives<NX, NU>,
+    c: &SVector<f64, NX>,
+) -> (SMatrix<f64, NU, NX>, SMatrix<f64, NU, NU>) {
+    let mut cx = SMatrix::<f64, NU, NX>::zeros();
+    let mut cu = SMatrix::<f64, NU, NU>::zeros();
+    for i in 0..NX {
+        cx += sd.fxu[i].transpose() * c[i];
+        cu += sd.fuu[i].transpose() * c[i];
+    }
+    (cx, cu)
+}
+
 /// One direction's share of the Gauss-Newton Hessian (for the `W` rows).
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct GnMember<const NX: usize, const NU: usize> {
@@ -511,8 +571,12 @@ pub fn derivatives_with_spectrum<const NX: usize, const NU: usize>(
         if share == 0.0 {
             continue;
         }
-        let py = p * (m * w);
-        let (gx, gu) = directional_second(sd, gain, &w);
+        let Direction {
+            pmw: py,
+            dmx: gx,
+            dmu: gu,
+            ..
+        } = Direction::new(sd, gain, &m, p, w);
         grad_x += gx.transpose() * py * (2.0 * share);
         grad_u += gu.transpose() * py * (2.0 * share);
         grad_w += (b.transpose() * py) * w.transpose() * (2.0 * share);
@@ -852,31 +916,22 @@ fn assemble<const NX: usize, const NU: usize>(
     let (a, b) = (&sd.first.a, &sd.first.b);
     let m = closed_loop(a, b, gain);
     let p = &weights.p;
-    let w = sp.directions[0];
-    let py = p * (m * w);
+    let top = Direction::new(sd, gain, &m, p, sp.directions[0]);
     let mut hxx = h.hxx;
     let mut hxu = h.hxu;
     let mut huu = h.huu;
     if let Some(t) = third {
         // Curvature of M w: third derivatives of F in the (x, u) block, and dB/dz in the
         // (z, W) rows: 2 w_b (P y)^T dB/dz_j e_a.
-        let c2 = py * 2.0;
-        let mut cx = SMatrix::<f64, NU, NX>::zeros();
-        let mut cu = SMatrix::<f64, NU, NU>::zeros();
-        for i in 0..NX {
-            cx += sd.fxu[i].transpose() * c2[i];
-            cu += sd.fuu[i].transpose() * c2[i];
-        }
+        let (cx, cu) = curvature_cross(sd, &(top.pmw * 2.0));
         hxx += t.hxx;
         hxu += t.hxu;
         huu += t.huu;
-        h.w = w;
+        h.w = top.w;
         h.cx = cx;
         h.cu = cu;
     }
     // Eigenvector sensitivity: 2 sum_j (v^T dH v_j)^2 / (lambda_1 - lambda_j).
-    let (gx, gu) = directional_second(sd, gain, &w);
-    let btpmw = b.transpose() * py;
     let l1 = sp.eigenvalues[0];
     let mut nsens = 0;
     for j in 1..NX {
@@ -884,12 +939,7 @@ fn assemble<const NX: usize, const NU: usize>(
         if gap <= 0.0 {
             return Err(RobustError::EigenFailed);
         }
-        let wj = sp.directions[j];
-        let pmwj = p * (m * wj);
-        let (gxj, guj) = directional_second(sd, gain, &wj);
-        let ex = gx.transpose() * pmwj + gxj.transpose() * py;
-        let eu = gu.transpose() * pmwj + guj.transpose() * py;
-        let ew = (b.transpose() * pmwj) * w.transpose() + btpmw * wj.transpose();
+        let (ex, eu, ew) = top.pair(&Direction::new(sd, gain, &m, p, sp.directions[j]), b);
         let coef = 2.0 / gap;
         hxx += ex * ex.transpose() * coef;
         hxu += ex * eu.transpose() * coef;
@@ -1070,39 +1120,25 @@ pub fn smoothed_hessian<const NX: usize, const NU: usize>(
     };
     let b = &sd.first.b;
     let m = closed_loop(&sd.first.a, b, gain);
-    let w = &sp.directions;
-    // `P M w_j` and `dM/dz w_j` for every direction.
-    let y: [SVector<f64, NX>; NX] = std::array::from_fn(|j| weights.p * (m * w[j]));
-    let dm: [_; NX] = std::array::from_fn(|j| directional_second(sd, gain, &w[j]));
+    let dirs: [_; NX] =
+        std::array::from_fn(|j| Direction::new(sd, gain, &m, &weights.p, sp.directions[j]));
     if let Some(c) = curvature {
         h.hxx += c.hxx;
         h.hxu += c.hxu;
         h.huu += c.huu;
         // The (z, W) rows of each direction's curvature: 2 p_j w_j[b] (P M w_j)^T dB/dz e_a.
-        for j in (0..NX).filter(|&j| shares[j] > CURVATURE_SHARE_MIN) {
-            let c2 = y[j] * (2.0 * shares[j]);
-            let mut cx = SMatrix::<f64, NU, NX>::zeros();
-            let mut cu = SMatrix::<f64, NU, NU>::zeros();
-            for i in 0..NX {
-                cx += sd.fxu[i].transpose() * c2[i];
-                cu += sd.fuu[i].transpose() * c2[i];
-            }
-            for l in 0..NX {
-                h.wx[l] += cx.column(l) * w[j].transpose();
-            }
-            for l in 0..NU {
-                h.wu[l] += cu.column(l) * w[j].transpose();
+        for (d, share) in dirs.iter().zip(shares) {
+            if share > CURVATURE_SHARE_MIN {
+                let (cx, cu) = curvature_cross(sd, &(d.pmw * (2.0 * share)));
+                for l in 0..NX {
+                    h.wx[l] += cx.column(l) * d.w.transpose();
+                }
+                for l in 0..NU {
+                    h.wu[l] += cu.column(l) * d.w.transpose();
+                }
             }
         }
     }
-    // e_ij = v_i^T dH v_j over (x, u, W).
-    let pair = |i: usize, j: usize| {
-        let ex = dm[i].0.transpose() * y[j] + dm[j].0.transpose() * y[i];
-        let eu = dm[i].1.transpose() * y[j] + dm[j].1.transpose() * y[i];
-        let ew =
-            (b.transpose() * y[j]) * w[i].transpose() + (b.transpose() * y[i]) * w[j].transpose();
-        (ex, eu, ew)
-    };
     let lambda = &sp.eigenvalues;
     for i in 0..NX {
         for j in i + 1..NX {
@@ -1113,14 +1149,14 @@ pub fn smoothed_hessian<const NX: usize, const NU: usize>(
                 shares[i] / mu
             };
             if divided != 0.0 {
-                let (ex, eu, ew) = pair(i, j);
+                let (ex, eu, ew) = dirs[i].pair(&dirs[j], b);
                 h.add_outer(2.0 * divided, &ex, &eu, &ew);
             }
         }
     }
     for j in (0..NX).filter(|&j| shares[j] > 0.0) {
-        // pair(j, j) = v_j^T dH v_j, the gradient of lambda_j.
-        let (ex, eu, ew) = pair(j, j);
+        // v_j^T dH v_j, the gradient of lambda_j.
+        let (ex, eu, ew) = dirs[j].pair(&dirs[j], b);
         let (ex, eu, ew) = (ex - rd.grad_x, eu - rd.grad_u, ew - rd.grad_w);
         h.add_outer(shares[j] / mu, &ex, &eu, &ew);
     }
