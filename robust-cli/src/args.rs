@@ -170,6 +170,11 @@ pub struct SolveArgs {
     /// The problem and the solver.
     #[command(flatten)]
     pub problem: ProblemArgs,
+    /// Write the constraint Jacobian, the Lagrangian Hessian and the primal-dual KKT matrix at
+    /// the final iterate into this directory, in MatrixMarket form (`jacobian.mtx`,
+    /// `hessian.mtx`, `kkt.mtx`).
+    #[arg(long, value_name = "DIR")]
+    pub export_kkt: Option<PathBuf>,
 }
 
 /// `robust simulate`.

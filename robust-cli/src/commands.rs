@@ -5,9 +5,13 @@ use crate::error::CliError;
 use crate::{evaluate, problem};
 use robust_core::report::{SimulationReport, SolveReport, status_name};
 use robust_core::sim::{MonteCarloSettings, Saturation};
-use robust_core::transcription::{Scenario, TrajectorySolution};
+use robust_core::sparse::{NlpMatrices, Point};
+use robust_core::transcription::{
+    Scenario, TrajectoryError, TrajectoryProblem, TrajectorySolution,
+};
 use robust_core::{Model, ModelVisitor};
 use std::io::Write;
+use std::path::{Path, PathBuf};
 
 /// `robust solve <MODEL>`.
 pub fn solve(args: &SolveArgs) -> Result<(), CliError> {
@@ -26,7 +30,16 @@ impl ModelVisitor for Solve<'_> {
 
     fn visit<M: Model<NX, NU>, const NX: usize, const NU: usize>(self, model: M) -> Self::Output {
         let args = &self.0.problem;
+        let export = self.0.export_kkt.as_deref();
+        if let Some(dir) = export {
+            export_check(dir, &problem::scenario(args)?)?;
+        }
         let (model, scenario, solution) = solve_problem(model, args)?;
+        if let Some(dir) = export {
+            for file in export_kkt(&model, &scenario, &solution, dir)? {
+                println!("matrix       {}", file.display());
+            }
+        }
         if let Some(path) = &args.json {
             SolveReport::new(&args.model, &model, &scenario, &solution).write_json(path)?;
             println!("report       {}", path.display());
@@ -119,6 +132,42 @@ fn solve_problem<M: Model<NX, NU>, const NX: usize, const NU: usize>(
     problem::print_summary(&mut std::io::stdout().lock(), &args.model, &solution)?;
     std::io::stdout().flush()?;
     Ok((model, scenario, solution))
+}
+
+/// Refuses `--export-kkt` before the solve where it cannot be done: a program other than the
+/// constant gain's, or a directory that cannot be made.
+fn export_check(dir: &Path, scenario: &Scenario) -> Result<(), CliError> {
+    if scenario.has_policy_class() {
+        return Err(CliError::ExportUnsupported("a policy class"));
+    }
+    if scenario.worst_case_samples.is_some() {
+        return Err(CliError::ExportUnsupported("the sampled worst case"));
+    }
+    std::fs::create_dir_all(dir).map_err(|source| CliError::CreateDir {
+        path: dir.to_path_buf(),
+        source,
+    })
+}
+
+/// The program's matrices at the solve's final iterate, written into `dir`.
+fn export_kkt<M: Model<NX, NU>, const NX: usize, const NU: usize>(
+    model: &M,
+    scenario: &Scenario,
+    solution: &TrajectorySolution<NX, NU>,
+    dir: &Path,
+) -> Result<Vec<PathBuf>, CliError> {
+    let resolved = scenario
+        .resolve::<NX, NU>(M::info())
+        .map_err(TrajectoryError::from)?;
+    let mut program = TrajectoryProblem::new(model.clone(), resolved);
+    let ipm = &solution.ipm;
+    let point = Point {
+        x: &ipm.x,
+        lambda: &ipm.lambda,
+        z_lower: &ipm.z_lower,
+        z_upper: &ipm.z_upper,
+    };
+    Ok(NlpMatrices::at(&mut program, point)?.write_matrix_market(dir)?)
 }
 
 /// The Monte Carlo of a scenario: its noise model, and with `saturate` its control bounds.

@@ -36,6 +36,12 @@ pub enum CliError {
         /// Why.
         source: std::io::Error,
     },
+    /// The matrices of `--export-kkt` could not be built or written.
+    #[error("--export-kkt: {0}")]
+    Export(#[from] robust_core::sparse::ExportError),
+    /// `--export-kkt` with a program it does not cover.
+    #[error("--export-kkt covers the constant-gain program, not {0}")]
+    ExportUnsupported(&'static str),
     /// A `--horizons` list that is not comma-separated positive integers.
     #[error("--horizons expects positive integers separated by commas, got `{0}`")]
     Horizons(String),

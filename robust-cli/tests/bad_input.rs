@@ -493,3 +493,22 @@ fn solver_options_by_name_are_checked() {
         "mu_init must be positive",
     );
 }
+
+#[test]
+fn export_of_a_policy_class_program_is_refused_before_the_solve() {
+    let dir = scratch("export_policy");
+    let out = dir.join("m");
+    fails_with(
+        &[
+            "solve",
+            "pendulum",
+            "--policy",
+            "mlp:4",
+            "--export-kkt",
+            out.to_str().unwrap(),
+        ],
+        1,
+        "--export-kkt covers the constant-gain program, not a policy class",
+    );
+    assert!(!out.exists(), "nothing written for a refused export");
+}

@@ -380,3 +380,54 @@ fn solver_options_reach_the_solver() {
         stderr(&o)
     );
 }
+
+/// The size line of a MatrixMarket file: `(rows, cols, entries)` and whether it is symmetric.
+fn matrix_market_size(path: &std::path::Path) -> ((usize, usize, usize), bool) {
+    let text = std::fs::read_to_string(path).expect("a matrix file");
+    let header = text.lines().next().unwrap_or_default().to_string();
+    assert!(
+        header.starts_with("%%MatrixMarket matrix coordinate real"),
+        "{header}"
+    );
+    let size: Vec<usize> = text
+        .lines()
+        .find(|l| !l.starts_with('%'))
+        .expect("a size line")
+        .split_whitespace()
+        .map(|s| s.parse().expect("a size"))
+        .collect();
+    let entries = text.lines().filter(|l| !l.starts_with('%')).count() - 1;
+    assert_eq!(size[2], entries, "{}", path.display());
+    ((size[0], size[1], size[2]), header.ends_with("symmetric"))
+}
+
+#[test]
+fn solve_exports_the_programs_matrices_in_matrix_market_form() {
+    let dir = scratch("export_kkt");
+    let out = dir.join("matrices");
+    let o = robust(&[
+        "solve",
+        "pendulum",
+        "-q",
+        "--export-kkt",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = stdout(&o);
+    for name in ["jacobian.mtx", "hessian.mtx", "kkt.mtx"] {
+        assert!(
+            text.contains(&format!("matrix       {}", out.join(name).display())),
+            "{text}"
+        );
+    }
+    let ((m, n, jac_entries), jac_symmetric) = matrix_market_size(&out.join("jacobian.mtx"));
+    let ((hn, hn2, _), hess_symmetric) = matrix_market_size(&out.join("hessian.mtx"));
+    let ((kn, kn2, kkt_entries), kkt_symmetric) = matrix_market_size(&out.join("kkt.mtx"));
+    assert!(!jac_symmetric && hess_symmetric && kkt_symmetric);
+    // The pendulum's 120 stages: (x_k, u_k), x_N and the 1 x 2 gain W.
+    assert_eq!(n, 120 * 3 + 2 + 2);
+    assert_eq!((hn, hn2), (n, n));
+    assert_eq!((kn, kn2), (n + m, n + m));
+    // The KKT matrix's lower triangle holds J once, below the Hessian block.
+    assert!(kkt_entries > jac_entries, "{kkt_entries} <= {jac_entries}");
+}

@@ -13,7 +13,8 @@
 //!   solver (faer's or the band KKT factorisation);
 //! * [`transcription`], [`robust`]: a model and a scenario turned into an NLP, with the robust term;
 //! * [`policy`]: feedback policy classes beyond the constant gain, composed with the robust term;
-//! * [`sim`], [`lqr`], [`report`], [`plot`]: closed-loop evaluation, baselines, JSON and figures.
+//! * [`noise`], [`sim`], [`lqr`], [`report`]: the noise model, closed-loop evaluation,
+//!   baselines and JSON; `plot` (the default-on `plot` feature): figures.
 //!
 //! # Where to start
 //!
@@ -72,11 +73,14 @@ pub mod linsolve;
 pub mod lqr;
 pub mod model;
 pub mod nlp;
+pub mod noise;
+#[cfg(feature = "plot")]
 pub mod plot;
 pub mod policy;
 pub mod report;
 pub mod robust;
 pub mod sim;
+pub mod sparse;
 pub mod transcription;
 
 pub use model::{Model, ModelError, ModelInfo, ModelVisitor, ParamInfo, Scalar, VarInfo};

@@ -14,8 +14,10 @@
 
 use crate::derivatives::Discretization;
 use crate::model::Model;
+use crate::noise::NoiseError;
+pub use crate::noise::NoiseModel;
 use nalgebra::{SMatrix, SVector};
-use rand::{RngExt, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -125,78 +127,23 @@ pub enum SimError {
     },
 }
 
-/// Additive noise on the state, one independent draw per state and step.
-#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
-pub enum NoiseModel {
-    /// No noise.
-    #[default]
-    None,
-    /// `w_i ~ U(-half_width_i, half_width_i)` (the paper's model).
-    Uniform {
-        /// Half-width of the interval, one per state.
-        half_width: Vec<f64>,
-    },
-    /// `w_i ~ N(0, variance_i)`: Gaussian with a diagonal covariance.
-    Gaussian {
-        /// The covariance diagonal, one per state.
-        variance: Vec<f64>,
-    },
-}
-
-impl NoiseModel {
-    /// The paper's pendulum noise: `w_theta ~ U(-0.2, 0.2)` rad, `w_omega ~ U(-0.05, 0.05)` rad/s.
-    pub fn paper_pendulum() -> Self {
-        NoiseModel::Uniform {
-            half_width: vec![0.2, 0.05],
-        }
-    }
-
-    /// Check the model against `nx` states: right length, finite, non-negative entries.
-    pub fn validate(&self, nx: usize, what: &'static str) -> Result<(), SimError> {
-        let values = match self {
-            NoiseModel::None => return Ok(()),
-            NoiseModel::Uniform { half_width } => half_width,
-            NoiseModel::Gaussian { variance } => variance,
-        };
-        if values.len() != nx {
-            return Err(SimError::Dimension {
+impl From<NoiseError> for SimError {
+    fn from(e: NoiseError) -> Self {
+        match e {
+            NoiseError::Dimension {
                 what,
-                expected: nx,
-                got: values.len(),
-            });
-        }
-        match values.iter().position(|v| !v.is_finite() || *v < 0.0) {
-            Some(index) => Err(SimError::InvalidNoise {
+                expected,
+                got,
+            } => SimError::Dimension {
                 what,
-                index,
-                value: values[index],
-            }),
-            None => Ok(()),
-        }
-    }
-
-    /// One draw; `None` consumes no random numbers. The model must have been validated.
-    fn sample<const NX: usize>(&self, rng: &mut ChaCha8Rng) -> [f64; NX] {
-        match self {
-            NoiseModel::None => [0.0; NX],
-            NoiseModel::Uniform { half_width } => std::array::from_fn(|i| {
-                let r: f64 = rng.random();
-                half_width[i] * (2.0 * r - 1.0)
-            }),
-            NoiseModel::Gaussian { variance } => {
-                std::array::from_fn(|i| variance[i].sqrt() * standard_normal(rng))
+                expected,
+                got,
+            },
+            NoiseError::Invalid { what, index, value } => {
+                SimError::InvalidNoise { what, index, value }
             }
         }
     }
-}
-
-/// A standard normal draw by the Box-Muller transform (one of the pair is used).
-fn standard_normal(rng: &mut ChaCha8Rng) -> f64 {
-    // 1 - U lies in (0, 1], so the logarithm is finite.
-    let u1: f64 = 1.0 - rng.random::<f64>();
-    let u2: f64 = rng.random();
-    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
 }
 
 /// How a control deviation is computed from the state deviation `dx = x_hat - x`.

@@ -7,6 +7,7 @@
 
 use crate::derivatives::{Discretization, Integrator};
 use crate::model::ModelInfo;
+use crate::noise::{NoiseError, NoiseModel};
 use crate::robust::{self, StageWeights};
 use nalgebra::{SMatrix, SVector};
 use serde::{Deserialize, Serialize};
@@ -310,7 +311,7 @@ pub struct Scenario {
     /// The process noise the trajectory must withstand: what closed-loop simulation draws
     /// (none when absent).
     #[serde(default)]
-    pub noise: crate::sim::NoiseModel,
+    pub noise: NoiseModel,
     /// The feedback policy class optimised with the trajectory: `"constant"` (the paper's gain
     /// `W`, also when absent), `"time-varying"`, `"mlp:H"`, `"scheduled"` or
     /// `"scheduled:trig"` (see [`crate::policy`]).
@@ -586,7 +587,7 @@ impl Scenario {
             robust: RobustSpec::default(),
             hessian: HessianMode::GaussNewton,
             initial_guess: InitialGuess::default(),
-            noise: crate::sim::NoiseModel::None,
+            noise: NoiseModel::None,
             policy: None,
             worst_case_samples: None,
         }
@@ -751,7 +752,7 @@ impl Scenario {
             }
         }
         self.noise.validate(nx, "noise").map_err(|e| match e {
-            crate::sim::SimError::Dimension { expected, got, .. } => ScenarioError::Dimension {
+            NoiseError::Dimension { expected, got, .. } => ScenarioError::Dimension {
                 what: "noise".to_string(),
                 expected,
                 found: got,
@@ -952,11 +953,7 @@ impl Scenario {
         } else {
             Vec::new()
         };
-        let sigma_w = SMatrix::from_diagonal(&SVector::from_fn(|i, _| match &self.noise {
-            crate::sim::NoiseModel::None => 0.0,
-            crate::sim::NoiseModel::Uniform { half_width } => half_width[i] * half_width[i] / 3.0,
-            crate::sim::NoiseModel::Gaussian { variance } => variance[i],
-        }));
+        let sigma_w = SMatrix::from_diagonal(&SVector::from_fn(|i, _| self.noise.variance(i)));
         let paper_stages = if propagated {
             0..0
         } else {
