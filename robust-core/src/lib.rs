@@ -68,6 +68,7 @@ pub mod banded;
 pub mod derivatives;
 pub mod ipm;
 pub mod kkt;
+pub mod linalg;
 pub mod linsolve;
 pub mod lqr;
 pub mod model;

@@ -22,6 +22,8 @@ use faer::{Conj, MatMut, Par, Side};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
+pub use crate::linalg::vector::{all_finite, max_abs};
+
 /// Fill-reducing ordering of a symmetric matrix, computed once per pattern.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
@@ -199,26 +201,6 @@ pub(crate) fn non_finite(values: &[f64], col_ptr: &[usize]) -> LinsolveError {
     LinsolveError::NonFinite { index, col }
 }
 
-/// Values per parallel task of [`all_finite`].
-const FINITE_CHUNK: usize = 65_536;
-
-/// Whether every value is finite: a test of the exponent bits that vectorises (an early
-/// exit would not), in parallel on long slices.
-pub(crate) fn all_finite(values: &[f64]) -> bool {
-    const EXPONENT: u64 = 0x7ff0_0000_0000_0000;
-    let finite = |chunk: &[f64]| {
-        let bad = chunk.iter().fold(0u64, |bad, v| {
-            bad | u64::from(v.to_bits() & EXPONENT == EXPONENT)
-        });
-        bad == 0
-    };
-    if values.len() <= FINITE_CHUNK {
-        return finite(values);
-    }
-    use rayon::prelude::*;
-    values.par_chunks(FINITE_CHUNK).all(finite)
-}
-
 /// Rows from which [`RowMatvec`] splits its product over threads.
 const MATVEC_PARALLEL_ROWS: usize = 20_000;
 
@@ -323,23 +305,6 @@ impl RowMatvec {
                 .map(|(c, out)| rows(c * self.chunk, out))
                 .reduce(|| (0.0, 0.0), |a, b| (a.0.max(b.0), a.1.max(b.1)))
         }
-    }
-}
-
-/// Entries from which [`max_abs`] runs on the pool.
-const MAX_ABS_PARALLEL: usize = 1 << 17;
-
-/// `max |v_i|`, ignoring NaN as `f64::max` does (0 for an empty slice); the maximum does not
-/// depend on the order, so long slices are split over threads with the same result.
-pub fn max_abs(v: &[f64]) -> f64 {
-    let serial = |v: &[f64]| v.iter().fold(0.0_f64, |a, x| a.max(x.abs()));
-    if v.len() < MAX_ABS_PARALLEL {
-        serial(v)
-    } else {
-        use rayon::prelude::*;
-        v.par_chunks(MAX_ABS_PARALLEL / 2)
-            .map(serial)
-            .reduce(|| 0.0, f64::max)
     }
 }
 
@@ -725,28 +690,6 @@ mod tests {
     use super::*;
     use rand::{RngExt, SeedableRng};
     use rand_chacha::ChaCha8Rng;
-
-    #[test]
-    fn all_finite_finds_every_kind_of_non_finite_value_anywhere() {
-        for len in [0, 7, FINITE_CHUNK + 3, 5 * FINITE_CHUNK] {
-            let mut v: Vec<f64> = (0..len).map(|i| (i as f64 - 3.0) * 1e300).collect();
-            v.iter_mut()
-                .take(3)
-                .for_each(|x| *x = f64::MIN_POSITIVE / 8.0);
-            assert!(all_finite(&v), "{len}");
-            for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
-                for at in [0, len / 2, len.saturating_sub(1)] {
-                    if len == 0 {
-                        continue;
-                    }
-                    let keep = v[at];
-                    v[at] = bad;
-                    assert!(!all_finite(&v), "{len} {at} {bad}");
-                    v[at] = keep;
-                }
-            }
-        }
-    }
 
     /// The counting sort groups by key and keeps each key's items in their order: the result
     /// of a stable sort by key, with `start` bounding each key's run (empty keys included).

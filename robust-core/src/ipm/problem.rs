@@ -11,7 +11,7 @@ use std::time::Instant;
 
 use super::settings::Settings;
 use super::solution::SolveStats;
-use super::status::SolveError;
+use super::status::{SolveError, Status};
 use crate::linsolve::all_finite;
 use crate::nlp::{EvalError, NlpProblem};
 
@@ -25,6 +25,14 @@ pub(crate) enum EvalFail {
 }
 
 impl EvalFail {
+    /// The status a run ends with when a callback fails this way.
+    pub(crate) fn status(&self) -> Status {
+        match self {
+            EvalFail::Invalid(_) => Status::InvalidNumberDetected,
+            EvalFail::Panic(_) => Status::UnrecoverableException,
+        }
+    }
+
     pub(crate) fn message(&self) -> &str {
         match self {
             EvalFail::Invalid(s) | EvalFail::Panic(s) => s,

@@ -9,9 +9,10 @@
 //! with the violation reduced by `required_infeasibility_reduction`), converged (a stationary
 //! point of the infeasibility: the problem is locally infeasible) or failed.
 
-use super::core::{Outcome, Shared, Solver, Start, run};
 use super::filter::Filter;
+use super::iterate::{Point, Solver};
 use super::problem::{EvalFail, Inner};
+use super::run::{Outcome, Shared, Start, run};
 
 /// Penalty weight `rho` on the infeasibility (IPOPT's default).
 const RHO: f64 = 1000.0;
@@ -241,10 +242,12 @@ pub(crate) fn restore(s: &mut Solver<'_, '_>, sh: &mut Shared<'_>) -> Outcome {
         g_val: c,
     };
     let start = Start {
-        w: w0,
-        lam: vec![0.0; m],
-        zl,
-        zu,
+        point: Point {
+            w: w0,
+            lam: vec![0.0; m],
+            zl,
+            zu,
+        },
         mu: mu_r,
         ls_lambda: false,
         restoration: true,
