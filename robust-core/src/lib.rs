@@ -9,8 +9,8 @@
 //!   with [`model!`](macro@model));
 //! * [`derivatives`]: discretisation (Euler, RK4) and exact derivatives from dual numbers;
 //! * [`nlp`]: the interface every nonlinear program implements for the solver;
-//! * [`linsolve`], [`band_ldlt`], [`kkt`], [`ipm`]: the sparse primal-dual interior-point
-//!   solver (faer's or the band KKT factorisation);
+//! * [`linalg`], [`ipm`] (with its KKT system [`ipm::kkt`]): the sparse primal-dual
+//!   interior-point solver on faer's or the band `L D L^T`;
 //! * [`transcription`], [`robust`]: a model and a scenario turned into an NLP, with the robust term;
 //! * [`policy`]: feedback policy classes beyond the constant gain, composed with the robust term;
 //! * [`sim`], [`lqr`], [`report`], [`plot`]: closed-loop evaluation, baselines, JSON and figures.
@@ -63,13 +63,9 @@
 // The `model!` macro expands to `::robust_core::...` paths; this makes them resolve here too.
 extern crate self as robust_core;
 
-pub mod band_ldlt;
-pub mod banded;
 pub mod derivatives;
 pub mod ipm;
-pub mod kkt;
 pub mod linalg;
-pub mod linsolve;
 pub mod lqr;
 pub mod model;
 pub mod nlp;
@@ -80,6 +76,10 @@ pub mod robust;
 pub mod sim;
 pub mod transcription;
 
+/// The KKT system's former path, kept for callers: [`ipm::kkt`].
+pub use ipm::kkt;
+/// The linear algebra's former path, kept for callers: [`linalg`].
+pub use linalg as linsolve;
 pub use model::{Model, ModelError, ModelInfo, ModelVisitor, ParamInfo, Scalar, VarInfo};
 pub use nalgebra;
 pub use num_dual;

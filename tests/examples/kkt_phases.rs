@@ -11,8 +11,8 @@
 //! optimised: `cargo run -p robust-tests --release --example kkt_phases -- 150 1000`.
 
 use robust_core::Model;
-use robust_core::kkt::{KktSystem, KktValues, Refinement};
-use robust_core::linsolve::{LinearSolver, Ordering};
+use robust_core::ipm::kkt::{KktOptions, KktShape, KktSystem, KktValues, Refinement};
+use robust_core::linalg::LinearSolver;
 use robust_core::nlp::NlpProblem;
 use robust_core::transcription::TrajectoryProblem;
 use robust_models::Pendulum;
@@ -61,9 +61,20 @@ fn main() {
             delta_c: 1e-8,
             low_rank: None,
         };
-        let mut kkt =
-            KktSystem::with_solver(n, m, &hess, &jac, 0, &Ordering::Amd, LinearSolver::Banded)
-                .expect("analysis");
+        let mut kkt = KktSystem::new(
+            &KktShape {
+                n,
+                m,
+                hessian: &hess,
+                jacobian: &jac,
+                low_rank: 0,
+            },
+            &KktOptions {
+                linear_solver: LinearSolver::Banded,
+                ..KktOptions::default()
+            },
+        )
+        .expect("analysis");
         let b: Vec<f64> = (0..kkt.dim()).map(|i| (0.37 * i as f64).sin()).collect();
         let mut sol = b.clone();
         let no_step = Refinement {

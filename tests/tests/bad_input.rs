@@ -705,7 +705,7 @@ fn report_file_that_is_not_json_is_a_json_error() {
 
 #[test]
 fn pattern_with_a_column_past_the_row_indices_is_rejected() {
-    use robust_core::linsolve::{LinsolveError, SymmetricPattern};
+    use robust_core::linalg::{LinsolveError, SymmetricPattern};
     // col_ptr rises past the two row indices, then comes back to 2.
     let pattern = SymmetricPattern {
         n: 2,
@@ -722,7 +722,7 @@ fn pattern_with_a_column_past_the_row_indices_is_rejected() {
 
 #[test]
 fn pattern_of_the_largest_dimension_is_rejected() {
-    use robust_core::linsolve::{LinsolveError, SymmetricPattern};
+    use robust_core::linalg::{LinsolveError, SymmetricPattern};
     let pattern = SymmetricPattern {
         n: usize::MAX,
         col_ptr: vec![0],

@@ -6,8 +6,8 @@
 //! must be zero.
 
 use robust_core::Model;
-use robust_core::kkt::{KktSystem, KktValues, Refinement};
-use robust_core::linsolve::{LinearSolver, Ordering};
+use robust_core::ipm::kkt::{KktOptions, KktShape, KktSystem, KktValues, Refinement};
+use robust_core::linalg::LinearSolver;
 use robust_core::nlp::NlpProblem;
 
 // dhat's allocator counts every heap block of every thread, so this binary runs without the
@@ -51,8 +51,20 @@ fn assembly_factorisation_and_solves_do_not_allocate() {
         residual_ratio_max: 1e-30,
     };
     for solver in [LinearSolver::Banded, LinearSolver::Faer] {
-        let mut k =
-            KktSystem::with_solver(n, m, &hess, &jac, 0, &Ordering::Amd, solver).expect("analysis");
+        let mut k = KktSystem::new(
+            &KktShape {
+                n,
+                m,
+                hessian: &hess,
+                jacobian: &jac,
+                low_rank: 0,
+            },
+            &KktOptions {
+                linear_solver: solver,
+                ..KktOptions::default()
+            },
+        )
+        .expect("analysis");
         assert_eq!(k.linear_solver(), solver);
         let mut rhs = vec![0.0; k.dim()];
         let before = allocations();

@@ -7,8 +7,8 @@
 //! faer's and a dense eigenvalue oracle's, its refined residuals are at round-off, and the
 //! pendulum solved with it reaches faer's optimum.
 
-use robust_core::kkt::{KktSystem, KktValues, Refinement};
-use robust_core::linsolve::{LinearSolver, Ordering};
+use robust_core::ipm::kkt::{KktOptions, KktShape, KktSystem, KktValues, Refinement};
+use robust_core::linalg::LinearSolver;
 use robust_core::transcription::NoCost;
 
 /// A path constraint `1 - x_1^2 / 100 - u_0^2 / 4 >= 0` (speed and torque in an ellipse).
@@ -147,14 +147,18 @@ fn band_backend_matches_faer_on_transcription_kkt_matrices() {
             };
             let mut results = Vec::new();
             for solver in [LinearSolver::Faer, LinearSolver::Banded] {
-                let mut k = KktSystem::with_solver(
-                    kkt.n,
-                    kkt.m,
-                    &kkt.hess,
-                    &kkt.jac,
-                    0,
-                    &Ordering::Amd,
-                    solver,
+                let mut k = KktSystem::new(
+                    &KktShape {
+                        n: kkt.n,
+                        m: kkt.m,
+                        hessian: &kkt.hess,
+                        jacobian: &kkt.jac,
+                        low_rank: 0,
+                    },
+                    &KktOptions {
+                        linear_solver: solver,
+                        ..KktOptions::default()
+                    },
                 )
                 .expect("analysis");
                 assert_eq!(k.linear_solver(), solver, "{name}: {:?}", k.fallback());
@@ -188,8 +192,17 @@ fn band_backend_matches_faer_on_transcription_kkt_matrices() {
                 );
             }
             // The oracle: eigenvalues of the dense matrix.
-            let k = KktSystem::new(kkt.n, kkt.m, &kkt.hess, &kkt.jac, 0, &Ordering::Amd)
-                .expect("analysis");
+            let k = KktSystem::new(
+                &KktShape {
+                    n: kkt.n,
+                    m: kkt.m,
+                    hessian: &kkt.hess,
+                    jacobian: &kkt.jac,
+                    low_rank: 0,
+                },
+                &KktOptions::default(),
+            )
+            .expect("analysis");
             let dim = k.dim();
             let mut dense = nalgebra::DMatrix::<f64>::zeros(dim, dim);
             let mut k = k;
@@ -279,14 +292,18 @@ fn kkt_figures() {
         let mut inertias = Vec::new();
         for solver in [LinearSolver::Faer, LinearSolver::Banded] {
             let t = Instant::now();
-            let mut k = KktSystem::with_solver(
-                kkt.n,
-                kkt.m,
-                &kkt.hess,
-                &kkt.jac,
-                0,
-                &Ordering::Amd,
-                solver,
+            let mut k = KktSystem::new(
+                &KktShape {
+                    n: kkt.n,
+                    m: kkt.m,
+                    hessian: &kkt.hess,
+                    jacobian: &kkt.jac,
+                    low_rank: 0,
+                },
+                &KktOptions {
+                    linear_solver: solver,
+                    ..KktOptions::default()
+                },
             )
             .expect("analysis");
             let analyse = t.elapsed().as_secs_f64();

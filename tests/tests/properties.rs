@@ -15,7 +15,7 @@ use proptest::test_runner::{Config, FileFailurePersistence, RngAlgorithm, RngSee
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use robust_core::ipm::{self, Settings, Solution, Status};
-use robust_core::linsolve::{
+use robust_core::linalg::{
     FaerLdlt, LinsolveError, Ordering, SymmetricFactorization, SymmetricPattern, Variant,
     pattern_from_entries,
 };

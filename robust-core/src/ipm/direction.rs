@@ -11,11 +11,11 @@ use std::time::Instant;
 
 use super::barrier::OracleRange;
 use super::iterate::{Solver, Work, zero};
+use super::kkt::{KktOptions, KktShape, KktSystem, KktValues, Refinement};
 use super::problem::Inner;
 use super::run::Shared;
 use super::settings::Settings;
-use crate::kkt::{KktSystem, KktValues, Refinement};
-use crate::linsolve::{Inertia, LinsolveError, Ordering};
+use crate::linalg::{Inertia, LinsolveError, Ordering};
 
 /// Consecutive iterations needing `delta_c` after which the Jacobian is taken as degenerate
 /// (IPOPT's `degen_iters_max`).
@@ -441,8 +441,19 @@ pub(super) fn analyse_kkt(
         Ordering::Custom(p) if restoration && p.len() != n + m + rank => Ordering::Amd,
         other => other.clone(),
     };
-    let (hess, jac) = (inner.hess_structure(), inner.jac_structure());
-    let kkt = KktSystem::with_solver(n, m, hess, jac, rank, &ordering, st.linear_solver);
+    let shape = KktShape {
+        n,
+        m,
+        hessian: inner.hess_structure(),
+        jacobian: inner.jac_structure(),
+        low_rank: rank,
+    };
+    let options = KktOptions {
+        ordering,
+        linear_solver: st.linear_solver,
+        ..KktOptions::default()
+    };
+    let kkt = KktSystem::new(&shape, &options);
     sh.la_seconds += t.elapsed().as_secs_f64();
     kkt
 }

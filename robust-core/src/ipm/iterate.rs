@@ -10,11 +10,11 @@
 use super::barrier::BoundSteps;
 use super::direction::{Direction, Perturbation};
 use super::filter::Filter;
+use super::kkt::KktSystem;
 use super::lbfgs::Lbfgs;
 use super::line_search::Trial;
 use super::problem::{EvalFail, Inner};
 use super::settings::Settings;
-use crate::kkt::KktSystem;
 use crate::linalg::vector::{dot, norm_1, norm_inf};
 
 /// Factors to report the original problem's unscaled measures.

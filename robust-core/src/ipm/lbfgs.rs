@@ -8,6 +8,8 @@
 
 use std::collections::VecDeque;
 
+use crate::linalg::vector::dot;
+
 /// The history of the approximation.
 #[derive(Debug, Clone)]
 pub(crate) struct Lbfgs {
@@ -15,10 +17,6 @@ pub(crate) struct Lbfgs {
     n: usize,
     pairs: VecDeque<(Vec<f64>, Vec<f64>)>,
     sigma: f64,
-}
-
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
 impl Lbfgs {

@@ -12,7 +12,7 @@
 //! with `filter` and `watchdog`, `termination`, `restoration`, and `run`, the loop that
 //! strings them together; `finish` turns the final iterate back into the user's problem.
 //! `lbfgs` and `deriv_check` are the quasi-Newton Hessian and the derivative test. The KKT
-//! matrix lives in [`crate::kkt`] and the factorisation in [`crate::linsolve`].
+//! system is [`kkt`]; its factorisations are in [`crate::linalg`].
 
 mod barrier;
 mod deriv_check;
@@ -20,6 +20,7 @@ mod direction;
 mod filter;
 mod finish;
 mod iterate;
+pub mod kkt;
 mod lbfgs;
 mod line_search;
 pub mod log;

@@ -12,7 +12,7 @@ use std::time::Instant;
 use super::settings::Settings;
 use super::solution::SolveStats;
 use super::status::{SolveError, Status};
-use crate::linsolve::all_finite;
+use crate::linalg::all_finite;
 use crate::nlp::{EvalError, NlpProblem};
 
 /// Why an evaluation failed.

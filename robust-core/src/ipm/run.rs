@@ -14,6 +14,7 @@ use std::time::Instant;
 use super::barrier::BarrierUpdate;
 use super::direction::{Direction, analyse_kkt};
 use super::iterate::{Measures, Point, Solver, Unscale};
+use super::kkt::KktSystem;
 use super::line_search::{LineSearch, StepKind, StepNotes, StepOutcome, Trial, render_tag};
 use super::log::Observer;
 use super::problem::{EvalFail, Inner};
@@ -22,9 +23,8 @@ use super::settings::Settings;
 use super::solution::IterationRecord;
 use super::status::Status;
 use super::termination::Termination;
-use crate::kkt::KktSystem;
 use crate::linalg::vector::{norm_1, norm_inf};
-use crate::linsolve::{LinearSolver, LinsolveError};
+use crate::linalg::{LinearSolver, LinsolveError};
 
 /// At most this many iteration records and filter entries are reserved up front (more grow
 /// the vectors as usual).

@@ -6,7 +6,7 @@
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-use crate::linsolve::{LinearSolver, Ordering};
+use crate::linalg::{LinearSolver, Ordering};
 
 /// How the Hessian of the Lagrangian is obtained (IPOPT's `hessian_approximation`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -279,7 +279,7 @@ pub struct Settings {
     pub ordering: Ordering,
     /// The KKT factorisation (IPOPT's `linear_solver`): `auto` (the default) takes the band
     /// `L D L^T` with the dense rows (the gain `W`) last for KKT matrices of at least
-    /// [`AUTO_BAND_MIN_DIM`](crate::linsolve::AUTO_BAND_MIN_DIM) rows with a usable band, and
+    /// [`AUTO_BAND_MIN_DIM`](crate::linalg::AUTO_BAND_MIN_DIM) rows with a usable band, and
     /// faer's sparse `L D L^T` otherwise; `banded` asks for the band at any size (falling back
     /// to faer, with a message, when the pattern has none); `faer` always takes faer's. On the
     /// band path [`Ordering::Amd`] means the band ordering. The solution's

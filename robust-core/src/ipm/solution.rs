@@ -8,7 +8,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::status::Status;
-use crate::linsolve::LinearSolver;
+use crate::linalg::LinearSolver;
 
 /// One line of the iteration log.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -803,13 +803,13 @@ fn custom_ordering_is_used_and_checked() {
     // hs071: 4 variables + 1 slack, 2 multipliers: dimension 7.
     let reversed: Vec<usize> = (0..7).rev().collect();
     let s = Settings {
-        ordering: crate::linsolve::Ordering::Custom(reversed),
+        ordering: crate::linalg::Ordering::Custom(reversed),
         ..Settings::default()
     };
     let sol = solve(&mut hs071(), &s).unwrap();
     assert_eq!(sol.status, Status::Optimal);
     let s = Settings {
-        ordering: crate::linsolve::Ordering::Custom(vec![0, 1]),
+        ordering: crate::linalg::Ordering::Custom(vec![0, 1]),
         ..Settings::default()
     };
     let sol = solve(&mut hs071(), &s).unwrap();
@@ -822,7 +822,7 @@ fn constraint_regularisation_saves_the_zero_pivot_of_a_constraint_row_first() {
     // hs071 reversed: the last multiplier row is eliminated first, on its own diagonal
     // `-delta_c`. Without `perturb_always_cd` each iteration until the "Jacobian degenerate"
     // state pays one factorisation for that zero pivot.
-    let reversed = crate::linsolve::Ordering::Custom((0..7).rev().collect());
+    let reversed = crate::linalg::Ordering::Custom((0..7).rev().collect());
     let solve_with = |always: bool| {
         let s = Settings {
             ordering: reversed.clone(),

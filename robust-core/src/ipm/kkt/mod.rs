@@ -12,7 +12,7 @@
 //! ```
 //!
 //! and solutions of it with iterative refinement. The pattern, the ordering and the map from
-//! every entry to its slot are computed once, in [`KktSystem::new`]; [`KktSystem::assemble`]
+//! every entry to its slot are computed once, in [`KktSystem::new`] from a [`KktShape`] and [`KktOptions`]; [`KktSystem::assemble`]
 //! only writes values.
 //!
 //! Variables with one Jacobian entry and no Hessian entry (the restoration phase's slack
@@ -20,34 +20,16 @@
 //! ([`KktSystem::condense_appended`]): their diagonal block is eliminated before the
 //! factorisation, so the matrix factored keeps the analysed pattern.
 
-use crate::band_ldlt::BandLdlt;
-use crate::linsolve::{
-    self, AUTO_BAND_MIN_DIM, FaerLdlt, Grouping, Inertia, LinearSolver, LinsolveError, Ordering,
-    RowMatvec, SymmetricFactorization, SymmetricPattern, Variant, group_by_key, pattern_from_fn,
+mod backend;
+
+use self::backend::Backend;
+#[cfg(any(doc, test))]
+use crate::linalg::AUTO_BAND_MIN_DIM;
+use crate::linalg::pattern::{Grouping, group_by_key, pattern_from_fn};
+use crate::linalg::vector;
+use crate::linalg::{
+    Inertia, LinearSolver, LinsolveError, Ordering, RowMatvec, SymmetricPattern, Variant,
 };
-
-/// The factorisation behind a [`KktSystem`].
-#[derive(Debug)]
-enum Backend {
-    Faer(Box<FaerLdlt>),
-    Banded(Box<BandLdlt>),
-}
-
-impl Backend {
-    fn get(&mut self) -> &mut dyn SymmetricFactorization {
-        match self {
-            Backend::Faer(f) => f.as_mut(),
-            Backend::Banded(b) => b.as_mut(),
-        }
-    }
-
-    fn factor_nnz(&self) -> usize {
-        match self {
-            Backend::Faer(f) => f.factor_nnz(),
-            Backend::Banded(b) => b.factor_nnz(),
-        }
-    }
-}
 
 /// The values of one KKT matrix, borrowed from the solver's state.
 #[derive(Debug, Clone, Copy)]
@@ -65,6 +47,32 @@ pub struct KktValues<'a> {
     /// The low-rank block: `V` (`n x r`, column-major) and the upper triangle of `K`
     /// (`r x r`, column-major, full storage), where `r` is the size given to [`KktSystem::new`].
     pub low_rank: Option<(&'a [f64], &'a [f64])>,
+}
+
+/// The shape of a KKT system: the NLP's dimensions and patterns.
+#[derive(Debug, Clone, Copy)]
+pub struct KktShape<'a> {
+    /// Variables.
+    pub n: usize,
+    /// Equality constraints.
+    pub m: usize,
+    /// The Hessian pattern (lower triangle, `(row, col)` below `n`).
+    pub hessian: &'a [(usize, usize)],
+    /// The Jacobian pattern (`(row, col)`, rows below `m`, columns below `n`).
+    pub jacobian: &'a [(usize, usize)],
+    /// The size `r` of the optional low-rank block (0 for none).
+    pub low_rank: usize,
+}
+
+/// How a KKT system is factored: the ordering, the backend, faer's variant.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct KktOptions {
+    /// The elimination ordering.
+    pub ordering: Ordering,
+    /// Which factorisation ([`LinearSolver::Auto`]: decided by the matrix).
+    pub linear_solver: LinearSolver,
+    /// faer's variant, where faer factors.
+    pub variant: Variant,
 }
 
 /// Result of a solve with iterative refinement.
@@ -290,69 +298,19 @@ pub struct Refinement {
 }
 
 impl KktSystem {
-    /// Builds the pattern (with every diagonal entry), orders it and analyses it symbolically.
-    /// `low_rank` is the size `r` of the optional low-rank block (0 for none).
-    pub fn new(
-        n: usize,
-        m: usize,
-        hessian: &[(usize, usize)],
-        jacobian: &[(usize, usize)],
-        low_rank: usize,
-        ordering: &Ordering,
-    ) -> Result<Self, LinsolveError> {
-        Self::with_variant(n, m, hessian, jacobian, low_rank, ordering, Variant::Auto)
-    }
-
-    /// [`KktSystem::new`] with a chosen linear solver. [`LinearSolver::Banded`] falls back to
-    /// faer (with `ordering`) when the pattern has no usable band; [`KktSystem::fallback`] then
-    /// says why. [`LinearSolver::Auto`] tries the band from [`AUTO_BAND_MIN_DIM`] rows on and
-    /// takes faer otherwise, silently.
-    pub fn with_solver(
-        n: usize,
-        m: usize,
-        hessian: &[(usize, usize)],
-        jacobian: &[(usize, usize)],
-        low_rank: usize,
-        ordering: &Ordering,
-        solver: LinearSolver,
-    ) -> Result<Self, LinsolveError> {
-        Self::build(
+    /// Builds the pattern of `shape` (with every diagonal entry), chooses the backend by
+    /// `options`, orders the pattern and analyses it symbolically. [`LinearSolver::Banded`]
+    /// falls back to faer (with the ordering) when the pattern has no usable band;
+    /// [`KktSystem::fallback`] then says why. [`LinearSolver::Auto`] tries the band from
+    /// [`AUTO_BAND_MIN_DIM`] rows on and takes faer otherwise, silently.
+    pub fn new(shape: &KktShape<'_>, options: &KktOptions) -> Result<Self, LinsolveError> {
+        let KktShape {
             n,
             m,
             hessian,
             jacobian,
             low_rank,
-            ordering,
-            solver,
-            Variant::Auto,
-        )
-    }
-
-    /// [`KktSystem::new`] with a chosen factorisation variant.
-    pub fn with_variant(
-        n: usize,
-        m: usize,
-        hessian: &[(usize, usize)],
-        jacobian: &[(usize, usize)],
-        low_rank: usize,
-        ordering: &Ordering,
-        variant: Variant,
-    ) -> Result<Self, LinsolveError> {
-        let faer = LinearSolver::Faer;
-        Self::build(n, m, hessian, jacobian, low_rank, ordering, faer, variant)
-    }
-
-    #[allow(clippy::too_many_arguments)]
-    fn build(
-        n: usize,
-        m: usize,
-        hessian: &[(usize, usize)],
-        jacobian: &[(usize, usize)],
-        low_rank: usize,
-        ordering: &Ordering,
-        choice: LinearSolver,
-        variant: Variant,
-    ) -> Result<Self, LinsolveError> {
+        } = *shape;
         let dim = n + m + low_rank;
         for &(r, c) in hessian {
             if r >= n || c >= n {
@@ -397,44 +355,7 @@ impl KktSystem {
         let gather = Gather::new(pattern.nnz(), &slot, gathered, n + m)?;
         let v_slot = slot[j_end..v_end].to_vec();
         let k_slot = slot[v_end..].to_vec();
-        let mut fallback = None;
-        let try_band = match choice {
-            LinearSolver::Banded => true,
-            LinearSolver::Auto => dim >= AUTO_BAND_MIN_DIM,
-            LinearSolver::Faer => false,
-        };
-        let solver = if try_band {
-            let mut band = BandLdlt::new();
-            match band.analyze(&pattern, ordering) {
-                Ok(()) => {
-                    // The constraint rows: a diagonal block, negative whenever delta_c is
-                    // (see `assemble`). With a low-rank block the inertia expects more
-                    // negative pivots than rows, and nothing is watched.
-                    if low_rank == 0 {
-                        band.watch_negative_rows(&pattern, |i| i >= n);
-                    }
-                    Some(Backend::Banded(Box::new(band)))
-                }
-                // Asked for by name, the refusal is reported; under `Auto` it is the choice.
-                Err(LinsolveError::NoBandStructure(why)) => {
-                    if choice == LinearSolver::Banded {
-                        fallback = Some(why);
-                    }
-                    None
-                }
-                Err(e) => return Err(e),
-            }
-        } else {
-            None
-        };
-        let solver = match solver {
-            Some(s) => s,
-            None => {
-                let mut faer = FaerLdlt::with_variant(variant);
-                faer.analyze(&pattern, ordering)?;
-                Backend::Faer(Box::new(faer))
-            }
-        };
+        let (solver, fallback) = Backend::choose(&pattern, n, low_rank, options)?;
         let nnz = pattern.nnz();
         Ok(KktSystem {
             n,
@@ -788,7 +709,7 @@ impl KktSystem {
     fn max_abs(&mut self) -> f64 {
         *self
             .max_abs
-            .get_or_insert_with(|| linsolve::max_abs(&self.values))
+            .get_or_insert_with(|| vector::max_abs(&self.values))
     }
 
     /// Refinement of `x` against the right-hand side held in `self.rhs`.
@@ -799,7 +720,7 @@ impl KktSystem {
     ) -> Result<SolveReport, LinsolveError> {
         let max_abs = self.max_abs();
         let solver = self.solver.get();
-        let norm_b = linsolve::max_abs(&self.rhs);
+        let norm_b = vector::max_abs(&self.rhs);
         let mut steps = 0;
         let mut ratio;
         loop {
@@ -816,7 +737,7 @@ impl KktSystem {
                     for (r, b) in self.residual.iter_mut().zip(&self.rhs) {
                         *r = b - *r;
                     }
-                    (linsolve::max_abs(&self.residual), linsolve::max_abs(x))
+                    (vector::max_abs(&self.residual), vector::max_abs(x))
                 }
             };
             let denom = max_abs * norm_x + norm_b;
@@ -851,12 +772,14 @@ mod tests {
     fn assembles_and_solves_a_small_kkt() {
         // min (x0^2 + x1^2)/2 s.t. x0 + x1 = 1: KKT [[1,0,1],[0,1,1],[1,1,0]].
         let mut k = KktSystem::new(
-            2,
-            1,
-            &[(0, 0), (1, 1)],
-            &[(0, 0), (0, 1)],
-            0,
-            &Ordering::Amd,
+            &KktShape {
+                n: 2,
+                m: 1,
+                hessian: &[(0, 0), (1, 1)],
+                jacobian: &[(0, 0), (0, 1)],
+                low_rank: 0,
+            },
+            &KktOptions::default(),
         )
         .unwrap();
         k.assemble(&KktValues {
@@ -920,7 +843,17 @@ mod tests {
             delta_c,
             low_rank: None,
         };
-        let mut k = KktSystem::new(n, m, &hessian, &jacobian, 0, &Ordering::Amd).unwrap();
+        let mut k = KktSystem::new(
+            &KktShape {
+                n,
+                m,
+                hessian: &hessian,
+                jacobian: &jacobian,
+                low_rank: 0,
+            },
+            &KktOptions::default(),
+        )
+        .unwrap();
         assert!(k.pattern.nnz() > GATHER_CHUNK);
         k.assemble(&values_with(&diag, delta_w, delta_c)).unwrap();
         // The reference: each entry added into its slot, in the order they are listed.
@@ -992,8 +925,36 @@ mod tests {
                 low_rank: None,
             };
             let rhs: Vec<f64> = (0..8).map(|i| (0.7 * i as f64 + 0.3).sin()).collect();
-            let full = KktSystem::with_solver(6, 2, &hessian, &jacobian, 0, amd, faer).unwrap();
-            let mut cond = KktSystem::with_solver(2, 2, &hessian, &own, 0, amd, faer).unwrap();
+            let full = KktSystem::new(
+                &KktShape {
+                    n: 6,
+                    m: 2,
+                    hessian: &hessian,
+                    jacobian: &jacobian,
+                    low_rank: 0,
+                },
+                &KktOptions {
+                    ordering: amd.clone(),
+                    linear_solver: faer,
+                    ..KktOptions::default()
+                },
+            )
+            .unwrap();
+            let mut cond = KktSystem::new(
+                &KktShape {
+                    n: 2,
+                    m: 2,
+                    hessian: &hessian,
+                    jacobian: &own,
+                    low_rank: 0,
+                },
+                &KktOptions {
+                    ordering: amd.clone(),
+                    linear_solver: faer,
+                    ..KktOptions::default()
+                },
+            )
+            .unwrap();
             cond.condense_appended(&appended, 4).unwrap();
             assert_eq!((cond.dim(), cond.matrix().0.n), (8, 4));
             assert_eq!(cond.expected_inertia(), full.expected_inertia());
@@ -1027,8 +988,21 @@ mod tests {
     #[test]
     fn condensing_needs_one_jacobian_entry_per_appended_variable() {
         let (amd, faer) = (&Ordering::Amd, LinearSolver::Faer);
-        let mut k =
-            KktSystem::with_solver(2, 2, &[(0, 0)], &[(0, 0), (1, 1)], 0, amd, faer).unwrap();
+        let mut k = KktSystem::new(
+            &KktShape {
+                n: 2,
+                m: 2,
+                hessian: &[(0, 0)],
+                jacobian: &[(0, 0), (1, 1)],
+                low_rank: 0,
+            },
+            &KktOptions {
+                ordering: amd.clone(),
+                linear_solver: faer,
+                ..KktOptions::default()
+            },
+        )
+        .unwrap();
         assert!(k.condense_appended(&[(0, 2), (1, 3)], 2).is_ok());
         for appended in [
             &[(0, 2)][..],
@@ -1046,7 +1020,17 @@ mod tests {
     #[test]
     fn low_rank_block_has_the_schur_inertia() {
         // n = 2, no constraints, r = 2: V = I, K = diag(1, -1) gives B = sigma I - V K^-1 V^T.
-        let mut k = KktSystem::new(2, 0, &[], &[], 2, &Ordering::Amd).unwrap();
+        let mut k = KktSystem::new(
+            &KktShape {
+                n: 2,
+                m: 0,
+                hessian: &[],
+                jacobian: &[],
+                low_rank: 2,
+            },
+            &KktOptions::default(),
+        )
+        .unwrap();
         let v = [1.0, 0.0, 0.0, 1.0];
         let km = [2.0, 0.0, 0.0, -1.0];
         k.assemble(&KktValues {
@@ -1132,8 +1116,20 @@ mod tests {
         for (stages, variant) in cases {
             let (n, m, hess, jac) = trajectory_pattern(stages);
             let t = Instant::now();
-            let mut k =
-                KktSystem::with_variant(n, m, &hess, &jac, 0, &Ordering::Amd, variant).unwrap();
+            let mut k = KktSystem::new(
+                &KktShape {
+                    n,
+                    m,
+                    hessian: &hess,
+                    jacobian: &jac,
+                    low_rank: 0,
+                },
+                &KktOptions {
+                    variant,
+                    ..KktOptions::default()
+                },
+            )
+            .unwrap();
             let analyse = t.elapsed().as_secs_f64();
             // Deterministic values: a diagonally dominant Hessian, a unit-lower defect Jacobian.
             let hv: Vec<f64> = hess
@@ -1197,9 +1193,20 @@ mod tests {
     #[test]
     fn band_backend_takes_the_low_rank_block() {
         let (n, m, hess, jac) = trajectory_pattern(50);
-        let mut k =
-            KktSystem::with_solver(n, m, &hess, &jac, 4, &Ordering::Amd, LinearSolver::Banded)
-                .expect("analysis");
+        let mut k = KktSystem::new(
+            &KktShape {
+                n,
+                m,
+                hessian: &hess,
+                jacobian: &jac,
+                low_rank: 4,
+            },
+            &KktOptions {
+                linear_solver: LinearSolver::Banded,
+                ..KktOptions::default()
+            },
+        )
+        .expect("analysis");
         assert_eq!(k.linear_solver(), LinearSolver::Banded);
         let hv = vec![0.0; hess.len()];
         let jv: Vec<f64> = (0..jac.len())
@@ -1288,9 +1295,20 @@ mod tests {
                     .into_iter()
                     .enumerate()
                 {
-                    let mut k =
-                        KktSystem::with_solver(n, m, &hess, &jac, 0, &Ordering::Amd, solver)
-                            .expect("analysis");
+                    let mut k = KktSystem::new(
+                        &KktShape {
+                            n,
+                            m,
+                            hessian: &hess,
+                            jacobian: &jac,
+                            low_rank: 0,
+                        },
+                        &KktOptions {
+                            linear_solver: solver,
+                            ..KktOptions::default()
+                        },
+                    )
+                    .expect("analysis");
                     assert_eq!(k.linear_solver(), solver);
                     k.assemble(&values).expect("assembly");
                     inertia[t] = k.factor().expect("factor");
@@ -1328,14 +1346,18 @@ mod tests {
                         // A value the stopped elimination never loaded is still found.
                         let mut hv = hv.clone();
                         hv[stages / 2] = f64::NAN;
-                        let mut k = KktSystem::with_solver(
-                            n,
-                            m,
-                            &hess,
-                            &jac,
-                            0,
-                            &Ordering::Amd,
-                            LinearSolver::Banded,
+                        let mut k = KktSystem::new(
+                            &KktShape {
+                                n,
+                                m,
+                                hessian: &hess,
+                                jacobian: &jac,
+                                low_rank: 0,
+                            },
+                            &KktOptions {
+                                linear_solver: LinearSolver::Banded,
+                                ..KktOptions::default()
+                            },
                         )
                         .expect("analysis");
                         k.assemble(&KktValues {
@@ -1359,8 +1381,20 @@ mod tests {
     #[test]
     fn auto_takes_the_band_for_long_trajectories_only() {
         let auto = |n: usize, m: usize, hess: &[(usize, usize)], jac: &[(usize, usize)]| {
-            KktSystem::with_solver(n, m, hess, jac, 0, &Ordering::Amd, LinearSolver::Auto)
-                .expect("analysis")
+            KktSystem::new(
+                &KktShape {
+                    n,
+                    m,
+                    hessian: hess,
+                    jacobian: jac,
+                    low_rank: 0,
+                },
+                &KktOptions {
+                    linear_solver: LinearSolver::Auto,
+                    ..KktOptions::default()
+                },
+            )
+            .expect("analysis")
         };
         let (n, m, hess, jac) = trajectory_pattern(50);
         assert!(n + m < AUTO_BAND_MIN_DIM);

@@ -3,7 +3,7 @@
 //!
 //! In: a [`SymmetricPattern`] and an [`Ordering`], then values in the pattern's order.
 //! Out: the inertia from the signs of `D` (no pivoting, like
-//! [`FaerLdlt`](crate::linsolve::FaerLdlt), so the solver's inertia correction is unchanged) and
+//! [`FaerLdlt`](super::faer::FaerLdlt), so the solver's inertia correction is unchanged) and
 //! solves with the factor, behind [`SymmetricFactorization`].
 //!
 //! The analysis orders the matrix with [`band_ordering`] (reverse Cuthill-McKee, the rows of
@@ -47,11 +47,10 @@
 use std::sync::atomic::AtomicBool;
 use std::sync::atomic::Ordering::Relaxed;
 
-use crate::banded::{band_ordering, check_permutation};
-use crate::linsolve::{
-    Inertia, LinsolveError, Ordering, SymmetricFactorization, SymmetricPattern, all_finite,
-    non_finite,
-};
+use super::factor::{Inertia, LinsolveError, SymmetricFactorization};
+use super::ordering::{Ordering, band_ordering, check_permutation};
+use super::pattern::{SymmetricPattern, non_finite};
+use super::vector::all_finite;
 
 /// More border rows than this and the dense border block costs more than it saves.
 const MAX_BORDER: usize = 256;
@@ -1067,81 +1066,10 @@ impl SymmetricFactorization for BandLdlt {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::linsolve::{FaerLdlt, pattern_from_entries};
+    use crate::linalg::faer::FaerLdlt;
+    use crate::linalg::testing::{banded_plus_border, dense_inertia, setup};
     use rand::{RngExt, SeedableRng};
     use rand_chacha::ChaCha8Rng;
-
-    /// A random symmetric band (half-bandwidth `b`) with `border` dense rows, scattered over
-    /// random indices, as (row, col, value) of either triangle, and its dimension.
-    fn banded_plus_border(
-        rng: &mut ChaCha8Rng,
-        n: usize,
-        b: usize,
-        border: usize,
-        definite: bool,
-    ) -> (usize, Vec<(usize, usize, f64)>) {
-        let dim = n + border;
-        let mut at: Vec<usize> = (0..dim).collect();
-        for i in (1..dim).rev() {
-            let j = rng.random_range(0..=i);
-            at.swap(i, j);
-        }
-        let mut e = Vec::new();
-        for i in 0..n {
-            let d: f64 = rng.random_range(0.5..2.0);
-            let diag = if definite {
-                d + 2.0 * b as f64 + border as f64
-            } else if rng.random_bool(0.5) {
-                d
-            } else {
-                -d
-            };
-            e.push((at[i], at[i], diag));
-            for j in i.saturating_sub(b)..i {
-                if rng.random_bool(0.7) {
-                    e.push((at[i], at[j], rng.random_range(-1.0..1.0)));
-                }
-            }
-        }
-        for r in 0..border {
-            let row = at[n + r];
-            e.push((row, row, if definite { n as f64 } else { -1.0 }));
-            for q in 0..r {
-                e.push((row, at[n + q], rng.random_range(-0.5..0.5)));
-            }
-            for j in 0..n {
-                if rng.random_bool(0.8) {
-                    e.push((row, at[j], rng.random_range(-0.5..0.5)));
-                }
-            }
-        }
-        (dim, e)
-    }
-
-    fn setup(dim: usize, e: &[(usize, usize, f64)]) -> (SymmetricPattern, Vec<f64>) {
-        let pairs: Vec<(usize, usize)> = e.iter().map(|&(i, j, _)| (i, j)).collect();
-        let (pattern, slot) = pattern_from_entries(dim, &pairs).expect("valid entries");
-        let mut values = vec![0.0; pattern.nnz()];
-        for (&s, &(_, _, v)) in slot.iter().zip(e) {
-            values[s] += v;
-        }
-        (pattern, values)
-    }
-
-    fn dense_inertia(pattern: &SymmetricPattern, values: &[f64]) -> (usize, usize) {
-        let n = pattern.n;
-        let mut m = nalgebra::DMatrix::<f64>::zeros(n, n);
-        for j in 0..n {
-            for k in pattern.col_ptr[j]..pattern.col_ptr[j + 1] {
-                let i = pattern.row_idx[k];
-                m[(i, j)] = values[k];
-                m[(j, i)] = values[k];
-            }
-        }
-        let eig = m.symmetric_eigen();
-        let pos = eig.eigenvalues.iter().filter(|&&v| v > 0.0).count();
-        (pos, n - pos)
-    }
 
     /// `max |A x - b| / max(1, |b|)` after solving `A x = b` for a known `x`.
     fn residual(f: &mut BandLdlt, pattern: &SymmetricPattern, values: &[f64], seed: u64) -> f64 {
@@ -1171,7 +1099,7 @@ mod tests {
             let b = rng.random_range(1..6);
             let border = rng.random_range(0..5);
             let definite = case % 3 == 0;
-            let (dim, e) = banded_plus_border(&mut rng, n, b, border, definite);
+            let (dim, e) = banded_plus_border(&mut rng, n, b, border, definite, true);
             let (pattern, values) = setup(dim, &e);
             let mut f = BandLdlt::new();
             f.analyze(&pattern, &Ordering::Amd).expect("analysis");
@@ -1182,7 +1110,7 @@ mod tests {
             if inertia.zero > 0 || faer_inertia.zero > 0 {
                 continue;
             }
-            let (pos, neg) = dense_inertia(&pattern, &values);
+            let (pos, neg) = dense_inertia(dim, &e);
             assert_eq!(
                 (inertia.positive, inertia.negative),
                 (pos, neg),
@@ -1213,7 +1141,7 @@ mod tests {
     fn long_bands_split_in_two_segments_whatever_the_threads() {
         let mut rng = ChaCha8Rng::seed_from_u64(23);
         for definite in [true, false] {
-            let (dim, e) = banded_plus_border(&mut rng, 30_000, 4, 2, definite);
+            let (dim, e) = banded_plus_border(&mut rng, 30_000, 4, 2, definite, true);
             let (pattern, values) = setup(dim, &e);
             let mut single = BandLdlt::with_split_min_rows(usize::MAX);
             single.analyze(&pattern, &Ordering::Amd).expect("analysis");
@@ -1258,7 +1186,7 @@ mod tests {
     #[test]
     fn the_border_goes_last_and_the_band_stays_narrow() {
         let mut rng = ChaCha8Rng::seed_from_u64(5);
-        let (dim, e) = banded_plus_border(&mut rng, 2000, 3, 3, true);
+        let (dim, e) = banded_plus_border(&mut rng, 2000, 3, 3, true, true);
         let (pattern, values) = setup(dim, &e);
         let mut f = BandLdlt::new();
         f.analyze(&pattern, &Ordering::Amd).expect("analysis");
@@ -1279,7 +1207,7 @@ mod tests {
     #[test]
     fn natural_and_custom_orderings_are_honoured() {
         let mut rng = ChaCha8Rng::seed_from_u64(9);
-        let (dim, e) = banded_plus_border(&mut rng, 30, 2, 1, true);
+        let (dim, e) = banded_plus_border(&mut rng, 30, 2, 1, true, true);
         let (pattern, values) = setup(dim, &e);
         let reversed: Vec<usize> = (0..dim).rev().collect();
         for ordering in [Ordering::Natural, Ordering::Custom(reversed.clone())] {
@@ -1318,7 +1246,7 @@ mod tests {
     #[test]
     fn refactor_zero_pivot_and_bad_input() {
         let mut rng = ChaCha8Rng::seed_from_u64(3);
-        let (dim, e) = banded_plus_border(&mut rng, 50, 2, 2, true);
+        let (dim, e) = banded_plus_border(&mut rng, 50, 2, 2, true, true);
         let (pattern, mut values) = setup(dim, &e);
         let mut f = BandLdlt::new();
         assert_eq!(f.factor(&values), Err(LinsolveError::NotFactored));

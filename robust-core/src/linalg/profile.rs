@@ -3,7 +3,7 @@
 //!
 //! In: a [`SymmetricPattern`] and an [`Ordering`], then values in the pattern's order.
 //! Out: the inertia from the signs of `D` (no pivoting, exactly like
-//! [`FaerLdlt`](crate::linsolve::FaerLdlt), so the solver's inertia correction is unchanged) and
+//! [`FaerLdlt`](super::faer::FaerLdlt), so the solver's inertia correction is unchanged) and
 //! solves with the factor, behind [`SymmetricFactorization`].
 //!
 //! The ordering [`Ordering::Amd`] is read here as "the band ordering": the rows of high degree
@@ -12,17 +12,13 @@
 //! stored row by row in one contiguous array and each entry is a dot product of two contiguous
 //! slices.
 //!
-//! The solver's band path is the blocked [`BandLdlt`](crate::band_ldlt::BandLdlt), which reuses
-//! [`band_ordering`] and is faster per entry; this row-by-row version stays as a second
-//! implementation to test against.
+//! The solver's band path is the blocked [`BandLdlt`](super::band::BandLdlt), which reuses
+//! [`band_ordering`] and is faster per entry; this row-by-row version is a second
+//! implementation for the tests to check it against (compiled for the tests only).
 
-use crate::linsolve::{
-    Grouping, Inertia, LinsolveError, Ordering, SymmetricFactorization, SymmetricPattern,
-    group_by_key, non_finite,
-};
-
-/// A row is in the dense border when its degree exceeds this many times the average (and 16).
-const DENSE_FACTOR: usize = 8;
+use super::factor::{Inertia, LinsolveError, SymmetricFactorization};
+use super::ordering::{Ordering, band_ordering, check_permutation};
+use super::pattern::{SymmetricPattern, non_finite};
 
 /// Profile `L D L^T` without pivoting.
 #[derive(Debug, Clone, Default)]
@@ -73,107 +69,6 @@ impl ProfileLdlt {
             .max()
             .unwrap_or(0)
     }
-}
-
-/// The symmetric adjacency (off-diagonal) of a pattern in compressed rows.
-fn adjacency(p: &SymmetricPattern) -> (Vec<usize>, Vec<usize>) {
-    let n = p.n;
-    let mut count = vec![0usize; n + 1];
-    for j in 0..n {
-        for &i in &p.row_idx[p.col_ptr[j]..p.col_ptr[j + 1]] {
-            if i != j {
-                count[i + 1] += 1;
-                count[j + 1] += 1;
-            }
-        }
-    }
-    for k in 0..n {
-        count[k + 1] += count[k];
-    }
-    let mut next = count.clone();
-    let mut adj = vec![0usize; count[n]];
-    for j in 0..n {
-        for &i in &p.row_idx[p.col_ptr[j]..p.col_ptr[j + 1]] {
-            if i != j {
-                adj[next[i]] = j;
-                next[i] += 1;
-                adj[next[j]] = i;
-                next[j] += 1;
-            }
-        }
-    }
-    (count, adj)
-}
-
-/// The band ordering: reverse Cuthill-McKee on the rows of ordinary degree, then the dense rows.
-/// Returns the permutation (`perm[k]` is eliminated `k`-th) and the number of dense rows.
-pub fn band_ordering(pattern: &SymmetricPattern) -> (Vec<usize>, usize) {
-    let n = pattern.n;
-    let (ptr, adj) = adjacency(pattern);
-    let degree = |v: usize| ptr[v + 1] - ptr[v];
-    let average = adj.len().checked_div(n).unwrap_or(0);
-    let threshold = (DENSE_FACTOR * average).max(16);
-    let dense: Vec<bool> = (0..n).map(|v| degree(v) > threshold).collect();
-    let mut visited = dense.clone();
-    // Start each component from a node of least degree (the nodes by degree, then index;
-    // past 2^32 rows, by index alone).
-    let sparse = || (0..n).filter(|&v| !dense[v]);
-    let starts = group_by_key(threshold + 1, |g: &mut Grouping<usize>| {
-        for v in sparse() {
-            g.push(degree(v), v);
-        }
-    })
-    .map_or_else(|| sparse().collect(), |(_, by_degree)| by_degree);
-    let mut order = Vec::with_capacity(n);
-    let mut neighbours = Vec::new();
-    for &s in &starts {
-        if visited[s] {
-            continue;
-        }
-        visited[s] = true;
-        let mut head = order.len();
-        order.push(s);
-        while head < order.len() {
-            let v = order[head];
-            head += 1;
-            neighbours.clear();
-            neighbours.extend(
-                adj[ptr[v]..ptr[v + 1]]
-                    .iter()
-                    .copied()
-                    .filter(|&w| !visited[w]),
-            );
-            neighbours.sort_by_key(|&w| (degree(w), w));
-            neighbours.dedup();
-            for &w in &neighbours {
-                visited[w] = true;
-                order.push(w);
-            }
-        }
-    }
-    order.reverse();
-    let border = n - order.len();
-    order.extend((0..n).filter(|&v| dense[v]));
-    (order, border)
-}
-
-pub(crate) fn check_permutation(perm: &[usize], n: usize) -> Result<(), LinsolveError> {
-    if perm.len() != n {
-        return Err(LinsolveError::InvalidOrdering(format!(
-            "length {} for dimension {n}",
-            perm.len()
-        )));
-    }
-    let mut seen = vec![false; n];
-    for &p in perm {
-        if p >= n || seen[p] {
-            return Err(LinsolveError::InvalidOrdering(format!(
-                "index {p} out of range or repeated"
-            )));
-        }
-        seen[p] = true;
-    }
-    Ok(())
 }
 
 impl SymmetricFactorization for ProfileLdlt {
@@ -342,82 +237,15 @@ impl SymmetricFactorization for ProfileLdlt {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::linsolve::{FaerLdlt, pattern_from_entries};
+    use crate::linalg::faer::FaerLdlt;
+    use crate::linalg::testing::{banded_plus_border, dense_inertia, setup};
     use rand::{RngExt, SeedableRng};
     use rand_chacha::ChaCha8Rng;
-
-    /// A random symmetric banded matrix (half-bandwidth `b`) with `border` dense rows mixed into
-    /// random positions, as (row, col, value) of either triangle, and its dimension.
-    fn banded_plus_border(
-        rng: &mut ChaCha8Rng,
-        n: usize,
-        b: usize,
-        border: usize,
-        definite: bool,
-    ) -> (usize, Vec<(usize, usize, f64)>) {
-        let dim = n + border;
-        // Scatter the band and border over the indices so the ordering has work to do.
-        let mut at: Vec<usize> = (0..dim).collect();
-        for i in (1..dim).rev() {
-            let j = rng.random_range(0..=i);
-            at.swap(i, j);
-        }
-        let mut e = Vec::new();
-        for i in 0..n {
-            let d: f64 = rng.random_range(0.5..2.0);
-            let diag = if definite {
-                d + 2.0 * b as f64 + border as f64
-            } else if rng.random_bool(0.5) {
-                d
-            } else {
-                -d
-            };
-            e.push((at[i], at[i], diag));
-            for j in i.saturating_sub(b)..i {
-                if rng.random_bool(0.7) {
-                    e.push((at[i], at[j], rng.random_range(-1.0..1.0)));
-                }
-            }
-        }
-        for r in 0..border {
-            let row = at[n + r];
-            e.push((row, row, if definite { n as f64 } else { -1.0 }));
-            for j in 0..n {
-                if rng.random_bool(0.8) {
-                    e.push((row, at[j], rng.random_range(-0.5..0.5)));
-                }
-            }
-        }
-        (dim, e)
-    }
-
-    fn dense_inertia(dim: usize, e: &[(usize, usize, f64)]) -> (usize, usize) {
-        let mut m = nalgebra::DMatrix::<f64>::zeros(dim, dim);
-        for &(i, j, v) in e {
-            m[(i, j)] += v;
-            if i != j {
-                m[(j, i)] += v;
-            }
-        }
-        let eig = m.symmetric_eigen();
-        let pos = eig.eigenvalues.iter().filter(|&&v| v > 0.0).count();
-        (pos, dim - pos)
-    }
-
-    fn setup(dim: usize, e: &[(usize, usize, f64)]) -> (SymmetricPattern, Vec<f64>) {
-        let pairs: Vec<(usize, usize)> = e.iter().map(|&(i, j, _)| (i, j)).collect();
-        let (pattern, slot) = pattern_from_entries(dim, &pairs).expect("valid entries");
-        let mut values = vec![0.0; pattern.nnz()];
-        for (&s, &(_, _, v)) in slot.iter().zip(e) {
-            values[s] += v;
-        }
-        (pattern, values)
-    }
 
     #[test]
     fn band_ordering_is_a_permutation_with_the_border_last() {
         let mut rng = ChaCha8Rng::seed_from_u64(1);
-        let (dim, e) = banded_plus_border(&mut rng, 300, 3, 2, true);
+        let (dim, e) = banded_plus_border(&mut rng, 300, 3, 2, true, false);
         let (pattern, _) = setup(dim, &e);
         let (perm, border) = band_ordering(&pattern);
         check_permutation(&perm, dim).expect("a permutation");
@@ -441,7 +269,7 @@ mod tests {
             let b = rng.random_range(1..5);
             let border = rng.random_range(0..4);
             let definite = case % 3 == 0;
-            let (dim, e) = banded_plus_border(&mut rng, n, b, border, definite);
+            let (dim, e) = banded_plus_border(&mut rng, n, b, border, definite, false);
             let (pattern, values) = setup(dim, &e);
             let mut f = ProfileLdlt::new();
             f.analyze(&pattern, &Ordering::Amd).expect("analysis");
@@ -481,93 +309,10 @@ mod tests {
         assert!(compared >= 20, "only {compared} cases without a zero pivot");
     }
 
-    /// A pendulum-shaped KKT matrix: per stage 2 states and 1 control with a dense 3x3 Hessian
-    /// block coupled to the 2 gain entries `W`, 2 defect rows on the stage and the next state,
-    /// `-1e-8` on the constraint diagonal. Variables first, then constraints, W last among the
-    /// variables: the layout of the solver, not a band.
-    fn trajectory_kkt(stages: usize) -> (usize, Vec<(usize, usize, f64)>) {
-        let nv = 3 * stages + 2 + 2;
-        let w0 = 3 * stages + 2;
-        let dim = nv + 2 * stages;
-        let mut e = Vec::new();
-        for k in 0..stages {
-            let z = 3 * k;
-            for i in 0..3 {
-                e.push((z + i, z + i, 4.0));
-                for j in 0..i {
-                    e.push((z + i, z + j, 0.3));
-                }
-                for q in 0..2 {
-                    e.push((w0 + q, z + i, 0.1));
-                }
-            }
-            for r in 0..2 {
-                let row = nv + 2 * k + r;
-                e.push((row, z + r, 1.0));
-                e.push((row, z + 2, 0.05));
-                e.push((row, z + 3 + r, -1.0));
-                e.push((row, row, -1e-8));
-            }
-        }
-        for i in 0..2 {
-            e.push((3 * stages + i, 3 * stages + i, 4.0));
-            e.push((w0 + i, w0 + i, 4.0 * stages as f64));
-        }
-        (dim, e)
-    }
-
-    /// Figures for docs/decisions/long-horizons.md: factor and solve times of the profile
-    /// factorisation against faer's on the pendulum-shaped KKT matrix.
-    #[test]
-    #[ignore = "timing figures, run by hand with --profile ci --nocapture"]
-    fn profile_figures() {
-        for stages in [1000, 10_000, 100_000] {
-            let (dim, e) = trajectory_kkt(stages);
-            let (pattern, values) = setup(dim, &e);
-            let mut profile = ProfileLdlt::new();
-            let mut faer = FaerLdlt::new();
-            let mut report = Vec::new();
-            for (name, f) in [
-                ("profile", &mut profile as &mut dyn SymmetricFactorization),
-                ("faer", &mut faer as &mut dyn SymmetricFactorization),
-            ] {
-                let t = std::time::Instant::now();
-                f.analyze(&pattern, &Ordering::Amd).expect("analysis");
-                let analyse = t.elapsed().as_secs_f64();
-                let t = std::time::Instant::now();
-                let reps = 5;
-                let mut inertia = Inertia::default();
-                for _ in 0..reps {
-                    inertia = f.factor(&values).expect("factor");
-                }
-                let factor = t.elapsed().as_secs_f64() / reps as f64;
-                let mut rhs = vec![1.0; dim];
-                let t = std::time::Instant::now();
-                f.solve_in_place(&mut rhs).expect("solve");
-                let solve = t.elapsed().as_secs_f64();
-                report.push((name, f.factor_nnz(), analyse, factor, solve, inertia));
-            }
-            assert_eq!(report[0].5, report[1].5);
-            for (name, nnz, analyse, factor, solve, _) in report {
-                println!(
-                    "{stages:>7} {name:<8} dim {dim:>7} nnz(L) {nnz:>9} analyse {:>8.2} ms factor {:>8.2} ms solve {:>7.2} ms",
-                    analyse * 1e3,
-                    factor * 1e3,
-                    solve * 1e3
-                );
-            }
-            println!(
-                "{stages:>7} bandwidth {} border {}",
-                profile.bandwidth(),
-                profile.border()
-            );
-        }
-    }
-
     #[test]
     fn refactor_on_the_same_pattern_and_reject_bad_input() {
         let mut rng = ChaCha8Rng::seed_from_u64(3);
-        let (dim, e) = banded_plus_border(&mut rng, 40, 2, 1, true);
+        let (dim, e) = banded_plus_border(&mut rng, 40, 2, 1, true, false);
         let (pattern, mut values) = setup(dim, &e);
         let mut f = ProfileLdlt::new();
         assert_eq!(f.factor(&values), Err(LinsolveError::NotFactored));
