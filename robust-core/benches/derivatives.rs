@@ -5,7 +5,9 @@
 //! step, of [`jacobians`] (F, A, B), of [`second_derivatives`] (F, A, B and every second
 //! derivative), of [`third_derivatives`], and of the alternatives the library was chosen
 //! against: one hyper-dual pass for A and B, hyper-duals instead of second-order duals for `fxx`,
-//! and `num-dual`'s absent derivative parts for constants instead of stored zeros.
+//! and `num-dual`'s absent derivative parts for constants instead of stored zeros. The
+//! `stage scalar` rows time the transcription's passes over a user stage cost or path
+//! constraint, seeded by [`seeding`] against absent parts.
 //!
 //! The `callbacks` rows time one iteration's worth of the transcription's callbacks on the
 //! pendulum at 10,000 and 100,000 stages, one and two threads, in ns per stage.
@@ -14,7 +16,8 @@
 //! LTO); FILTER picks `pendulum`, `hand-pendulum`, `planar-quadrotor` or `callbacks`.
 
 use nalgebra::{SMatrix, SVector};
-use num_dual::{Derivative, Dual2SVec64, DualSVec64, HyperDualSVec64};
+use num_dual::{Dual2SVec64, DualSVec64, HyperDualSVec64};
+use robust_core::derivatives::seeding::{self, dual, dual2, hyper};
 use robust_core::derivatives::{
     Discretization, Integrator, Jacobians, jacobians, second_derivatives, third_derivatives,
 };
@@ -77,46 +80,6 @@ fn time<P, R>(points: &[P], mut f: impl FnMut(&P) -> R) -> f64 {
         .fold(f64::INFINITY, f64::min)
 }
 
-/// A first-order dual with every derivative part stored, seeded along `dir`.
-fn dual<const N: usize>(re: f64, dir: Option<usize>) -> DualSVec64<N> {
-    let mut eps = SVector::<f64, N>::zeros();
-    if let Some(i) = dir {
-        eps[i] = 1.0;
-    }
-    DualSVec64::new(re, Derivative::some(eps))
-}
-
-/// A second-order dual with every derivative part stored, seeded along `dir`.
-fn dual2<const N: usize>(re: f64, dir: Option<usize>) -> Dual2SVec64<N> {
-    let mut v1 = SMatrix::<f64, 1, N>::zeros();
-    if let Some(i) = dir {
-        v1[i] = 1.0;
-    }
-    Dual2SVec64::new(re, Derivative::some(v1), Derivative::some(SMatrix::zeros()))
-}
-
-/// A hyper-dual with every derivative part stored, seeded along `d1` and `d2`.
-fn hyper<const M: usize, const N: usize>(
-    re: f64,
-    d1: Option<usize>,
-    d2: Option<usize>,
-) -> HyperDualSVec64<M, N> {
-    let mut e1 = SVector::<f64, M>::zeros();
-    let mut e2 = SMatrix::<f64, 1, N>::zeros();
-    if let Some(i) = d1 {
-        e1[i] = 1.0;
-    }
-    if let Some(i) = d2 {
-        e2[i] = 1.0;
-    }
-    HyperDualSVec64::new(
-        re,
-        Derivative::some(e1),
-        Derivative::some(e2),
-        Derivative::some(SMatrix::zeros()),
-    )
-}
-
 /// A, B from two first-order passes, with the duals built by `make(re, dir)`.
 fn two_passes<M: Model<NX, NU>, const NX: usize, const NU: usize>(
     m: &M,
@@ -153,6 +116,97 @@ fn dual_absent<const N: usize>(re: f64, dir: Option<usize>) -> DualSVec64<N> {
     match dir {
         Some(i) => DualSVec64::from_re(re).derivative(i),
         None => DualSVec64::from_re(re),
+    }
+}
+
+/// A stage scalar (a user stage cost or path constraint) touching every state and control.
+fn stage_scalar<D: Scalar, const NX: usize, const NU: usize>(x: &[D; NX], u: &[D; NU]) -> D {
+    let mut sq = D::one();
+    let mut v = D::zero();
+    for (i, xi) in x.iter().enumerate() {
+        sq += *xi * *xi;
+        v += xi.sin() * u[i % NU];
+    }
+    v + sq.sqrt() + u.iter().fold(D::zero(), |s, ua| s + *ua * *ua * 0.1)
+}
+
+/// The transcription's stage-scalar passes (value and gradient over `x` then `u`; Hessian
+/// blocks `xx`, `uu`, `xu`), with the duals built by the seeding module or with `num-dual`'s
+/// absent parts (how they were built before), summed so that nothing is optimised away.
+fn stage_scalar_derivatives<const NX: usize, const NU: usize>(
+    x: &[f64; NX],
+    u: &[f64; NU],
+    absent: bool,
+    hessian: bool,
+) -> f64 {
+    if !hessian {
+        let (xs, us): ([DualSVec64<NX>; NX], _) = if absent {
+            seeding::over_x(x, u, dual_absent)
+        } else {
+            seeding::over_x(x, u, dual)
+        };
+        let rx = stage_scalar(&xs, &us);
+        let (xs, us): ([DualSVec64<NU>; NX], _) = if absent {
+            seeding::over_u(x, u, dual_absent)
+        } else {
+            seeding::over_u(x, u, dual)
+        };
+        let ru = stage_scalar(&xs, &us);
+        return rx.re + rx.eps.0.map_or(0.0, |m| m.sum()) + ru.eps.0.map_or(0.0, |m| m.sum());
+    }
+    let (xs, us): ([Dual2SVec64<NX>; NX], _) = if absent {
+        seeding::over_x(x, u, dual2_absent)
+    } else {
+        seeding::over_x(x, u, dual2)
+    };
+    let hxx = stage_scalar(&xs, &us).v2.0.map_or(0.0, |m| m.sum());
+    let (xs, us): ([Dual2SVec64<NU>; NX], _) = if absent {
+        seeding::over_u(x, u, dual2_absent)
+    } else {
+        seeding::over_u(x, u, dual2)
+    };
+    let huu = stage_scalar(&xs, &us).v2.0.map_or(0.0, |m| m.sum());
+    let (xs, us): ([HyperDualSVec64<NX, NU>; NX], [HyperDualSVec64<NX, NU>; NU]) = if absent {
+        (
+            array::from_fn(|i| HyperDualSVec64::from_re(x[i]).derivative1(i)),
+            array::from_fn(|a| HyperDualSVec64::from_re(u[a]).derivative2(a)),
+        )
+    } else {
+        seeding::over_x_then_u(x, u)
+    };
+    let hxu = stage_scalar(&xs, &us).eps1eps2.0.map_or(0.0, |m| m.sum());
+    hxx + huu + hxu
+}
+
+/// `num-dual`'s own second-order constructor: constants' derivative parts absent.
+fn dual2_absent<const N: usize>(re: f64, dir: Option<usize>) -> Dual2SVec64<N> {
+    match dir {
+        Some(i) => Dual2SVec64::from_re(re).derivative(i),
+        None => Dual2SVec64::from_re(re),
+    }
+}
+
+/// The stage-scalar rows: the seeding module's duals against absent parts.
+fn bench_stage_scalar<const NX: usize, const NU: usize>(name: &str) {
+    let points: Vec<([f64; NX], [f64; NU])> = (0..POINTS)
+        .map(|k| {
+            let v =
+                |j: usize| ((k * 7 + j * 13) as f64 * 0.618_033_988_749_895).fract() * 2.0 - 1.0;
+            (array::from_fn(v), array::from_fn(|j| v(NX + j)))
+        })
+        .collect();
+    let label = format!("{name} ({NX}x{NU}) stage scalar");
+    let rows = [
+        ("gradient: seeding module", false, false),
+        ("gradient: absent parts", true, false),
+        ("Hessian: seeding module", false, true),
+        ("Hessian: absent parts", true, true),
+    ];
+    for (what, absent, hessian) in rows {
+        let ns = time(&points, |(x, u)| {
+            stage_scalar_derivatives(x, u, absent, hessian)
+        });
+        println!("{label:<28} {what:<36} {ns:>10.1} ns");
     }
 }
 
@@ -427,6 +481,7 @@ fn main() {
     );
     if wanted("pendulum") {
         bench_model::<Pendulum, { Pendulum::NX }, { Pendulum::NU }>("pendulum");
+        bench_stage_scalar::<{ Pendulum::NX }, { Pendulum::NU }>("pendulum");
         bench_robust_stage::<Pendulum, { Pendulum::NX }, { Pendulum::NU }>("pendulum");
     }
     if wanted("hand-pendulum") {
@@ -455,5 +510,6 @@ fn main() {
         bench_model::<PlanarQuadrotor, { PlanarQuadrotor::NX }, { PlanarQuadrotor::NU }>(
             "planar-quadrotor",
         );
+        bench_stage_scalar::<{ PlanarQuadrotor::NX }, { PlanarQuadrotor::NU }>("planar-quadrotor");
     }
 }

@@ -21,7 +21,8 @@
 //! weights every direction's Danskin gradient by its softmax share, and [`smoothed_hessian`]
 //! gives its Hessian.
 
-use crate::derivatives::{Discretization, Jacobians, SecondDerivatives, dual2, hyper};
+use crate::derivatives::seeding::{dual2, hyper};
+use crate::derivatives::{Discretization, Jacobians, SecondDerivatives};
 use crate::model::Model;
 use nalgebra::{Const, DMatrix, SMatrix, SVector, SymmetricEigen};
 use num_dual::{Dual, Dual2SVec64, HyperDualSVec64};

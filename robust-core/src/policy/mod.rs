@@ -24,6 +24,7 @@ pub use classes::{Builtin, ConstantGain, Mlp, ScheduleFeatures, Scheduled, TimeV
 pub use problem::{PolicyProblem, StageGainLayout};
 pub use sampled::WorstCaseTerm;
 
+use crate::derivatives::seeding::{dual64, hyper_dual64, hyper_hyper_dual64, unit};
 use crate::model::Scalar;
 use nalgebra::{DMatrix, SMatrix, SVector};
 use num_dual::{Dual64, HyperDual64, HyperHyperDual64};
@@ -167,13 +168,12 @@ pub fn gain<C: PolicyClass<NX, NU>, const NX: usize, const NU: usize>(
     theta_k: &[f64],
     nominal: &[f64; NX],
 ) -> SMatrix<f64, NU, NX> {
-    let th: Vec<Dual64> = theta.iter().map(|&v| Dual64::from_re(v)).collect();
-    let tk: Vec<Dual64> = theta_k.iter().map(|&v| Dual64::from_re(v)).collect();
-    let x: [Dual64; NX] = nominal.map(Dual64::from_re);
+    let th: Vec<Dual64> = theta.iter().map(|&v| dual64(v, 0.0)).collect();
+    let tk: Vec<Dual64> = theta_k.iter().map(|&v| dual64(v, 0.0)).collect();
+    let x: [Dual64; NX] = nominal.map(|v| dual64(v, 0.0));
     let mut k = SMatrix::<f64, NU, NX>::zeros();
     for b in 0..NX {
-        let dx: [Dual64; NX] =
-            std::array::from_fn(|i| Dual64::new(0.0, if i == b { 1.0 } else { 0.0 }));
+        let dx: [Dual64; NX] = std::array::from_fn(|i| dual64(0.0, unit(i == b)));
         let du = class.feedback(&th, &tk, &x, &dx);
         for a in 0..NU {
             k[(a, b)] = du[a].eps;
@@ -218,14 +218,11 @@ pub fn gain_jacobian<C: PolicyClass<NX, NU>, const NX: usize, const NU: usize>(
     let mut jac = DMatrix::zeros(NU * NX, ny);
     for j in 0..ny {
         let (x, tk, th) = seeded(theta, theta_k, nominal, |i, v| {
-            let h = HyperDual64::from_re(v);
-            if i == j { h.derivative2() } else { h }
+            hyper_dual64(v, 0.0, unit(i == j))
         });
         for b in 0..NX {
-            let dx: [HyperDual64; NX] = std::array::from_fn(|i| {
-                let h = HyperDual64::from_re(0.0);
-                if i == b { h.derivative1() } else { h }
-            });
+            let dx: [HyperDual64; NX] =
+                std::array::from_fn(|i| hyper_dual64(0.0, unit(i == b), 0.0));
             let du = class.feedback(&th, &tk, &x, &dx);
             for a in 0..NU {
                 k[(a, b)] = du[a].eps1;
@@ -256,20 +253,10 @@ pub fn gain_hessian<C: PolicyClass<NX, NU>, const NX: usize, const NU: usize>(
         for i in 0..ny {
             for j in 0..=i {
                 let (x, tk, th) = seeded(theta, theta_k, nominal, |p, v| {
-                    let mut d = HyperHyperDual64::from_re(v);
-                    if p == i {
-                        d = d.derivative2();
-                    }
-                    if p == j {
-                        d = d.derivative3();
-                    }
-                    d
+                    hyper_hyper_dual64(v, [0.0, unit(p == i), unit(p == j)])
                 });
-                let dx: [HyperHyperDual64; NX] = std::array::from_fn(|b| {
-                    let mut d = HyperHyperDual64::from_re(0.0);
-                    d.eps1 = c[(a, b)];
-                    d
-                });
+                let dx: [HyperHyperDual64; NX] =
+                    std::array::from_fn(|b| hyper_hyper_dual64(0.0, [c[(a, b)], 0.0, 0.0]));
                 let v = class.feedback(&th, &tk, &x, &dx)[a].eps1eps2eps3;
                 h[(i, j)] += v;
                 if i != j {

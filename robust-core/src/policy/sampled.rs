@@ -17,6 +17,7 @@
 
 use super::PolicyClass;
 use crate::derivatives::Discretization;
+use crate::derivatives::seeding::{dual64, hyper_dual64, unit};
 use crate::model::{Model, Scalar};
 use nalgebra::{SMatrix, SVector};
 use num_dual::{Dual64, HyperDual64};
@@ -194,7 +195,7 @@ impl<const NX: usize, const NU: usize> WorstCaseTerm<NX, NU> {
                 let zd: Vec<Dual64> = z
                     .iter()
                     .enumerate()
-                    .map(|(q, &v)| Dual64::new(v, if q == a { 1.0 } else { 0.0 }))
+                    .map(|(q, &v)| dual64(v, unit(q == a)))
                     .collect();
                 let g = samples(
                     &|x, u| self.step.dual(x, u),
@@ -218,16 +219,7 @@ impl<const NX: usize, const NU: usize> WorstCaseTerm<NX, NU> {
                 let zd: Vec<HyperDual64> = z
                     .iter()
                     .enumerate()
-                    .map(|(q, &v)| {
-                        let mut h = HyperDual64::from_re(v);
-                        if q == a {
-                            h = h.derivative1();
-                        }
-                        if q == b {
-                            h = h.derivative2();
-                        }
-                        h
-                    })
+                    .map(|(q, &v)| hyper_dual64(v, unit(q == a), unit(q == b)))
                     .collect();
                 let g = samples(
                     &|x, u| self.step.hyper(x, u),

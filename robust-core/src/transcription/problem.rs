@@ -20,13 +20,13 @@
 //! by per-stage functions, so no evaluation allocates.
 
 use super::scenario::{HessianMode, Resolved, RobustForm};
-use crate::derivatives::{self, Jacobians, SecondDerivatives};
+use crate::derivatives::{self, Jacobians, SecondDerivatives, seeding};
 use crate::linsolve::all_finite;
 use crate::model::{Model, Scalar};
 use crate::nlp::{EvalError, NlpProblem};
 use crate::robust::{self, RobustDerivatives, Spectrum, StageHessian};
 use nalgebra::{Const, SMatrix, SVector, U1};
-use num_dual::{Dual2SVec64, DualSVec64, HyperDualSVec64};
+use num_dual::{Dual2SVec64, DualSVec64};
 use rayon::prelude::*;
 
 /// A user-written stage cost `l_k(x_k, u_k)`, added for `k = 0..N-1`, generic over the scalar
@@ -101,17 +101,15 @@ impl<G: PathConstraints<NX, NU>, const NX: usize, const NU: usize> StageScalar<N
     }
 }
 
-/// Value and gradient of a stage scalar.
+/// Value and gradient of a stage scalar: one pass over `x`, one over `u`.
 fn scalar_gradient<S: StageScalar<NX, NU>, const NX: usize, const NU: usize>(
     f: &S,
     x: &[f64; NX],
     u: &[f64; NU],
 ) -> (f64, SVector<f64, NX>, SVector<f64, NU>) {
-    let xs: [DualSVec64<NX>; NX] = std::array::from_fn(|i| DualSVec64::from_re(x[i]).derivative(i));
-    let uc: [DualSVec64<NX>; NU] = std::array::from_fn(|i| DualSVec64::from_re(u[i]));
+    let (xs, uc): ([DualSVec64<NX>; NX], _) = seeding::over_x(x, u, seeding::dual);
     let rx = f.eval(&xs, &uc);
-    let xc: [DualSVec64<NU>; NX] = std::array::from_fn(|i| DualSVec64::from_re(x[i]));
-    let us: [DualSVec64<NU>; NU] = std::array::from_fn(|i| DualSVec64::from_re(u[i]).derivative(i));
+    let (xc, us): ([DualSVec64<NU>; NX], _) = seeding::over_u(x, u, seeding::dual);
     let ru = f.eval(&xc, &us);
     (
         rx.re,
@@ -120,7 +118,8 @@ fn scalar_gradient<S: StageScalar<NX, NU>, const NX: usize, const NU: usize>(
     )
 }
 
-/// Hessian blocks `(xx, xu, uu)` of a stage scalar.
+/// Hessian blocks `(xx, xu, uu)` of a stage scalar: second-order passes over `x` and over
+/// `u`, and one hyper-dual pass for the mixed block.
 fn scalar_hessian<S: StageScalar<NX, NU>, const NX: usize, const NU: usize>(
     f: &S,
     x: &[f64; NX],
@@ -130,18 +129,11 @@ fn scalar_hessian<S: StageScalar<NX, NU>, const NX: usize, const NU: usize>(
     SMatrix<f64, NX, NU>,
     SMatrix<f64, NU, NU>,
 ) {
-    let xs: [Dual2SVec64<NX>; NX] =
-        std::array::from_fn(|i| Dual2SVec64::from_re(x[i]).derivative(i));
-    let uc: [Dual2SVec64<NX>; NU] = std::array::from_fn(|i| Dual2SVec64::from_re(u[i]));
+    let (xs, uc): ([Dual2SVec64<NX>; NX], _) = seeding::over_x(x, u, seeding::dual2);
     let hxx = f.eval(&xs, &uc).v2.unwrap_generic(Const::<NX>, Const::<NX>);
-    let xc: [Dual2SVec64<NU>; NX] = std::array::from_fn(|i| Dual2SVec64::from_re(x[i]));
-    let us: [Dual2SVec64<NU>; NU] =
-        std::array::from_fn(|i| Dual2SVec64::from_re(u[i]).derivative(i));
+    let (xc, us): ([Dual2SVec64<NU>; NX], _) = seeding::over_u(x, u, seeding::dual2);
     let huu = f.eval(&xc, &us).v2.unwrap_generic(Const::<NU>, Const::<NU>);
-    let xh: [HyperDualSVec64<NX, NU>; NX] =
-        std::array::from_fn(|i| HyperDualSVec64::from_re(x[i]).derivative1(i));
-    let uh: [HyperDualSVec64<NX, NU>; NU] =
-        std::array::from_fn(|i| HyperDualSVec64::from_re(u[i]).derivative2(i));
+    let (xh, uh) = seeding::over_x_then_u(x, u);
     let hxu = f
         .eval(&xh, &uh)
         .eps1eps2
@@ -1673,6 +1665,83 @@ where
 #[cfg(test)]
 mod tests {
     use super::*;
+    use num_dual::HyperDualSVec64;
+    use rand::{RngExt, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// A stage scalar with the operations whose dual parts could round differently: products
+    /// and quotients of variables, transcendental functions, powers, a branch.
+    struct Twisty;
+
+    impl StageScalar<3, 2> for Twisty {
+        fn eval<D: Scalar>(&self, x: &[D; 3], u: &[D; 2]) -> D {
+            let [a, b, c] = *x;
+            let [p, w] = *u;
+            let kink = if b > 0.0 { b * 0.3 } else { b * 0.1 };
+            (b + p) / (a.sin() * 0.5 + 2.0) + (a * w).tanh() - c.powi(5) * 0.2
+                + (b * b + 1.0).powf(0.7)
+                + (a * p * w).cos() * c.atan()
+                + a.exp() * w * w
+                + (c * c + 1.0).sqrt() * p
+                - kink
+        }
+    }
+
+    /// [`scalar_gradient`] and [`scalar_hessian`] seeded with `num-dual`'s absent parts
+    /// (`from_re`), the way they were written before the seeding module.
+    fn absent_parts<S: StageScalar<NX, NU>, const NX: usize, const NU: usize>(
+        f: &S,
+        x: &[f64; NX],
+        u: &[f64; NU],
+    ) -> Vec<f64> {
+        let xs: [DualSVec64<NX>; NX] =
+            std::array::from_fn(|i| DualSVec64::from_re(x[i]).derivative(i));
+        let uc: [DualSVec64<NX>; NU] = std::array::from_fn(|i| DualSVec64::from_re(u[i]));
+        let rx = f.eval(&xs, &uc);
+        let xc: [DualSVec64<NU>; NX] = std::array::from_fn(|i| DualSVec64::from_re(x[i]));
+        let us: [DualSVec64<NU>; NU] =
+            std::array::from_fn(|i| DualSVec64::from_re(u[i]).derivative(i));
+        let ru = f.eval(&xc, &us);
+        let xs: [Dual2SVec64<NX>; NX] =
+            std::array::from_fn(|i| Dual2SVec64::from_re(x[i]).derivative(i));
+        let uc: [Dual2SVec64<NX>; NU] = std::array::from_fn(|i| Dual2SVec64::from_re(u[i]));
+        let hxx = f.eval(&xs, &uc).v2.unwrap_generic(Const::<NX>, Const::<NX>);
+        let xc: [Dual2SVec64<NU>; NX] = std::array::from_fn(|i| Dual2SVec64::from_re(x[i]));
+        let us: [Dual2SVec64<NU>; NU] =
+            std::array::from_fn(|i| Dual2SVec64::from_re(u[i]).derivative(i));
+        let huu = f.eval(&xc, &us).v2.unwrap_generic(Const::<NU>, Const::<NU>);
+        let xh: [HyperDualSVec64<NX, NU>; NX] =
+            std::array::from_fn(|i| HyperDualSVec64::from_re(x[i]).derivative1(i));
+        let uh: [HyperDualSVec64<NX, NU>; NU] =
+            std::array::from_fn(|i| HyperDualSVec64::from_re(u[i]).derivative2(i));
+        let hxu = f
+            .eval(&xh, &uh)
+            .eps1eps2
+            .unwrap_generic(Const::<NX>, Const::<NU>);
+        let gx = rx.eps.unwrap_generic(Const::<NX>, U1);
+        let gu = ru.eps.unwrap_generic(Const::<NU>, U1);
+        let mut v = vec![rx.re];
+        v.extend(gx.iter().chain(gu.iter()));
+        v.extend(hxx.iter().chain(hxu.iter()).chain(huu.iter()));
+        v
+    }
+
+    #[test]
+    fn stored_zero_seeding_gives_the_bits_of_absent_parts() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        for _ in 0..200 {
+            let x: [f64; 3] = std::array::from_fn(|_| rng.random_range(-1.5..1.5));
+            let u: [f64; 2] = std::array::from_fn(|_| rng.random_range(-1.5..1.5));
+            let (v, gx, gu) = scalar_gradient(&Twisty, &x, &u);
+            let (hxx, hxu, huu) = scalar_hessian(&Twisty, &x, &u);
+            let mut now = vec![v];
+            now.extend(gx.iter().chain(gu.iter()));
+            now.extend(hxx.iter().chain(hxu.iter()).chain(huu.iter()));
+            let before = absent_parts(&Twisty, &x, &u);
+            let bits = |v: &[f64]| v.iter().map(|e| e.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&now), bits(&before), "at x = {x:?}, u = {u:?}");
+        }
+    }
     #[test]
     fn scalar_helpers_match_a_polynomial() {
         struct Poly;

@@ -5,12 +5,15 @@
 //! derivatives (for the Lagrangian Hessian and for the derivatives of `A` and `B` that the robust
 //! term's Danskin gradient needs), and on request its third derivatives (for the robust term's
 //! exact Hessian). Everything comes from one generic [`Discretization::step`] evaluated with
-//! statically sized `num-dual` numbers: no finite differences, no allocation. The measurements
-//! behind the choice of dual types are in `docs/derivatives.md`.
+//! statically sized `num-dual` numbers, seeded by [`seeding`]: no finite differences, no
+//! allocation. The measurements behind the choice of dual types are in `docs/derivatives.md`.
+
+pub mod seeding;
 
 use crate::model::{Model, Scalar};
 use nalgebra::{SMatrix, SVector};
-use num_dual::{Derivative, Dual2SVec, Dual2SVec64, DualSVec64, HyperDualSVec64};
+use num_dual::{Dual2SVec64, DualSVec64};
+use seeding::{Nested, dual, dual2, nested, over_u, over_x, over_x_then_u};
 use std::array;
 use thiserror::Error;
 
@@ -116,51 +119,6 @@ impl Discretization {
     }
 }
 
-// Every dual number below is built with all its derivative parts stored, zeros included.
-// `num-dual` also allows an absent part (`from_re`), meant to skip work, but measured here
-// passes whose constants had absent parts ran 1.4-2.4x slower on the registry's robots, and 5x
-// in a stand-alone pendulum (second derivatives: 810 ns against 165 ns).
-
-/// A first-order dual with `N` directions, seeded along direction `dir` (none: a constant).
-fn dual<const N: usize>(re: f64, dir: Option<usize>) -> DualSVec64<N> {
-    let mut eps = SVector::<f64, N>::zeros();
-    if let Some(i) = dir {
-        eps[i] = 1.0;
-    }
-    DualSVec64::new(re, Derivative::some(eps))
-}
-
-/// A second-order dual with `N` directions, seeded along `dir` (none: a constant).
-pub(crate) fn dual2<const N: usize>(re: f64, dir: Option<usize>) -> Dual2SVec64<N> {
-    let mut v1 = SMatrix::<f64, 1, N>::zeros();
-    if let Some(i) = dir {
-        v1[i] = 1.0;
-    }
-    Dual2SVec64::new(re, Derivative::some(v1), Derivative::some(SMatrix::zeros()))
-}
-
-/// A hyper-dual with `M` first and `N` second directions, seeded along `d1` and `d2`.
-pub(crate) fn hyper<const M: usize, const N: usize>(
-    re: f64,
-    d1: Option<usize>,
-    d2: Option<usize>,
-) -> HyperDualSVec64<M, N> {
-    let mut e1 = SVector::<f64, M>::zeros();
-    let mut e2 = SMatrix::<f64, 1, N>::zeros();
-    if let Some(i) = d1 {
-        e1[i] = 1.0;
-    }
-    if let Some(i) = d2 {
-        e2[i] = 1.0;
-    }
-    HyperDualSVec64::new(
-        re,
-        Derivative::some(e1),
-        Derivative::some(e2),
-        Derivative::some(SMatrix::zeros()),
-    )
-}
-
 /// `F`, `A` and `B` at `(x, u)`: two forward passes, one with `NX` directions over `x` and one
 /// with `NU` directions over `u` (measured faster than one hyper-dual pass: docs/derivatives.md).
 ///
@@ -178,16 +136,14 @@ pub fn jacobians<M: Model<NX, NU>, const NX: usize, const NU: usize>(
         a: SMatrix::zeros(),
         b: SMatrix::zeros(),
     };
-    let xs: [DualSVec64<NX>; NX] = array::from_fn(|i| dual(x[i], Some(i)));
-    let us: [DualSVec64<NX>; NU] = array::from_fn(|i| dual(u[i], None));
+    let (xs, us): ([DualSVec64<NX>; NX], _) = over_x(x, u, dual);
     let fx = disc.step(model, &xs, &us);
     for (i, fi) in fx.iter().enumerate() {
         if let Some(g) = &fi.eps.0 {
             out.a.set_row(i, &g.transpose());
         }
     }
-    let xs: [DualSVec64<NU>; NX] = array::from_fn(|i| dual(x[i], None));
-    let us: [DualSVec64<NU>; NU] = array::from_fn(|i| dual(u[i], Some(i)));
+    let (xs, us): ([DualSVec64<NU>; NX], _) = over_u(x, u, dual);
     let fu = disc.step(model, &xs, &us);
     for (i, fi) in fu.iter().enumerate() {
         if let Some(g) = &fi.eps.0 {
@@ -220,8 +176,7 @@ pub fn second_derivatives<M: Model<NX, NU>, const NX: usize, const NU: usize>(
         fuu: [SMatrix::zeros(); NX],
     };
 
-    let xs: [Dual2SVec64<NX>; NX] = array::from_fn(|i| dual2(x[i], Some(i)));
-    let us: [Dual2SVec64<NX>; NU] = array::from_fn(|i| dual2(u[i], None));
+    let (xs, us): ([Dual2SVec64<NX>; NX], _) = over_x(x, u, dual2);
     let yx = disc.step(model, &xs, &us);
     for (i, yi) in yx.iter().enumerate() {
         if let Some(g) = &yi.v1.0 {
@@ -232,8 +187,7 @@ pub fn second_derivatives<M: Model<NX, NU>, const NX: usize, const NU: usize>(
         }
     }
 
-    let xs: [HyperDualSVec64<NX, NU>; NX] = array::from_fn(|i| hyper(x[i], Some(i), None));
-    let us: [HyperDualSVec64<NX, NU>; NU] = array::from_fn(|i| hyper(u[i], None, Some(i)));
+    let (xs, us) = over_x_then_u(x, u);
     let yxu = disc.step(model, &xs, &us);
     for (i, yi) in yxu.iter().enumerate() {
         if let Some(g) = &yi.eps2.0 {
@@ -244,8 +198,7 @@ pub fn second_derivatives<M: Model<NX, NU>, const NX: usize, const NU: usize>(
         }
     }
 
-    let xs: [Dual2SVec64<NU>; NX] = array::from_fn(|i| dual2(x[i], None));
-    let us: [Dual2SVec64<NU>; NU] = array::from_fn(|i| dual2(u[i], Some(i)));
+    let (xs, us): ([Dual2SVec64<NU>; NX], _) = over_u(x, u, dual2);
     let yu = disc.step(model, &xs, &us);
     for (i, yi) in yu.iter().enumerate() {
         if let Some(h) = &yi.v2.0 {
@@ -337,28 +290,6 @@ pub struct ThirdDerivatives<const NX: usize, const NU: usize> {
     pub fuuu: [[SMatrix<f64, NU, NU>; NU]; NX],
 }
 
-/// Second-order duals (over `N` outer directions) of first-order duals (over `K` inner
-/// directions): the third derivatives of a pass are the inner derivatives of its Hessian part.
-type Nested<const N: usize, const K: usize> = Dual2SVec<DualSVec64<K>, N>;
-
-/// A nested dual seeded along outer direction `outer` and inner direction `inner`.
-fn nested<const N: usize, const K: usize>(
-    re: f64,
-    outer: Option<usize>,
-    inner: Option<usize>,
-) -> Nested<N, K> {
-    let zero = dual::<K>(0.0, None);
-    let mut v1 = SMatrix::<DualSVec64<K>, 1, N>::from_element(zero);
-    if let Some(i) = outer {
-        v1[i] = dual(1.0, None);
-    }
-    Nested::new(
-        dual(re, inner),
-        Derivative::some(v1),
-        Derivative::some(SMatrix::from_element(zero)),
-    )
-}
-
 /// `t[l][(j, k)]` = inner derivative `l` of the Hessian entry `(j, k)` of `y`.
 fn unpack_third<const N: usize, const K: usize>(y: &Nested<N, K>) -> [SMatrix<f64, N, N>; K] {
     let mut t = [SMatrix::zeros(); K];
@@ -432,8 +363,10 @@ pub fn third_derivatives<M: Model<NX, NU>, const NX: usize, const NU: usize>(
 
 #[cfg(test)]
 mod tests {
+    use super::seeding::hyper;
     use super::*;
     use crate::model::{ModelError, ModelInfo, VarInfo, unknown_parameter};
+    use num_dual::HyperDualSVec64;
     use rand::{RngExt, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
