@@ -9,8 +9,10 @@
 //! the class ([`crate::policy::PolicyProblem`]); the solution then carries the policy.
 
 mod problem;
-pub mod propagated;
 mod scenario;
+
+/// The propagated form and the input margins, now part of the robust term.
+pub use crate::robust::propagated;
 
 pub use problem::{NoConstraints, NoCost, PathConstraints, StageCost, TrajectoryProblem};
 pub use scenario::{

@@ -351,7 +351,7 @@ struct Layout {
     /// Whether the paper's term (objective, constraint or epigraph) is on.
     paper: bool,
     /// The input-margin rows of each stage (empty without a margin).
-    margin: Vec<super::propagated::MarginRow>,
+    margin: Vec<crate::robust::propagated::MarginRow>,
     /// First constraint row of each stage `k`, and of the terminal rows at index `N`.
     row: Vec<usize>,
     m: usize,
@@ -468,12 +468,12 @@ where
             RobustForm::Objective | RobustForm::Constraint | RobustForm::Epigraph
         );
         let ne = if res.form == RobustForm::Propagated {
-            super::propagated::packed_len(nx)
+            crate::robust::propagated::packed_len(nx)
         } else {
             0
         };
         let margin = if res.margin > 0.0 {
-            super::propagated::margin_rows(&res.u_lower, &res.u_upper)
+            crate::robust::propagated::margin_rows(&res.u_lower, &res.u_upper)
         } else {
             Vec::new()
         };
@@ -584,7 +584,7 @@ where
             return None;
         }
         Some(match self.ellipsoid_index(k) {
-            Some(i) => super::propagated::unpack(&x[i..i + self.lay.ne]),
+            Some(i) => crate::robust::propagated::unpack(&x[i..i + self.lay.ne]),
             None => self.res.e0,
         })
     }
@@ -607,7 +607,9 @@ where
                 .map(|k| {
                     let w = self.gain_at(x, k);
                     let e = self.margin_ellipsoid(x, k);
-                    std::array::from_fn(|a| self.res.margin * super::propagated::spread(a, &w, &e))
+                    std::array::from_fn(|a| {
+                        self.res.margin * crate::robust::propagated::spread(a, &w, &e)
+                    })
                 })
                 .collect(),
         )
@@ -830,9 +832,10 @@ where
         let e = self.margin_ellipsoid(x, k);
         if let Some(next) = self.ellipsoid(x, k + 1) {
             let j = &self.jac[k];
-            let res = next - super::propagated::propagate(&(j.a + j.b * w), &e, &self.res.sigma_w);
+            let res = next
+                - crate::robust::propagated::propagate(&(j.a + j.b * w), &e, &self.res.sigma_w);
             let p0 = self.propagation_row(k) - self.lay.row[k];
-            super::propagated::pack(&res, &mut rows[p0..p0 + self.lay.ne]);
+            crate::robust::propagated::pack(&res, &mut rows[p0..p0 + self.lay.ne]);
         }
         let m0 = self.margin_row(k) - self.lay.row[k];
         for (i, mr) in self.lay.margin.iter().enumerate() {
@@ -849,7 +852,7 @@ where
         let has_e = self.ellipsoid_index(k).is_some();
         let mut p = 0;
         if lay.ne > 0 {
-            let pj = super::propagated::propagation_jacobian(&self.second[k], &w, &e);
+            let pj = crate::robust::propagated::propagation_jacobian(&self.second[k], &w, &e);
             for r in 0..lay.ne {
                 if has_e {
                     for q in 0..lay.ne {
@@ -889,8 +892,8 @@ where
         x: &[f64],
         k: usize,
         lambda: &[f64],
-    ) -> super::propagated::StageHessian {
-        let mut h = super::propagated::StageHessian::zeros(NX, NU);
+    ) -> crate::robust::propagated::StageHessian {
+        let mut h = crate::robust::propagated::StageHessian::zeros(NX, NU);
         let w = self.gain_at(x, k);
         let e = self.margin_ellipsoid(x, k);
         if self.lay.ne > 0 {
@@ -899,7 +902,7 @@ where
                 let (xk, uk) = self.stage_point(x, k);
                 derivatives::third_derivatives(&self.model, &self.res.disc, &xk, &uk)
             });
-            super::propagated::add_propagation_hessian(
+            crate::robust::propagated::add_propagation_hessian(
                 &self.second[k],
                 td.as_ref(),
                 &w,
@@ -1248,7 +1251,7 @@ where
         // bound the linear trace cost is unbounded below along the linearised propagation.
         for k in 1..=r.horizon {
             if let Some(e) = self.ellipsoid_index(k) {
-                for p in super::propagated::packed_diagonal(NX) {
+                for p in crate::robust::propagated::packed_diagonal(NX) {
                     lower[e + p] = 0.0;
                 }
             }
@@ -1309,7 +1312,7 @@ where
         // but grows along an open-loop (W = 0) start, to traces ~100 times the optimal ones.
         for k in 1..=r.horizon {
             if let Some(i) = self.ellipsoid_index(k) {
-                super::propagated::pack(&r.sigma_w, &mut x[i..i + self.lay.ne]);
+                crate::robust::propagated::pack(&r.sigma_w, &mut x[i..i + self.lay.ne]);
             }
         }
     }
@@ -1525,7 +1528,7 @@ where
             grad[self.lay.slack0..self.lay.w0].fill(r.alpha);
         }
         if r.form == RobustForm::Propagated {
-            let g = super::propagated::trace_gradient(&r.p);
+            let g = crate::robust::propagated::trace_gradient(&r.p);
             for k in r.robust_stages.clone() {
                 if let Some(e) = self.ellipsoid_index(k + 1) {
                     for (q, gq) in g.iter().enumerate() {
