@@ -186,7 +186,46 @@ fn dual2_absent<const N: usize>(re: f64, dir: Option<usize>) -> Dual2SVec64<N> {
     }
 }
 
-/// The stage-scalar rows: the seeding module's duals against absent parts.
+/// ns per call of `f` over `sweeps` sweeps of the points.
+fn sweep<P, R>(points: &[P], f: &mut impl FnMut(&P) -> R, sweeps: usize) -> f64 {
+    let t = Instant::now();
+    for _ in 0..sweeps {
+        for p in points {
+            black_box(f(black_box(p)));
+        }
+    }
+    t.elapsed().as_nanos() as f64 / (sweeps * points.len()) as f64
+}
+
+/// Best ns per call of `a` and of `b` over the points, their repetitions interleaved (`a`, `b`,
+/// `a`, ...) so that both see the same load of a shared machine.
+fn time_pair<P, R>(
+    points: &[P],
+    mut a: impl FnMut(&P) -> R,
+    mut b: impl FnMut(&P) -> R,
+) -> [f64; 2] {
+    if SMOKE.load(Ordering::Relaxed) {
+        return [sweep(points, &mut a, 1), sweep(points, &mut b, 1)];
+    }
+    let mut sweeps = 1usize;
+    loop {
+        let t = Instant::now();
+        sweep(points, &mut a, sweeps);
+        if t.elapsed() >= MIN_TIME / 4 {
+            break;
+        }
+        sweeps *= 2;
+    }
+    sweeps *= 4;
+    let mut best = [f64::INFINITY; 2];
+    for _ in 0..REPEATS {
+        best[0] = best[0].min(sweep(points, &mut a, sweeps));
+        best[1] = best[1].min(sweep(points, &mut b, sweeps));
+    }
+    best
+}
+
+/// The stage-scalar rows: the seeding module's duals against absent parts, interleaved.
 fn bench_stage_scalar<const NX: usize, const NU: usize>(name: &str) {
     let points: Vec<([f64; NX], [f64; NU])> = (0..POINTS)
         .map(|k| {
@@ -196,17 +235,20 @@ fn bench_stage_scalar<const NX: usize, const NU: usize>(name: &str) {
         })
         .collect();
     let label = format!("{name} ({NX}x{NU}) stage scalar");
-    let rows = [
-        ("gradient: seeding module", false, false),
-        ("gradient: absent parts", true, false),
-        ("Hessian: seeding module", false, true),
-        ("Hessian: absent parts", true, true),
-    ];
-    for (what, absent, hessian) in rows {
-        let ns = time(&points, |(x, u)| {
-            stage_scalar_derivatives(x, u, absent, hessian)
-        });
-        println!("{label:<28} {what:<36} {ns:>10.1} ns");
+    for (what, hessian) in [("gradient", false), ("Hessian", true)] {
+        let [seeded, absent] = time_pair(
+            &points,
+            |(x, u)| stage_scalar_derivatives(x, u, false, hessian),
+            |(x, u)| stage_scalar_derivatives(x, u, true, hessian),
+        );
+        println!(
+            "{label:<28} {:<36} {seeded:>10.1} ns",
+            format!("{what}: seeding module")
+        );
+        println!(
+            "{label:<28} {:<36} {absent:>10.1} ns",
+            format!("{what}: absent parts")
+        );
     }
 }
 

@@ -8,17 +8,23 @@
 //! scenario's `policy`, or [`solve_policy_with`]) is solved over per-stage gains composed with
 //! the class ([`crate::policy::PolicyProblem`]); the solution then carries the policy.
 
+mod blocks;
+mod evaluation;
+mod layout;
+mod parallel;
 mod problem;
 mod scenario;
+mod user_terms;
 
 /// The propagated form and the input margins, now part of the robust term.
 pub use crate::robust::propagated;
 
-pub use problem::{NoConstraints, NoCost, PathConstraints, StageCost, TrajectoryProblem};
+pub use problem::TrajectoryProblem;
 pub use scenario::{
     Bounds, Costs, Eps, HessianMode, InitialGuess, MAX_HORIZON, Resolved, RobustForm, RobustSpec,
     Scenario, ScenarioError, TrajectoryGuess, Weight,
 };
+pub use user_terms::{NoConstraints, NoCost, PathConstraints, StageCost};
 
 use crate::ipm::{self, Observer, Settings, Solution, SolveError, Status};
 use crate::model::Model;
