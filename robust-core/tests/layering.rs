@@ -94,6 +94,16 @@ const FORBIDDEN: &[(&str, &[&str], &str)] = &[
         &["ipm", "report", "plot"],
         "the simulation runs policies, it does not solve",
     ),
+    (
+        "policy",
+        &["ipm", "sim", "report", "plot", "lqr"],
+        "a policy class is part of the program, evaluated elsewhere",
+    ),
+    (
+        "sparse",
+        &["ipm", "transcription", "robust", "policy", "model", "sim"],
+        "the matrices of any NlpProblem, through its interface only",
+    ),
 ];
 
 fn rust_files(dir: &Path, out: &mut Vec<PathBuf>) {
