@@ -98,7 +98,12 @@ pub enum IntegratorArg {
 #[derive(Debug, Args)]
 pub struct ProblemArgs {
     /// Registered model name (see `robust models`).
-    pub model: String,
+    #[arg(required_unless_present = "model_file", conflicts_with = "model_file")]
+    pub model: Option<String>,
+    /// Read the robot from a TOML model file (states, controls, parameters and dynamics as
+    /// expressions; see docs/expressions.md) instead of a registered name.
+    #[arg(long, value_name = "FILE.toml")]
+    pub model_file: Option<PathBuf>,
     /// Read the full scenario from a TOML file instead of the model's default.
     #[arg(long, value_name = "FILE.toml")]
     pub scenario: Option<PathBuf>,
@@ -161,6 +166,17 @@ pub struct ProblemArgs {
     /// Do not print the iteration log.
     #[arg(long, short)]
     pub quiet: bool,
+}
+
+impl ProblemArgs {
+    /// The model's name: the registered name, or the model file's path.
+    pub fn model_name(&self) -> String {
+        match (&self.model, &self.model_file) {
+            (Some(name), _) => name.clone(),
+            (None, Some(path)) => path.display().to_string(),
+            (None, None) => String::new(),
+        }
+    }
 }
 
 /// `robust solve`.

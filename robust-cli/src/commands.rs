@@ -1,22 +1,39 @@
 //! `robust solve` and `robust simulate`, run on the model chosen by name.
 
-use crate::args::{SimulateArgs, SolveArgs};
+use crate::args::{ProblemArgs, SimulateArgs, SolveArgs};
 use crate::error::CliError;
-use crate::{evaluate, problem};
+use crate::{evaluate, model_file, problem};
 use robust_core::report::{SimulationReport, SolveReport, status_name};
 use robust_core::sim::{MonteCarloSettings, Saturation};
 use robust_core::transcription::{Scenario, TrajectorySolution};
 use robust_core::{Model, ModelVisitor};
 use std::io::Write;
 
-/// `robust solve <MODEL>`.
+/// `robust solve <MODEL>` or `robust solve --model-file FILE.toml`.
 pub fn solve(args: &SolveArgs) -> Result<(), CliError> {
-    robust_models::visit(&args.problem.model, Solve(args))?
+    visit(&args.problem, Solve(args))
 }
 
-/// `robust simulate <MODEL>`.
+/// `robust simulate <MODEL>` or `robust simulate --model-file FILE.toml`.
 pub fn simulate(args: &SimulateArgs) -> Result<(), CliError> {
-    robust_models::visit(&args.problem.model, Simulate(args))?
+    visit(&args.problem, Simulate(args))
+}
+
+/// Runs `visitor` on the registered model or on the model file's.
+fn visit<V: ModelVisitor<Output = Result<(), CliError>>>(
+    args: &ProblemArgs,
+    visitor: V,
+) -> Result<(), CliError> {
+    match &args.model_file {
+        Some(path) => {
+            let model = model_file::load(path)?.model;
+            robust_core::expr::visit(model, visitor).map_err(|source| CliError::ModelSpec {
+                path: path.clone(),
+                source: Box::new(source),
+            })?
+        }
+        None => robust_models::visit(&args.model_name(), visitor)?,
+    }
 }
 
 struct Solve<'a>(&'a SolveArgs);
@@ -28,13 +45,14 @@ impl ModelVisitor for Solve<'_> {
         let args = &self.0.problem;
         let (model, scenario, solution) = solve_problem(model, args)?;
         if let Some(path) = &args.json {
-            SolveReport::new(&args.model, &model, &scenario, &solution).write_json(path)?;
+            SolveReport::new(&args.model_name(), &model, &scenario, &solution).write_json(path)?;
             println!("report       {}", path.display());
         }
         if let Some(dir) = &args.out {
             let settings = monte_carlo_settings(&scenario, 12, 0, false);
             let evaluation = evaluate::run(&model, &scenario, &solution, &settings)?;
-            for file in evaluate::figures::<M, NX, NU>(
+            for file in evaluate::figures(
+                &model,
                 dir,
                 &scenario,
                 &solution,
@@ -66,14 +84,15 @@ impl ModelVisitor for Simulate<'_> {
             Some(p) => format!("closed loop {}", p.name()),
             None => "closed loop W".to_string(),
         };
-        evaluate::print_comparison::<M, NX, NU>(
+        evaluate::print_comparison(
+            &model,
             &mut std::io::stdout().lock(),
             &evaluation.comparison,
             &label,
         )?;
         if let Some(path) = &args.problem.json {
             let report = SimulationReport::new(
-                &args.problem.model,
+                &args.problem.model_name(),
                 &model,
                 &scenario,
                 &solution,
@@ -85,7 +104,8 @@ impl ModelVisitor for Simulate<'_> {
             println!("report       {}", path.display());
         }
         if let Some(dir) = &args.problem.out {
-            for file in evaluate::figures::<M, NX, NU>(
+            for file in evaluate::figures(
+                &model,
                 dir,
                 &scenario,
                 &solution,
@@ -116,7 +136,7 @@ fn solve_problem<M: Model<NX, NU>, const NX: usize, const NU: usize>(
     }
     let settings = problem::settings(args)?;
     let solution = problem::solve(&model, &scenario, &settings, args.quiet)?;
-    problem::print_summary(&mut std::io::stdout().lock(), &args.model, &solution)?;
+    problem::print_summary(&mut std::io::stdout().lock(), &args.model_name(), &solution)?;
     std::io::stdout().flush()?;
     Ok((model, scenario, solution))
 }

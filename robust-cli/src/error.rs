@@ -9,7 +9,7 @@ pub enum CliError {
     /// A model name that is not registered.
     #[error(transparent)]
     UnknownModel(#[from] robust_models::UnknownModel),
-    /// A registered model without a default scenario (give `--scenario`).
+    /// A model without a default scenario (give `--scenario`).
     #[error("model `{0}` has no default scenario; give one with --scenario FILE.toml")]
     NoDefaultScenario(String),
     /// A file that could not be read.
@@ -20,13 +20,23 @@ pub enum CliError {
         /// Why.
         source: std::io::Error,
     },
-    /// A scenario file that is not valid TOML or not a valid scenario.
-    #[error("invalid scenario file {}: {}", path.display(), message.trim())]
-    ScenarioFile {
+    /// A scenario or model file that is not valid TOML or does not hold what it should.
+    #[error("invalid {what} file {}: {message}", path.display())]
+    File {
+        /// `scenario` or `model`.
+        what: &'static str,
         /// The file.
         path: PathBuf,
-        /// What is wrong.
+        /// Where and what is wrong (one line).
         message: String,
+    },
+    /// A model file whose model is not valid.
+    #[error("invalid model file {}: {source}", path.display())]
+    ModelSpec {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong (boxed: the variant would make every result large).
+        source: Box<robust_core::expr::ModelSpecError>,
     },
     /// A file that could not be written.
     #[error("cannot write {}: {source}", path.display())]

@@ -21,10 +21,11 @@ pub struct Evaluation<const NX: usize, const NU: usize> {
 
 /// TVLQR weights from the scenario's stage costs where they are definite, else identities.
 fn lqr_weights<M: Model<NX, NU>, const NX: usize, const NU: usize>(
+    model: &M,
     scenario: &Scenario,
 ) -> LqrWeights<NX, NU> {
     let fallback = LqrWeights::<NX, NU>::default();
-    let Ok(resolved) = scenario.resolve::<NX, NU>(M::info()) else {
+    let Ok(resolved) = scenario.resolve::<NX, NU>(model.model_info()) else {
         return fallback;
     };
     let weights = LqrWeights {
@@ -56,7 +57,7 @@ pub fn run<M: Model<NX, NU>, const NX: usize, const NU: usize>(
         &disc,
         &solution.states,
         &solution.controls,
-        &lqr_weights::<M, NX, NU>(scenario),
+        &lqr_weights(model, scenario),
     )?;
     let bar = ProgressBar::new(settings.samples as u64).with_style(
         ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} samples ({elapsed})")
@@ -84,6 +85,7 @@ pub fn run<M: Model<NX, NU>, const NX: usize, const NU: usize>(
 
 /// Write the three figures (SVG and PNG) into `dir`; returns the files written.
 pub fn figures<M: Model<NX, NU>, const NX: usize, const NU: usize>(
+    model: &M,
     dir: &Path,
     scenario: &Scenario,
     solution: &TrajectorySolution<NX, NU>,
@@ -95,7 +97,7 @@ pub fn figures<M: Model<NX, NU>, const NX: usize, const NU: usize>(
         source,
     })?;
     let mut data = FigureData::new(
-        M::info(),
+        model.model_info(),
         scenario.dt,
         &solution.states,
         &solution.controls,
@@ -104,7 +106,7 @@ pub fn figures<M: Model<NX, NU>, const NX: usize, const NU: usize>(
         &evaluation.comparison,
         samples,
     );
-    if let Ok(resolved) = scenario.resolve::<NX, NU>(M::info()) {
+    if let Ok(resolved) = scenario.resolve::<NX, NU>(model.model_info()) {
         data = data.with_control_bounds(&resolved.u_lower, &resolved.u_upper);
     }
     if let Some(policy) = &solution.policy {
@@ -115,11 +117,12 @@ pub fn figures<M: Model<NX, NU>, const NX: usize, const NU: usize>(
 
 /// Final-step and time-averaged tracking error norms of the three policies, as a table.
 pub fn print_comparison<M: Model<NX, NU>, const NX: usize, const NU: usize>(
+    model: &M,
     out: &mut impl std::io::Write,
     comparison: &Comparison<NX, NU>,
     closed_loop_label: &str,
 ) -> std::io::Result<()> {
-    let first = M::info().states.first().map_or("x_1", |s| s.name);
+    let first = model.model_info().states.first().map_or("x_1", |s| s.name);
     let first_col = format!("final |d{first}|");
     writeln!(out)?;
     writeln!(

@@ -11,8 +11,10 @@ mod bench;
 mod commands;
 mod error;
 mod evaluate;
+mod model_file;
 mod models_cmd;
 mod problem;
+mod toml_file;
 
 use args::{Cli, Command};
 use clap::Parser;

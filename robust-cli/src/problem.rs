@@ -14,19 +14,16 @@ use std::ops::ControlFlow;
 
 /// The model's default scenario or the `--scenario` file, with the command-line overrides.
 pub fn scenario(args: &ProblemArgs) -> Result<Scenario, CliError> {
-    let mut scenario = match &args.scenario {
-        Some(path) => {
-            let text = std::fs::read_to_string(path).map_err(|source| CliError::Read {
-                path: path.clone(),
-                source,
-            })?;
-            toml::from_str(&text).map_err(|e| CliError::ScenarioFile {
-                path: path.clone(),
-                message: e.message().to_string(),
-            })?
+    let mut scenario = match (&args.scenario, &args.model_file) {
+        (Some(path), _) => crate::toml_file::read(path, "scenario")?,
+        (None, Some(path)) => crate::model_file::load(path)?
+            .scenario
+            .ok_or_else(|| CliError::NoDefaultScenario(args.model_name()))?,
+        (None, None) => {
+            let name = args.model_name();
+            robust_models::scenarios::default_scenario(&name)
+                .ok_or(CliError::NoDefaultScenario(name))?
         }
-        None => robust_models::scenarios::default_scenario(&args.model)
-            .ok_or_else(|| CliError::NoDefaultScenario(args.model.clone()))?,
     };
     if let Some(n) = args.horizon {
         scenario.set_horizon(n);

@@ -6,7 +6,7 @@
 //! ICRA 2020). Data flows one way through the modules:
 //!
 //! * [`model`](mod@model): a robot's continuous dynamics, generic over the scalar (written
-//!   with [`model!`](macro@model));
+//!   with [`model!`](macro@model)), or defined at run time by expressions ([`expr`]);
 //! * [`derivatives`]: discretisation (Euler, RK4) and exact derivatives from dual numbers;
 //! * [`nlp`]: the interface every nonlinear program implements for the solver;
 //! * [`linsolve`], [`band_ldlt`], [`kkt`], [`ipm`]: the sparse primal-dual interior-point
@@ -66,6 +66,7 @@ extern crate self as robust_core;
 pub mod band_ldlt;
 pub mod banded;
 pub mod derivatives;
+pub mod expr;
 pub mod ipm;
 pub mod kkt;
 pub mod linsolve;

@@ -95,6 +95,13 @@ pub trait Model<const NX: usize, const NU: usize>: Clone + Send + Sync + 'static
     /// Names, units, bounds and parameters.
     fn info() -> &'static ModelInfo;
 
+    /// This model's names, units, bounds and parameters: [`Model::info`], except for a model
+    /// defined at run time ([`crate::expr::ExprModel`]), whose description is per instance.
+    /// Code that has the model should ask it rather than its type.
+    fn model_info(&self) -> &'static ModelInfo {
+        Self::info()
+    }
+
     /// Current parameter values, in the order of [`ModelInfo::params`].
     fn params(&self) -> Vec<f64>;
 

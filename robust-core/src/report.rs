@@ -207,7 +207,8 @@ fn read_json_file<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T, Report
 fn parameters<M: Model<NX, NU>, const NX: usize, const NU: usize>(
     model: &M,
 ) -> BTreeMap<String, f64> {
-    M::info()
+    model
+        .model_info()
         .params
         .iter()
         .map(|p| p.name.to_string())

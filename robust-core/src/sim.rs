@@ -302,13 +302,18 @@ impl Saturation {
     pub fn resolve<M: Model<NX, NU>, const NX: usize, const NU: usize>(
         &self,
     ) -> Result<Option<[(f64, f64); NU]>, SimError> {
+        self.resolve_for::<NU>(M::info())
+    }
+
+    /// The bounds per control for a model described by `info` (see [`Model::model_info`]), or
+    /// `None` when nothing is clipped.
+    pub fn resolve_for<const NU: usize>(
+        &self,
+        info: &crate::model::ModelInfo,
+    ) -> Result<Option<[(f64, f64); NU]>, SimError> {
         let (lower, upper): (Vec<f64>, Vec<f64>) = match self {
             Saturation::None => return Ok(None),
-            Saturation::ModelBounds => M::info()
-                .controls
-                .iter()
-                .map(|c| (c.lower, c.upper))
-                .unzip(),
+            Saturation::ModelBounds => info.controls.iter().map(|c| (c.lower, c.upper)).unzip(),
             Saturation::Bounds { lower, upper } => (lower.clone(), upper.clone()),
         };
         for v in [&lower, &upper] {
@@ -518,7 +523,7 @@ pub fn rollout<M: Model<NX, NU>, const NX: usize, const NU: usize>(
             index,
         });
     }
-    let bounds = saturation.resolve::<M, NX, NU>()?;
+    let bounds = saturation.resolve_for::<NU>(model.model_info())?;
     Ok(rollout_checked(
         model,
         disc,
@@ -753,7 +758,7 @@ pub fn monte_carlo_with_progress<M: Model<NX, NU>, const NX: usize, const NU: us
         policy.validate(n)?;
     }
     settings.validate(NX)?;
-    let bounds = settings.saturation.resolve::<M, NX, NU>()?;
+    let bounds = settings.saturation.resolve_for::<NU>(model.model_info())?;
 
     // One entry per sample: for each policy its error vectors and, for kept samples, the rollout.
     type Sample<const NX: usize, const NU: usize> = Vec<(Vec<[f64; NX]>, Option<Rollout<NX, NU>>)>;

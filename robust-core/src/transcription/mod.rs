@@ -91,7 +91,16 @@ pub fn solve_trajectory<M: Model<NX, NU>, const NX: usize, const NU: usize>(
     settings: &Settings,
     observer: &mut dyn Observer,
 ) -> Result<TrajectorySolution<NX, NU>, TrajectoryError> {
-    solve_trajectory_with(model, scenario, NoCost, NoConstraints, settings, observer)
+    if scenario.path.is_empty() && scenario.stage_cost.is_none() {
+        return solve_trajectory_with(model, scenario, NoCost, NoConstraints, settings, observer);
+    }
+    let cost = crate::expr::ExprCost::new(model, scenario.stage_cost.as_deref())
+        .map_err(ScenarioError::from)?;
+    let path = crate::expr::ExprPath::new(model, &scenario.path).map_err(ScenarioError::from)?;
+    let mut plain = scenario.clone();
+    plain.path.clear();
+    plain.stage_cost = None;
+    solve_trajectory_with(model, &plain, cost, path, settings, observer)
 }
 
 /// [`solve_trajectory`] with a user stage cost and path constraints `g(x_k, u_k) >= 0`.
@@ -108,6 +117,9 @@ where
     C: StageCost<NX, NU>,
     G: PathConstraints<NX, NU>,
 {
+    if !scenario.path.is_empty() || scenario.stage_cost.is_some() {
+        return Err(ScenarioError::ExpressionsWithExplicitExtras.into());
+    }
     if let Some(class) = scenario.policy.filter(|_| scenario.has_policy_class()) {
         return solve_policy_with(model, scenario, class, cost, path, settings, observer);
     }
@@ -117,7 +129,7 @@ where
         return solve_policy_with(model, scenario, class, cost, path, settings, observer);
     }
     let start = Instant::now();
-    let resolved = scenario.resolve::<NX, NU>(M::info())?;
+    let resolved = scenario.resolve::<NX, NU>(model.model_info())?;
     let mut problem = TrajectoryProblem::with_extras(model.clone(), resolved, cost, path);
     let ipm = ipm::solve_with(&mut problem, settings, observer)?;
     let x = ipm.x.clone();
@@ -143,8 +155,11 @@ where
     C: StageCost<NX, NU>,
     G: PathConstraints<NX, NU>,
 {
+    if !scenario.path.is_empty() || scenario.stage_cost.is_some() {
+        return Err(ScenarioError::ExpressionsWithExplicitExtras.into());
+    }
     let start = Instant::now();
-    let resolved = scenario.resolve::<NX, NU>(M::info())?;
+    let resolved = scenario.resolve::<NX, NU>(model.model_info())?;
     if resolved.form == RobustForm::Off {
         return Err(ScenarioError::InvalidPolicy(
             "a policy class needs a robust form (the policy is fixed when it is off)".into(),
@@ -162,7 +177,7 @@ where
             let mut paper = scenario.clone();
             paper.robust.form = RobustForm::Objective;
             paper.robust.eps = None;
-            let w = paper.resolve::<NX, NU>(M::info())?;
+            let w = paper.resolve::<NX, NU>(model.model_info())?;
             let stages = w
                 .robust_stages
                 .clone()
@@ -247,7 +262,7 @@ where
     everywhere.robust.stages = None;
     everywhere.robust.form = RobustForm::Objective;
     everywhere.robust.eps = None;
-    let all = everywhere.resolve::<NX, NU>(M::info())?;
+    let all = everywhere.resolve::<NX, NU>(problem.model().model_info())?;
     let mut d_max = Vec::with_capacity(n);
     let mut eigengap = Vec::with_capacity(n);
     let mut cluster = Vec::with_capacity(n);

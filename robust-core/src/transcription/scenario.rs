@@ -322,6 +322,15 @@ pub struct Scenario {
     /// optimised through [`crate::policy::PolicyProblem`]. Absent: off.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub worst_case_samples: Option<usize>,
+    /// Path constraints `g_i(x_k, u_k) >= 0` at `k = 0..N-1` as expressions of the model's
+    /// states, controls and parameters (see [`crate::expr`]), e.g. `["omega + 8"]`. Compiled by
+    /// [`super::solve_trajectory`]; [`super::solve_trajectory_with`] takes its constraints as an
+    /// argument and refuses a scenario that has these.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub path: Vec<String>,
+    /// A stage cost `l(x_k, u_k)` added at `k = 0..N-1`, as an expression (as `path`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stage_cost: Option<String>,
 }
 
 /// The longest horizon a scenario may have: beyond it the start alone would take gigabytes,
@@ -418,6 +427,15 @@ pub enum ScenarioError {
     /// A negative or non-finite smoothing width, or one where the term is not `d_max`.
     #[error("robust.smoothing: {0}")]
     InvalidSmoothing(String),
+    /// A path constraint or stage cost expression that does not compile for the model.
+    #[error(transparent)]
+    Expression(#[from] crate::expr::ExpressionError),
+    /// Expressions in a scenario given to a solve that takes its cost and constraints as
+    /// arguments.
+    #[error(
+        "the scenario's `path` and `stage_cost` expressions are compiled by solve_trajectory; solve_trajectory_with takes its cost and constraints as arguments"
+    )]
+    ExpressionsWithExplicitExtras,
     /// A noise entry that is negative, NaN or infinite.
     #[error("{0}")]
     InvalidNoise(String),
@@ -589,6 +607,8 @@ impl Scenario {
             noise: crate::sim::NoiseModel::None,
             policy: None,
             worst_case_samples: None,
+            path: Vec::new(),
+            stage_cost: None,
         }
     }
 
