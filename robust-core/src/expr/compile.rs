@@ -1,11 +1,11 @@
 //! Expression tree to flat instruction list, and its evaluation over any [`Scalar`].
 //!
-//! In: an [`Ast`] and the names it may use ([`Names`]: states, controls, parameters with their
-//! current values). Out: a [`Program`], a postfix instruction list for a small stack machine in
-//! which every parameter and every constant subexpression is already folded into one number, or
-//! an [`ExprError`] for an unknown name, an unknown function or a wrong number of arguments.
-//! [`Program::eval`] runs the list over `f64` or a dual number: one pass, no recursion, no
-//! allocation once the stack has grown to the program's depth.
+//! In: [`Ast`]s and the names they may use ([`Names`]: states, controls, parameters with their
+//! current values). Out: a [`Program`], a flat list of register instructions in which every
+//! parameter and every constant subexpression is already folded into one number and every
+//! repeated subexpression is computed once, or an [`ExprError`] for an unknown name, an unknown
+//! function or a wrong number of arguments. [`Program::eval_into`] runs the list over `f64` or a
+//! dual number: one pass, no recursion, and (up to 16 registers) no allocation.
 
 use super::ExprError;
 use super::parse::{Ast, BinaryOp};
@@ -143,42 +143,45 @@ impl Binary {
     }
 }
 
-/// One instruction of the stack machine.
+/// What one instruction computes; operands are register numbers.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Instr {
-    /// Push state `i`.
+    /// State `i`.
     State(usize),
-    /// Push control `j`.
+    /// Control `j`.
     Control(usize),
-    /// Push a constant.
+    /// A constant.
     Const(f64),
-    /// Negate the top.
-    Neg,
-    /// Apply a function to the top.
-    Call(Function),
-    /// Pop `b`, then `a`; push `a op b`.
-    Op(Binary),
-    /// `top + c`.
-    AddConst(f64),
-    /// `top * c`.
-    MulConst(f64),
-    /// `top / c`.
-    DivConst(f64),
-    /// `c - top`.
-    ConstSub(f64),
-    /// `c / top`.
-    ConstDiv(f64),
-    /// `top ^ n` for an integer `n`.
-    PowInt(i32),
-    /// `top ^ c` for a non-integer constant `c`.
-    PowConst(f64),
+    /// `-a`.
+    Neg(usize),
+    /// `f(a)`.
+    Call(Function, usize),
+    /// `a op b`.
+    Op(Binary, usize, usize),
+    /// `a + c`.
+    AddConst(usize, f64),
+    /// `a * c`.
+    MulConst(usize, f64),
+    /// `a / c`.
+    DivConst(usize, f64),
+    /// `c - a`.
+    ConstSub(f64, usize),
+    /// `c / a`.
+    ConstDiv(f64, usize),
+    /// `a ^ n` for an integer `n`.
+    PowInt(usize, i32),
+    /// `a ^ c` for a non-integer constant `c`.
+    PowConst(usize, f64),
 }
 
-/// A compiled expression: postfix instructions and the stack depth they need.
+/// Compiled expressions: instructions in execution order, each writing one register, and the
+/// registers that hold the results. A subexpression that occurs more than once (within one
+/// expression or across the expressions compiled together) is computed once.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Program {
-    code: Vec<Instr>,
-    depth: usize,
+    code: Vec<(usize, Instr)>,
+    outputs: Vec<usize>,
+    registers: usize,
 }
 
 /// The resolved, constant-folded tree between [`Ast`] and [`Program`].
@@ -268,123 +271,212 @@ fn fold(node: Node) -> Node {
     }
 }
 
-/// Emits postfix code for `node`; returns the stack depth it needs.
-fn emit(node: &Node, code: &mut Vec<Instr>) -> usize {
-    match node {
-        Node::Const(v) => {
-            code.push(Instr::Const(*v));
-            1
+/// The program as a DAG: one step per distinct subexpression, operands by step number.
+#[derive(Default)]
+struct Dag {
+    steps: Vec<Instr>,
+    index: std::collections::HashMap<String, usize>,
+}
+
+impl Dag {
+    /// The step computing `instr`, added unless an equal one exists.
+    fn step(&mut self, instr: Instr) -> usize {
+        // `{:?}` of an instruction is exact (f64's Debug round-trips) and cheap at this size.
+        let key = format!("{instr:?}");
+        if let Some(&i) = self.index.get(&key) {
+            return i;
         }
-        Node::X(i) => {
-            code.push(Instr::State(*i));
-            1
+        self.steps.push(instr);
+        self.index.insert(key, self.steps.len() - 1);
+        self.steps.len() - 1
+    }
+
+    fn node(&mut self, node: &Node) -> usize {
+        let instr = match node {
+            Node::Const(v) => Instr::Const(*v),
+            Node::X(i) => Instr::State(*i),
+            Node::U(j) => Instr::Control(*j),
+            Node::Neg(a) => Instr::Neg(self.node(a)),
+            Node::Call(f, a) => Instr::Call(*f, self.node(a)),
+            Node::Op(op, a, b) => self.op(*op, a, b),
+        };
+        self.step(instr)
+    }
+
+    fn op(&mut self, op: Binary, a: &Node, b: &Node) -> Instr {
+        // One operand constant: one instruction with the constant inside.
+        match (op, a, b) {
+            (Binary::Add, x, Node::Const(c)) | (Binary::Add, Node::Const(c), x) => {
+                Instr::AddConst(self.node(x), *c)
+            }
+            (Binary::Mul, x, Node::Const(c)) | (Binary::Mul, Node::Const(c), x) => {
+                Instr::MulConst(self.node(x), *c)
+            }
+            (Binary::Sub, x, Node::Const(c)) => Instr::AddConst(self.node(x), -*c),
+            (Binary::Sub, Node::Const(c), x) => Instr::ConstSub(*c, self.node(x)),
+            (Binary::Div, x, Node::Const(c)) => Instr::DivConst(self.node(x), *c),
+            (Binary::Div, Node::Const(c), x) => Instr::ConstDiv(*c, self.node(x)),
+            (Binary::Pow, x, Node::Const(c)) if c.fract() == 0.0 && c.abs() <= i32::MAX as f64 => {
+                Instr::PowInt(self.node(x), *c as i32)
+            }
+            (Binary::Pow, x, Node::Const(c)) => Instr::PowConst(self.node(x), *c),
+            _ => {
+                let (a, b) = (self.node(a), self.node(b));
+                Instr::Op(op, a, b)
+            }
         }
-        Node::U(j) => {
-            code.push(Instr::Control(*j));
-            1
-        }
-        Node::Neg(a) => {
-            let d = emit(a, code);
-            code.push(Instr::Neg);
-            d
-        }
-        Node::Call(f, a) => {
-            let d = emit(a, code);
-            code.push(Instr::Call(*f));
-            d
-        }
-        Node::Op(op, a, b) => emit_op(*op, a, b, code),
     }
 }
 
-fn emit_op(op: Binary, a: &Node, b: &Node, code: &mut Vec<Instr>) -> usize {
-    // One operand constant: a single instruction with the constant inside, no push.
-    let with_const = match (op, a, b) {
-        (Binary::Add, x, Node::Const(c)) | (Binary::Add, Node::Const(c), x) => {
-            Some((x, Instr::AddConst(*c)))
-        }
-        (Binary::Mul, x, Node::Const(c)) | (Binary::Mul, Node::Const(c), x) => {
-            Some((x, Instr::MulConst(*c)))
-        }
-        (Binary::Sub, x, Node::Const(c)) => Some((x, Instr::AddConst(-*c))),
-        (Binary::Sub, Node::Const(c), x) => Some((x, Instr::ConstSub(*c))),
-        (Binary::Div, x, Node::Const(c)) => Some((x, Instr::DivConst(*c))),
-        (Binary::Div, Node::Const(c), x) => Some((x, Instr::ConstDiv(*c))),
-        (Binary::Pow, x, Node::Const(c)) if c.fract() == 0.0 && c.abs() <= i32::MAX as f64 => {
-            Some((x, Instr::PowInt(*c as i32)))
-        }
-        (Binary::Pow, x, Node::Const(c)) => Some((x, Instr::PowConst(*c))),
-        _ => None,
+/// The operands of `instr`.
+fn operands(instr: &Instr) -> impl Iterator<Item = usize> {
+    let (a, b) = match *instr {
+        Instr::State(_) | Instr::Control(_) | Instr::Const(_) => (None, None),
+        Instr::Op(_, a, b) => (Some(a), Some(b)),
+        Instr::Neg(a)
+        | Instr::Call(_, a)
+        | Instr::AddConst(a, _)
+        | Instr::MulConst(a, _)
+        | Instr::DivConst(a, _)
+        | Instr::ConstSub(_, a)
+        | Instr::ConstDiv(_, a)
+        | Instr::PowInt(a, _)
+        | Instr::PowConst(a, _) => (Some(a), None),
     };
-    if let Some((x, instr)) = with_const {
-        let d = emit(x, code);
-        code.push(instr);
-        return d;
+    a.into_iter().chain(b)
+}
+
+/// `instr` with its operands renamed by `f`.
+fn rename(instr: Instr, f: impl Fn(usize) -> usize) -> Instr {
+    match instr {
+        Instr::State(_) | Instr::Control(_) | Instr::Const(_) => instr,
+        Instr::Neg(a) => Instr::Neg(f(a)),
+        Instr::Call(g, a) => Instr::Call(g, f(a)),
+        Instr::Op(op, a, b) => Instr::Op(op, f(a), f(b)),
+        Instr::AddConst(a, c) => Instr::AddConst(f(a), c),
+        Instr::MulConst(a, c) => Instr::MulConst(f(a), c),
+        Instr::DivConst(a, c) => Instr::DivConst(f(a), c),
+        Instr::ConstSub(c, a) => Instr::ConstSub(c, f(a)),
+        Instr::ConstDiv(c, a) => Instr::ConstDiv(c, f(a)),
+        Instr::PowInt(a, n) => Instr::PowInt(f(a), n),
+        Instr::PowConst(a, c) => Instr::PowConst(f(a), c),
     }
-    let da = emit(a, code);
-    let db = emit(b, code);
-    code.push(Instr::Op(op));
-    da.max(db + 1)
+}
+
+/// Registers for the DAG's steps: a step's register is free again after its last use (results
+/// are kept to the end), so the evaluation needs few of them.
+fn allocate(steps: &[Instr], results: &[usize]) -> Program {
+    let mut last_use: Vec<usize> = (0..steps.len()).collect();
+    for (i, instr) in steps.iter().enumerate() {
+        for a in operands(instr) {
+            last_use[a] = i;
+        }
+    }
+    for &r in results {
+        last_use[r] = usize::MAX;
+    }
+    let mut register = vec![0; steps.len()];
+    let mut free: Vec<usize> = Vec::new();
+    let mut registers = 0;
+    let mut code = Vec::with_capacity(steps.len());
+    for (i, instr) in steps.iter().enumerate() {
+        let renamed = rename(*instr, |a| register[a]);
+        // Operands whose last use this is free their registers before the result takes one.
+        for a in operands(instr) {
+            if last_use[a] == i && !free.contains(&register[a]) {
+                free.push(register[a]);
+            }
+        }
+        register[i] = free.pop().unwrap_or_else(|| {
+            registers += 1;
+            registers - 1
+        });
+        code.push((register[i], renamed));
+    }
+    Program {
+        code,
+        outputs: results.iter().map(|&r| register[r]).collect(),
+        registers,
+    }
 }
 
 impl Program {
     /// Resolves the names of `ast`, folds its constants and flattens it.
     pub fn compile(ast: &Ast, names: &Names) -> Result<Self, ExprError> {
-        let node = resolve(ast, names)?;
-        let mut code = Vec::new();
-        let depth = emit(&node, &mut code);
-        Ok(Program { code, depth })
+        Self::compile_all(std::slice::from_ref(ast), names).map_err(|(_, e)| e)
     }
 
-    /// The instructions, in execution order.
-    pub fn instructions(&self) -> &[Instr] {
+    /// Compiles `asts` into one program with one result per expression, sharing their common
+    /// subexpressions; an error comes with the index of the expression.
+    pub fn compile_all(asts: &[Ast], names: &Names) -> Result<Self, (usize, ExprError)> {
+        let nodes = asts
+            .iter()
+            .enumerate()
+            .map(|(i, ast)| resolve(ast, names).map_err(|e| (i, e)))
+            .collect::<Result<Vec<_>, _>>()?;
+        let mut dag = Dag::default();
+        let results: Vec<usize> = nodes.iter().map(|n| dag.node(n)).collect();
+        Ok(allocate(&dag.steps, &results))
+    }
+
+    /// The instructions in execution order, with the register each writes.
+    pub fn instructions(&self) -> &[(usize, Instr)] {
         &self.code
     }
 
-    /// The stack depth the program needs.
-    pub fn depth(&self) -> usize {
-        self.depth
+    /// The number of registers the program needs.
+    pub fn registers(&self) -> usize {
+        self.registers
     }
 
-    /// The value at `(x, u)`; `stack` is scratch space (cleared first, grown as needed).
+    /// The number of results.
+    pub fn outputs(&self) -> usize {
+        self.outputs.len()
+    }
+
+    /// The first result at `(x, u)` (the value of a program compiled from one expression).
     #[inline]
-    pub fn eval<D: Scalar>(&self, x: &[D], u: &[D], stack: &mut Vec<D>) -> D {
-        stack.clear();
-        for instr in &self.code {
-            let value = match *instr {
+    pub fn eval<D: Scalar>(&self, x: &[D], u: &[D]) -> D {
+        let mut out = [D::zero()];
+        self.eval_into(x, u, &mut out);
+        out[0]
+    }
+
+    /// The results at `(x, u)` into `out` (as many as fit).
+    #[inline]
+    pub fn eval_into<D: Scalar>(&self, x: &[D], u: &[D], out: &mut [D]) {
+        // Most programs need few registers: those live on the call stack, not the heap.
+        const INLINE: usize = 16;
+        if self.registers <= INLINE {
+            self.run(x, u, &mut [D::zero(); INLINE], out);
+        } else {
+            self.run(x, u, &mut vec![D::zero(); self.registers], out);
+        }
+    }
+
+    #[inline]
+    fn run<D: Scalar>(&self, x: &[D], u: &[D], r: &mut [D], out: &mut [D]) {
+        for &(dst, instr) in &self.code {
+            r[dst] = match instr {
                 Instr::State(i) => x[i],
                 Instr::Control(j) => u[j],
                 Instr::Const(c) => D::from(c),
-                Instr::Op(op) => {
-                    let b = pop(stack);
-                    op.apply(pop(stack), b)
-                }
-                unary => {
-                    let a = pop(stack);
-                    match unary {
-                        Instr::Neg => -a,
-                        Instr::Call(f) => f.apply(a),
-                        Instr::AddConst(c) => a + c,
-                        Instr::MulConst(c) => a * c,
-                        Instr::DivConst(c) => a / c,
-                        Instr::ConstSub(c) => -a + c,
-                        Instr::ConstDiv(c) => a.recip() * c,
-                        Instr::PowInt(n) => a.powi(n),
-                        Instr::PowConst(c) => a.powf(c),
-                        _ => unreachable!("operands are handled above"),
-                    }
-                }
+                Instr::Neg(a) => -r[a],
+                Instr::Call(f, a) => f.apply(r[a]),
+                Instr::Op(op, a, b) => op.apply(r[a], r[b]),
+                Instr::AddConst(a, c) => r[a] + c,
+                Instr::MulConst(a, c) => r[a] * c,
+                Instr::DivConst(a, c) => r[a] / c,
+                Instr::ConstSub(c, a) => -r[a] + c,
+                Instr::ConstDiv(c, a) => r[a].recip() * c,
+                Instr::PowInt(a, n) => r[a].powi(n),
+                Instr::PowConst(a, c) => r[a].powf(c),
             };
-            stack.push(value);
         }
-        pop(stack)
+        for (o, &reg) in out.iter_mut().zip(&self.outputs) {
+            *o = r[reg];
+        }
     }
-}
-
-/// The top of the stack; the compiler's depth count guarantees there is one.
-#[inline]
-fn pop<D: Scalar>(stack: &mut Vec<D>) -> D {
-    stack.pop().unwrap_or_else(D::zero)
 }
 
 #[cfg(test)]
@@ -405,7 +497,7 @@ mod tests {
     }
 
     fn value(text: &str, x: f64, u: f64) -> f64 {
-        compile(text).unwrap().eval(&[x], &[u], &mut Vec::new())
+        compile(text).unwrap().eval(&[x], &[u])
     }
 
     #[test]
@@ -424,9 +516,24 @@ mod tests {
         assert!((value("sin(pi/2) + cos(0) + tanh(0) + tan(0)", 0.0, 0.0) - 2.0).abs() < 1e-15);
         // Parameters and constants fold: `k * k * 3 * x` is one constant times `x`.
         let p = compile("k * k * 3 * x").unwrap();
-        assert_eq!(p.instructions(), &[Instr::State(0), Instr::MulConst(12.0)]);
-        assert_eq!(p.depth(), 1);
-        assert_eq!(compile("(x + u) * (x - u)").unwrap().depth(), 3);
+        assert_eq!(
+            p.instructions(),
+            &[(0, Instr::State(0)), (0, Instr::MulConst(0, 12.0))]
+        );
+        assert_eq!(p.registers(), 1);
+        // `sin(x)` once for both uses; the registers of `x`, `sin(x)`, ... are reused.
+        let p = compile("sin(x) * u + sin(x) / u").unwrap();
+        let calls = p
+            .instructions()
+            .iter()
+            .filter(|(_, i)| matches!(i, Instr::Call(..)))
+            .count();
+        assert_eq!((calls, p.instructions().len()), (1, 6));
+        assert_eq!(
+            value("sin(x) * u + sin(x) / u", 0.5, 2.0),
+            0.5f64.sin() * 2.5
+        );
+        assert!(p.registers() <= 3);
     }
 
     #[test]

@@ -77,7 +77,7 @@ impl ExprCost {
 impl<const NX: usize, const NU: usize> StageCost<NX, NU> for ExprCost {
     fn cost<D: Scalar>(&self, _stage: usize, x: &[D; NX], u: &[D; NU]) -> D {
         match &self.program {
-            Some(p) => p.eval(x, u, &mut Vec::with_capacity(p.depth())),
+            Some(p) => p.eval(x, u),
             None => D::zero(),
         }
     }
@@ -112,7 +112,6 @@ impl<const NX: usize, const NU: usize> PathConstraints<NX, NU> for ExprPath {
     }
 
     fn value<D: Scalar>(&self, index: usize, _stage: usize, x: &[D; NX], u: &[D; NU]) -> D {
-        let p = &self.programs[index];
-        p.eval(x, u, &mut Vec::with_capacity(p.depth()))
+        self.programs[index].eval(x, u)
     }
 }

@@ -67,10 +67,23 @@ pub struct ModelSpec {
     pub dynamics: Vec<String>,
 }
 
-/// The `(nx, nu)` pairs [`visit`] supports, each an instantiation of the whole generic solve and
-/// simulate path (the compile time of each was measured: see `docs/expressions.md`).
-pub const SUPPORTED_SIZES: &[(usize, usize)] =
-    &[(1, 1), (2, 1), (3, 1), (4, 1), (2, 2), (4, 2), (6, 2)];
+/// Calls `$m!` with the supported `(nx, nu)` pairs: the one list of them.
+macro_rules! with_sizes {
+    ($m:ident) => {
+        $m!((1, 1), (2, 1), (3, 1), (4, 1), (2, 2), (4, 2), (6, 2))
+    };
+}
+
+macro_rules! size_list {
+    ($(($nx:literal, $nu:literal)),* $(,)?) => {
+        &[$(($nx, $nu)),*]
+    };
+}
+
+/// The `(nx, nu)` pairs [`visit`] supports. Each instantiates the whole generic solve and
+/// simulate path in every binary that visits (the compile time of each was measured: see
+/// `docs/expressions.md`).
+pub const SUPPORTED_SIZES: &[(usize, usize)] = with_sizes!(size_list);
 
 /// What is wrong with a [`ModelSpec`].
 #[derive(Debug, Clone, PartialEq, Error)]
@@ -152,8 +165,7 @@ struct Definition {
 pub struct RuntimeModel {
     definition: Arc<Definition>,
     params: Vec<f64>,
-    programs: Arc<Vec<Program>>,
-    depth: usize,
+    program: Arc<Program>,
 }
 
 const RESERVED: &[&str] = &[
@@ -248,24 +260,18 @@ impl RuntimeModel {
             controls: &definition.controls,
             params: &named,
         };
-        let programs = definition
-            .dynamics
-            .iter()
-            .enumerate()
-            .map(|(i, ast)| {
-                Program::compile(ast, &names).map_err(|source| ExpressionError {
+        let program =
+            Program::compile_all(&definition.dynamics, &names).map_err(|(i, source)| {
+                ExpressionError {
                     what: format!("dynamics[{i}]"),
                     text: definition.texts[i].clone(),
                     source,
-                })
-            })
-            .collect::<Result<Vec<_>, _>>()?;
-        let depth = programs.iter().map(Program::depth).max().unwrap_or(0);
+                }
+            })?;
         Ok(RuntimeModel {
             definition,
             params,
-            programs: Arc::new(programs),
-            depth,
+            program: Arc::new(program),
         })
     }
 
@@ -289,9 +295,9 @@ impl RuntimeModel {
         &self.params
     }
 
-    /// The compiled dynamics, one program per state.
-    pub fn programs(&self) -> &[Program] {
-        &self.programs
+    /// The compiled dynamics: one program with one result per state.
+    pub fn program(&self) -> &Program {
+        &self.program
     }
 
     /// Sets the parameter called `name` (recompiling the dynamics, whose constants fold it in).
@@ -416,9 +422,9 @@ impl<const NX: usize, const NU: usize> Model<NX, NU> for ExprModel<NX, NU> {
     }
 
     fn dynamics<D: Scalar>(&self, x: &[D; NX], u: &[D; NU]) -> [D; NX] {
-        let mut stack = Vec::with_capacity(self.0.depth);
-        let programs = &self.0.programs;
-        std::array::from_fn(|i| programs[i].eval(x, u, &mut stack))
+        let mut xdot = [D::zero(); NX];
+        self.0.program.eval_into(x, u, &mut xdot);
+        xdot
     }
 }
 
@@ -435,5 +441,5 @@ pub fn visit<V: ModelVisitor>(
             }
         };
     }
-    dispatch!((1, 1), (2, 1), (3, 1), (4, 1), (2, 2), (4, 2), (6, 2))
+    with_sizes!(dispatch)
 }
