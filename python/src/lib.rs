@@ -67,7 +67,10 @@ impl Model {
         let fields = PyDict::new(py);
         fields.set_item("states", states)?;
         fields.set_item("dynamics", dynamics)?;
-        fields.set_item("controls", controls.unwrap_or_else(|| PyList::empty(py).into_any()))?;
+        fields.set_item(
+            "controls",
+            controls.unwrap_or_else(|| PyList::empty(py).into_any()),
+        )?;
         if let Some(params) = params {
             fields.set_item("params", params)?;
         }
@@ -338,7 +341,10 @@ impl Job {
 impl ModelVisitor for Job {
     type Output = Result<Outcome, String>;
 
-    fn visit<M: CoreModel<NX, NU>, const NX: usize, const NU: usize>(self, model: M) -> Self::Output {
+    fn visit<M: CoreModel<NX, NU>, const NX: usize, const NU: usize>(
+        self,
+        model: M,
+    ) -> Self::Output {
         self.run(model)
     }
 }
@@ -357,7 +363,9 @@ impl Target {
         }
         match obj.cast::<Model>() {
             Ok(m) => Ok(Target::Expr(m.get().inner.clone())),
-            Err(_) => Err(error("model must be a registered name (see robust.models()) or a robust.Model")),
+            Err(_) => Err(error(
+                "model must be a registered name (see robust.models()) or a robust.Model",
+            )),
         }
     }
 
@@ -370,9 +378,14 @@ impl Target {
 
     fn default_scenario(&self) -> PyResult<Scenario> {
         match self {
-            Target::Named(n) => robust_models::scenarios::default_scenario(n)
-                .ok_or_else(|| error(format!("model `{n}` has no default scenario; pass scenario="))),
-            Target::Expr(_) => Err(error("a robust.Model has no default scenario; pass scenario=")),
+            Target::Named(n) => robust_models::scenarios::default_scenario(n).ok_or_else(|| {
+                error(format!(
+                    "model `{n}` has no default scenario; pass scenario="
+                ))
+            }),
+            Target::Expr(_) => Err(error(
+                "a robust.Model has no default scenario; pass scenario=",
+            )),
         }
     }
 
