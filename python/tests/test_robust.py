@@ -196,3 +196,24 @@ def test_a_model_needs_a_scenario_and_a_name_must_be_known():
         robust.solve("pendulun")
     with pytest.raises(robust.RobustError, match="registered name"):
         robust.solve(42)
+
+
+def test_the_gil_is_released_during_a_solve():
+    import threading
+    import time
+
+    started = threading.Event()
+    finished = []
+
+    def work():
+        started.set()
+        robust.solve("pendulum", scenario=dict(PAPER, horizon=600))
+        finished.append(time.perf_counter())
+
+    worker = threading.Thread(target=work)
+    worker.start()
+    started.wait()
+    # This thread runs again while the solve is still going only if the solve let go of the GIL.
+    woke = time.perf_counter()
+    worker.join()
+    assert woke < finished[0]
