@@ -25,6 +25,7 @@ mod cart_pole;
 mod double_integrator;
 mod pendulum;
 mod planar_quadrotor;
+pub mod plants;
 mod registry;
 pub mod scenarios;
 

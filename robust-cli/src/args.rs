@@ -23,6 +23,9 @@ pub enum Command {
     Simulate(SimulateArgs),
     /// Benchmark the pendulum at long horizons (each run in a child process).
     Bench(BenchArgs),
+    /// Learn the model's error on a plant: solve, run the policy on the plant, fit Gaussian
+    /// processes to the residuals, solve again; a table per episode.
+    Learn(crate::learn::LearnArgs),
 }
 
 /// How the robust term enters the problem.
@@ -188,6 +191,11 @@ pub struct SimulateArgs {
     /// Clip the applied controls to the control bounds.
     #[arg(long)]
     pub saturate: bool,
+    /// Evaluate on a plant that differs from the model: a parameter (`b2=0.02`), `coulomb=C`,
+    /// `lag=SECONDS`, `delay=STEPS`, `substeps=N`, or `paper` for the ball and beam
+    /// (repeatable; see `robust learn`).
+    #[arg(long = "plant", value_name = "NAME=VALUE")]
+    pub plant: Vec<String>,
 }
 
 /// Which robust settings `robust bench` runs.

@@ -61,7 +61,20 @@ impl ModelVisitor for Simulate<'_> {
         }
         let (model, scenario, solution) = solve_problem(model, &args.problem)?;
         let settings = monte_carlo_settings(&scenario, args.samples, args.seed, args.saturate);
-        let evaluation = evaluate::run(&model, &scenario, &solution, &settings)?;
+        let evaluation = if args.plant.is_empty() {
+            evaluate::run(&model, &scenario, &solution, &settings)?
+        } else {
+            let disc =
+                robust_core::derivatives::Discretization::new(scenario.integrator, scenario.dt)?;
+            let plant = robust_models::plants::build(
+                &args.problem.model,
+                model.clone(),
+                disc,
+                &args.plant,
+            )?;
+            println!("plant        {}", plant.describe().join("; "));
+            evaluate::run_on_plant(&plant, &model, &scenario, &solution, &settings)?
+        };
         let label = match &solution.policy {
             Some(p) => format!("closed loop {}", p.name()),
             None => "closed loop W".to_string(),

@@ -94,6 +94,12 @@ pub enum CliError {
     /// The solve finished without reaching an optimum (the report is still written).
     #[error("the solve ended with status {0}")]
     NotConverged(String),
+    /// A bad `--plant` option.
+    #[error(transparent)]
+    Plant(#[from] robust_models::plants::PlantError),
+    /// The learning loop refused its input or a step of it failed.
+    #[error(transparent)]
+    Learn(#[from] robust_core::learn::LearnError),
     /// Writing to the terminal failed.
     #[error("{0}")]
     Io(#[from] std::io::Error),

@@ -20,7 +20,7 @@ pub struct Evaluation<const NX: usize, const NU: usize> {
 }
 
 /// TVLQR weights from the scenario's stage costs where they are definite, else identities.
-fn lqr_weights<M: Model<NX, NU>, const NX: usize, const NU: usize>(
+pub fn lqr_weights<M: Model<NX, NU>, const NX: usize, const NU: usize>(
     scenario: &Scenario,
 ) -> LqrWeights<NX, NU> {
     let fallback = LqrWeights::<NX, NU>::default();
@@ -79,6 +79,42 @@ pub fn run<M: Model<NX, NU>, const NX: usize, const NU: usize>(
         &|| bar.inc(1),
     )?;
     bar.finish_and_clear();
+    Ok(Evaluation { tvlqr, comparison })
+}
+
+/// [`run`] with the Monte Carlo on `plant` instead of the model (TVLQR still on the model).
+pub fn run_on_plant<M, P, const NX: usize, const NU: usize>(
+    plant: &P,
+    model: &M,
+    scenario: &Scenario,
+    solution: &TrajectorySolution<NX, NU>,
+    settings: &MonteCarloSettings,
+) -> Result<Evaluation<NX, NU>, CliError>
+where
+    M: Model<NX, NU>,
+    P: robust_core::learn::Plant<NX, NU>,
+{
+    let disc = Discretization::new(scenario.integrator, scenario.dt)?;
+    let tvlqr = lqr::tvlqr(
+        model,
+        &disc,
+        &solution.states,
+        &solution.controls,
+        &lqr_weights::<M, NX, NU>(scenario),
+    )?;
+    let closed_loop = match &solution.policy {
+        Some(p) => sim::Policy::Parametric(p.clone()),
+        None => sim::Policy::Constant(solution.gain),
+    };
+    let comparison = robust_core::learn::plant::compare(
+        plant,
+        &solution.states,
+        &solution.controls,
+        &closed_loop,
+        &tvlqr.gains,
+        settings,
+        &|| {},
+    )?;
     Ok(Evaluation { tvlqr, comparison })
 }
 

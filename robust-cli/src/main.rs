@@ -1,5 +1,5 @@
 //! The `robust` command: list the robots, solve a robust trajectory problem, simulate it,
-//! benchmark long horizons.
+//! benchmark long horizons, learn the model's error on a plant.
 //!
 //! In: command-line arguments (and optionally a TOML scenario). Out: the solver's log and a
 //! summary on stdout, the JSON report and figures where asked; on bad input a one-line message
@@ -11,6 +11,7 @@ mod bench;
 mod commands;
 mod error;
 mod evaluate;
+mod learn;
 mod models_cmd;
 mod problem;
 
@@ -25,6 +26,7 @@ fn main() -> ExitCode {
         Command::Solve(args) => commands::solve(args),
         Command::Simulate(args) => commands::simulate(args),
         Command::Bench(args) => bench::run(args),
+        Command::Learn(args) => learn::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

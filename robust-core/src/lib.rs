@@ -13,7 +13,9 @@
 //!   solver (faer's or the band KKT factorisation);
 //! * [`transcription`], [`robust`]: a model and a scenario turned into an NLP, with the robust term;
 //! * [`policy`]: feedback policy classes beyond the constant gain, composed with the robust term;
-//! * [`sim`], [`lqr`], [`report`], [`plot`]: closed-loop evaluation, baselines, JSON and figures.
+//! * [`sim`], [`lqr`], [`report`], [`plot`]: closed-loop evaluation, baselines, JSON and figures;
+//! * [`learn`]: plants that differ from the model, the residual learned by Gaussian processes,
+//!   and the loop that alternates solving and learning.
 //!
 //! # Where to start
 //!
@@ -68,6 +70,7 @@ pub mod banded;
 pub mod derivatives;
 pub mod ipm;
 pub mod kkt;
+pub mod learn;
 pub mod linsolve;
 pub mod lqr;
 pub mod model;

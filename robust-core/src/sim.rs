@@ -302,13 +302,17 @@ impl Saturation {
     pub fn resolve<M: Model<NX, NU>, const NX: usize, const NU: usize>(
         &self,
     ) -> Result<Option<[(f64, f64); NU]>, SimError> {
+        self.bounds_for::<NU>(M::info())
+    }
+
+    /// [`Saturation::resolve`] for the model described by `info` (e.g. a plant's).
+    pub fn bounds_for<const NU: usize>(
+        &self,
+        info: &crate::model::ModelInfo,
+    ) -> Result<Option<[(f64, f64); NU]>, SimError> {
         let (lower, upper): (Vec<f64>, Vec<f64>) = match self {
             Saturation::None => return Ok(None),
-            Saturation::ModelBounds => M::info()
-                .controls
-                .iter()
-                .map(|c| (c.lower, c.upper))
-                .unzip(),
+            Saturation::ModelBounds => info.controls.iter().map(|c| (c.lower, c.upper)).unzip(),
             Saturation::Bounds { lower, upper } => (lower.clone(), upper.clone()),
         };
         for v in [&lower, &upper] {

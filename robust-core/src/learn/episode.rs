@@ -1,0 +1,349 @@
+//! The learning loop: solve, run the policy on the plant, learn the residual, solve again.
+//!
+//! In: the nominal [`Model`], a [`Plant`], a [`Scenario`] with its solver [`Settings`], and
+//! [`LearnSettings`] (episodes, rollouts per episode, the Gaussian process, the confidence `c`,
+//! the evaluation's Monte Carlo). Out: one [`EpisodeOutcome`] per episode (its [`Episode`]
+//! record, the solution, the evaluation on the plant, the `S_k` it was solved with) and the last
+//! [`ResidualModel`] with all the data ([`Learned`]).
+//!
+//! Episode 0 solves the scenario on the nominal model with the scenario's `S`. Episode
+//! `e >= 1` runs [`LearnSettings::rollouts`] noisy rollouts of episode `e - 1`'s policy on the
+//! plant (noise seed `data_seed + e`), adds their transitions to the data, fits one Gaussian
+//! process per state to the residuals, and solves again on the [`ResidualModel`], starting from
+//! the previous trajectory and gain, with `S_k = (c^2 Sigma_k)^-1` along the previous trajectory
+//! in the robust term's `S_stages` (the propagated form takes `S_0` for `E_0` and the mean of
+//! `c^2 Sigma_k` as its `Sigma_w`). Every episode is evaluated on the plant on the same seeded
+//! draws ([`LearnSettings::evaluation`]): the optimised policy, open loop, and TVLQR on the
+//! episode's model.
+
+use super::LearnError;
+use super::gp::GpSettings;
+use super::plant::{self, Plant};
+use super::residual::{ResidualModel, Transitions};
+use crate::derivatives::Discretization;
+use crate::ipm::{Observer, Settings};
+use crate::lqr::{self, LqrWeights};
+use crate::model::Model;
+use crate::sim::{Comparison, MonteCarloSettings, NoiseModel, Policy};
+use crate::transcription::{
+    self, RobustForm, Scenario, TrajectoryGuess, TrajectorySolution, Weight,
+};
+use serde::{Deserialize, Serialize};
+use std::time::Instant;
+
+/// Settings of the learning loop.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LearnSettings {
+    /// Learning episodes after episode 0. Default 3.
+    pub episodes: usize,
+    /// Rollouts on the plant per learning episode (at least 1). Default 20.
+    pub rollouts: usize,
+    /// `c` of `S_k = (c^2 Sigma_k)^-1`: the ellipsoid's radius in predictive standard
+    /// deviations. Default 2.
+    pub confidence: f64,
+    /// Added to `c^2 Sigma_k` on the diagonal, so `S_k` stays finite where a state's residual
+    /// has no variance. Default `1e-12`.
+    pub variance_floor: f64,
+    /// The Gaussian processes.
+    pub gp: GpSettings,
+    /// The evaluation of every episode on the plant (the same draws each time); its noise and
+    /// saturation also drive the data rollouts.
+    pub evaluation: MonteCarloSettings,
+    /// Seed of the data rollouts: episode `e` uses `data_seed + e`. Default 1000.
+    pub data_seed: u64,
+}
+
+/// What the loop does between solves, for progress displays.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Phase {
+    /// Running the rollouts that collect data.
+    Rollouts,
+    /// Fitting the Gaussian processes on this many transitions.
+    Fit(usize),
+    /// Solving the trajectory problem.
+    Solve,
+    /// Evaluating on the plant.
+    Evaluate,
+}
+
+/// Observes the loop: the solver's log of every solve, the phases, the finished episodes.
+pub trait LearnObserver<const NX: usize, const NU: usize> {
+    /// The observer of the solves (the solver's iteration log).
+    fn solver(&mut self) -> &mut dyn Observer;
+    /// A phase of `episode` begins.
+    fn phase(&mut self, episode: usize, phase: Phase) {
+        let _ = (episode, phase);
+    }
+    /// An episode is finished.
+    fn episode(&mut self, outcome: &EpisodeOutcome<NX, NU>) {
+        let _ = outcome;
+    }
+}
+
+/// One episode's record: the solve and the final tracking errors on the plant.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Episode {
+    /// `0` for the nominal solve, then `1..`.
+    pub episode: usize,
+    /// The solver's status (snake case, e.g. `optimal`).
+    pub status: String,
+    /// Solver iterations.
+    pub iterations: usize,
+    /// The objective at the solution.
+    pub objective: f64,
+    /// The gain `W` as rows.
+    pub gain: Vec<Vec<f64>>,
+    /// Mean final tracking error `|x_hat_N - x_N|` of the optimised policy on the plant.
+    pub closed_loop_final_error: f64,
+    /// The same for open loop.
+    pub open_loop_final_error: f64,
+    /// The same for TVLQR on the episode's model.
+    pub tvlqr_final_error: f64,
+    /// Transitions the residual was fitted on (0 in episode 0).
+    pub data_points: usize,
+    /// Seconds of the Gaussian-process fit (0 in episode 0).
+    pub fit_seconds: f64,
+    /// Seconds of the solve.
+    pub solve_seconds: f64,
+}
+
+/// Everything one episode produced.
+#[derive(Debug, Clone)]
+pub struct EpisodeOutcome<const NX: usize, const NU: usize> {
+    /// The record.
+    pub record: Episode,
+    /// The solve.
+    pub solution: TrajectorySolution<NX, NU>,
+    /// The three policies on the plant.
+    pub comparison: Comparison<NX, NU>,
+    /// The `S_k` the solve used (`None` in episode 0: the scenario's).
+    pub s_stages: Option<Vec<Weight>>,
+}
+
+/// The loop's result.
+#[derive(Debug, Clone)]
+pub struct Learned<M, const NX: usize, const NU: usize> {
+    /// Every episode, from 0.
+    pub episodes: Vec<EpisodeOutcome<NX, NU>>,
+    /// The last residual model (`None` without learning episodes).
+    pub model: Option<ResidualModel<M>>,
+    /// All transitions collected on the plant.
+    pub data: Transitions<NX, NU>,
+}
+
+impl LearnSettings {
+    /// Defaults, with the evaluation's Monte Carlo given.
+    pub fn new(evaluation: MonteCarloSettings) -> Self {
+        Self {
+            episodes: 3,
+            rollouts: 20,
+            confidence: 2.0,
+            variance_floor: 1e-12,
+            gp: GpSettings::default(),
+            evaluation,
+            data_seed: 1000,
+        }
+    }
+
+    fn validate<const NX: usize>(&self) -> Result<(), LearnError> {
+        if self.rollouts == 0 && self.episodes > 0 {
+            return Err(LearnError::NoRollouts);
+        }
+        if !(self.confidence.is_finite() && self.confidence > 0.0)
+            || !(self.variance_floor.is_finite() && self.variance_floor > 0.0)
+        {
+            return Err(LearnError::Scale {
+                confidence: self.confidence,
+                floor: self.variance_floor,
+            });
+        }
+        self.gp.validate()?;
+        Ok(self.evaluation.validate(NX)?)
+    }
+}
+
+/// Run the loop (see the module documentation); `lqr` weighs the TVLQR baseline.
+pub fn run<M, P, const NX: usize, const NU: usize>(
+    model: &M,
+    plant: &P,
+    scenario: &Scenario,
+    solver: &Settings,
+    settings: &LearnSettings,
+    lqr: &LqrWeights<NX, NU>,
+    observer: &mut dyn LearnObserver<NX, NU>,
+) -> Result<Learned<M, NX, NU>, LearnError>
+where
+    M: Model<NX, NU>,
+    P: Plant<NX, NU>,
+{
+    settings.validate::<NX>()?;
+    scenario.validate(NX, NU)?;
+    let disc = Discretization::new(scenario.integrator, scenario.dt)?;
+    let step = Step {
+        plant,
+        solver,
+        settings,
+        lqr,
+    };
+    observer.phase(0, Phase::Solve);
+    let mut current = step.episode(model, scenario, None, 0, 0.0, observer)?;
+    observer.episode(&current);
+    let mut episodes = vec![current.clone()];
+    let mut data = Transitions::new();
+    let mut learned = None;
+    for e in 1..=settings.episodes {
+        observer.phase(e, Phase::Rollouts);
+        step.collect(&current, e, &mut data)?;
+        observer.phase(e, Phase::Fit(data.len()));
+        let start = Instant::now();
+        let residual = ResidualModel::fit(model.clone(), &disc, &data, &settings.gp)?;
+        let fit_seconds = start.elapsed().as_secs_f64();
+        let prev = &current.solution;
+        let s_stages = residual.s_stages(
+            &prev.states,
+            &prev.controls,
+            settings.confidence,
+            settings.variance_floor,
+        )?;
+        let next = learned_scenario(scenario, prev, &s_stages);
+        observer.phase(e, Phase::Solve);
+        current = step.episode(&residual, &next, Some(s_stages), e, fit_seconds, observer)?;
+        current.record.data_points = data.len();
+        observer.episode(&current);
+        episodes.push(current.clone());
+        learned = Some(residual);
+    }
+    Ok(Learned {
+        episodes,
+        model: learned,
+        data,
+    })
+}
+
+/// The scenario of a learning episode: started at the previous solution, with the learned
+/// ellipsoids (and, for the propagated form, the learned noise covariance).
+fn learned_scenario<const NX: usize, const NU: usize>(
+    scenario: &Scenario,
+    prev: &TrajectorySolution<NX, NU>,
+    s_stages: &[Weight],
+) -> Scenario {
+    let mut next = scenario.clone();
+    next.initial_guess.trajectory = TrajectoryGuess::Given {
+        states: prev.states.iter().map(|x| x.to_vec()).collect(),
+        controls: prev.controls.iter().map(|u| u.to_vec()).collect(),
+    };
+    next.initial_guess.gain = Some(crate::report::matrix_rows(&prev.gain));
+    if next.robust.form == RobustForm::Propagated {
+        // Sigma_w = mean_k c^2 Sigma_k, from S_k's inverse diagonal.
+        let n = s_stages.len().max(1) as f64;
+        let mut variance = vec![0.0; NX];
+        for s in s_stages {
+            if let Weight::Diagonal(d) = s {
+                for (v, di) in variance.iter_mut().zip(d) {
+                    *v += 1.0 / di / n;
+                }
+            }
+        }
+        next.noise = NoiseModel::Gaussian { variance };
+    }
+    next.robust.s_stages = Some(s_stages.to_vec());
+    next
+}
+
+/// What every episode shares.
+struct Step<'a, P, const NX: usize, const NU: usize> {
+    plant: &'a P,
+    solver: &'a Settings,
+    settings: &'a LearnSettings,
+    lqr: &'a LqrWeights<NX, NU>,
+}
+
+impl<P: Plant<NX, NU>, const NX: usize, const NU: usize> Step<'_, P, NX, NU> {
+    /// Solve `scenario` on `model` and evaluate the result on the plant.
+    fn episode<N: Model<NX, NU>>(
+        &self,
+        model: &N,
+        scenario: &Scenario,
+        s_stages: Option<Vec<Weight>>,
+        episode: usize,
+        fit_seconds: f64,
+        observer: &mut dyn LearnObserver<NX, NU>,
+    ) -> Result<EpisodeOutcome<NX, NU>, LearnError> {
+        let solution =
+            transcription::solve_trajectory(model, scenario, self.solver, observer.solver())?;
+        observer.phase(episode, Phase::Evaluate);
+        let disc = Discretization::new(scenario.integrator, scenario.dt)?;
+        let tvlqr = lqr::tvlqr(model, &disc, &solution.states, &solution.controls, self.lqr)?;
+        let comparison = plant::compare(
+            self.plant,
+            &solution.states,
+            &solution.controls,
+            &policy_of(&solution),
+            &tvlqr.gains,
+            &self.settings.evaluation,
+            &|| {},
+        )?;
+        let record = Episode {
+            episode,
+            status: crate::report::status_name(solution.status),
+            iterations: solution.iterations,
+            objective: solution.objective,
+            gain: crate::report::matrix_rows(&solution.gain),
+            closed_loop_final_error: final_error(&comparison.closed_loop),
+            open_loop_final_error: final_error(&comparison.open_loop),
+            tvlqr_final_error: final_error(&comparison.tvlqr),
+            data_points: 0,
+            fit_seconds,
+            solve_seconds: solution.solve_seconds,
+        };
+        Ok(EpisodeOutcome {
+            record,
+            solution,
+            comparison,
+            s_stages,
+        })
+    }
+
+    /// Episode `e`'s data: rollouts of the previous policy on the plant, added to `data`.
+    fn collect(
+        &self,
+        previous: &EpisodeOutcome<NX, NU>,
+        e: usize,
+        data: &mut Transitions<NX, NU>,
+    ) -> Result<(), LearnError> {
+        let settings = MonteCarloSettings {
+            samples: self.settings.rollouts,
+            seed: self.settings.data_seed.wrapping_add(e as u64),
+            keep_samples: self.settings.rollouts,
+            ..self.settings.evaluation.clone()
+        };
+        let s = &previous.solution;
+        let runs = plant::monte_carlo(
+            self.plant,
+            &s.states,
+            &s.controls,
+            &[policy_of(s)],
+            &settings,
+            &|| {},
+        )?;
+        for run in &runs {
+            for rollout in &run.samples {
+                data.push_rollout(rollout);
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The optimised policy of a solution: its policy class, or the constant gain.
+fn policy_of<const NX: usize, const NU: usize>(s: &TrajectorySolution<NX, NU>) -> Policy<NX, NU> {
+    match &s.policy {
+        Some(p) => Policy::Parametric(p.clone()),
+        None => Policy::Constant(s.gain),
+    }
+}
+
+/// The mean of `|x_hat_N - x_N|` over the samples that reached the end (NaN if none did).
+pub fn final_error<const NX: usize, const NU: usize>(mc: &crate::sim::MonteCarlo<NX, NU>) -> f64 {
+    mc.statistics.norm.mean.last().copied().unwrap_or(f64::NAN)
+}

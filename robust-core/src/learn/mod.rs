@@ -1,0 +1,116 @@
+//! Learning the model's error from a plant: plants, Gaussian processes, the learning loop.
+//!
+//! In: a nominal [`crate::Model`] and a [`Plant`] that differs from it (another parameter
+//! value, unmodelled friction, a lagging or delayed actuator; or a real system's logged
+//! [`Transitions`]). Out: the [`ResidualModel`] (the model plus the posterior mean of one
+//! [`gp::Gp`] per state fitted to the residuals `x_{k+1} - F(x_k, u_k)`), the ellipsoids
+//! `S_k = (c^2 Sigma_k)^-1` from its predictive covariance for the robust term's `S_stages`,
+//! and the loop [`run`] that alternates solving, running the policy on the plant and refitting,
+//! with one [`Episode`] record per episode.
+//!
+//! The pieces, each usable alone:
+//!
+//! * [`plant`]: the [`Plant`] trait, the model as a plant ([`ModelPlant`]), a
+//!   [`SimulatedPlant`], and closed-loop rollouts and Monte Carlo on a plant;
+//! * [`gp`]: the Gaussian process (ARD squared-exponential kernel, marginal-likelihood fit, a
+//!   sparse predictor), its mean generic over the scalar;
+//! * [`residual`]: transitions, residuals and the semi-parametric model;
+//! * [`episode`]: the loop.
+
+pub mod episode;
+pub mod gp;
+pub mod plant;
+pub mod residual;
+
+pub use episode::{
+    Episode, EpisodeOutcome, LearnObserver, LearnSettings, Learned, Phase, final_error, run,
+};
+pub use gp::{Gp, GpError, GpSettings, Kernel};
+pub use plant::{Actuator, ModelPlant, Plant, SimulatedPlant, Unmodelled};
+pub use residual::{ResidualModel, Transitions};
+
+use thiserror::Error;
+
+/// Errors of the learning API: bad data or settings, and the errors of the steps it runs.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum LearnError {
+    /// Transitions whose three sequences differ in length.
+    #[error("the transitions have {states} states, {controls} controls and {next} next states")]
+    LengthMismatch {
+        /// States `x_k`.
+        states: usize,
+        /// Controls `u_k`.
+        controls: usize,
+        /// Next states `x_{k+1}`.
+        next: usize,
+    },
+    /// A NaN or infinite number in the transitions.
+    #[error("{what} is not finite at transition {index}")]
+    NonFinite {
+        /// Which sequence.
+        what: &'static str,
+        /// The transition.
+        index: usize,
+    },
+    /// A Gaussian process could not be fitted to one state's residuals.
+    #[error("the residual of state {state}: {source}")]
+    Fit {
+        /// The state.
+        state: usize,
+        /// Why.
+        #[source]
+        source: GpError,
+    },
+    /// Bad Gaussian-process data or settings.
+    #[error(transparent)]
+    Gp(#[from] GpError),
+    /// Not one process per state.
+    #[error("the residual model needs one Gaussian process per state ({expected}), got {got}")]
+    ProcessCount {
+        /// The model's states.
+        expected: usize,
+        /// The processes given.
+        got: usize,
+    },
+    /// A process whose inputs are not `(x, u)`.
+    #[error("the process of state {state} takes {got} inputs; (x, u) has {expected}")]
+    ProcessInputs {
+        /// The state.
+        state: usize,
+        /// `nx + nu`.
+        expected: usize,
+        /// Its input dimension.
+        got: usize,
+    },
+    /// A confidence or variance floor that is not positive and finite.
+    #[error(
+        "the confidence c and the variance floor must be positive and finite, got {confidence} and {floor}"
+    )]
+    Scale {
+        /// `c`.
+        confidence: f64,
+        /// The floor.
+        floor: f64,
+    },
+    /// Learning episodes with no rollouts to learn from.
+    #[error("a learning episode needs at least one rollout")]
+    NoRollouts,
+    /// Bad simulation input.
+    #[error(transparent)]
+    Sim(#[from] crate::sim::SimError),
+    /// A scenario or solve that failed before it finished.
+    #[error(transparent)]
+    Trajectory(#[from] crate::transcription::TrajectoryError),
+    /// The TVLQR baseline could not be computed.
+    #[error(transparent)]
+    Lqr(#[from] crate::lqr::LqrError),
+    /// A bad time step or integrator.
+    #[error(transparent)]
+    Discretization(#[from] crate::derivatives::DiscretizationError),
+}
+
+impl From<crate::transcription::ScenarioError> for LearnError {
+    fn from(e: crate::transcription::ScenarioError) -> Self {
+        LearnError::Trajectory(e.into())
+    }
+}
