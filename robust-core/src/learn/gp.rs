@@ -78,9 +78,9 @@ pub enum GpError {
 pub struct GpSettings {
     /// Most inducing points of the predictor (at least 1). Default 200.
     pub inducing: usize,
-    /// Most points of the marginal-likelihood fit (at least [`MIN_POINTS`]). Default 200.
+    /// Most points of the marginal-likelihood fit (at least [`MIN_POINTS`]). Default 100.
     pub hyper_points: usize,
-    /// Rprop iterations of the hyperparameter fit (0 keeps the starting values). Default 80.
+    /// Rprop iterations of the hyperparameter fit (0 keeps the starting values). Default 60.
     pub iterations: usize,
 }
 
@@ -88,8 +88,8 @@ impl Default for GpSettings {
     fn default() -> Self {
         Self {
             inducing: 200,
-            hyper_points: 200,
-            iterations: 80,
+            hyper_points: 100,
+            iterations: 60,
         }
     }
 }

@@ -1,0 +1,372 @@
+//! The learning API: the Gaussian process against the closed-form posterior, the learned
+//! mean's derivatives against differences, plants, bad data, and the loop on a short horizon.
+
+use nalgebra::{DMatrix, DVector};
+use robust_core::derivatives::{Discretization, Integrator, jacobians};
+use robust_core::ipm::{Settings, Silent};
+use robust_core::learn::{
+    self, Gp, GpError, GpSettings, Kernel, LearnError, LearnObserver, LearnSettings, ModelPlant,
+    ResidualModel, SimulatedPlant, Transitions,
+};
+use robust_core::lqr::LqrWeights;
+use robust_core::sim::{self, MonteCarloSettings, NoiseModel, Policy};
+use robust_core::{Model, ipm::Observer};
+use robust_models::Pendulum;
+
+/// Points on a curve in 2-D with a smooth output.
+fn small_data() -> (Vec<Vec<f64>>, Vec<f64>) {
+    let z: Vec<Vec<f64>> = (0..8)
+        .map(|i| {
+            let t = i as f64 * 0.4;
+            vec![t.sin(), 0.5 * t]
+        })
+        .collect();
+    let y = z.iter().map(|p| (2.0 * p[0]).cos() + p[1]).collect();
+    (z, y)
+}
+
+#[test]
+fn the_posterior_matches_the_closed_form_on_a_small_data_set() {
+    let (z, y) = small_data();
+    let kernel = Kernel {
+        length_scales: vec![0.7, 1.3],
+        signal_variance: 1.5,
+        noise_variance: 0.01,
+    };
+    let gp = Gp::with_kernel(&z, &y, kernel.clone(), 100).unwrap();
+    // The closed form on the centred and scaled outputs: mean k^T (K + sn^2 I)^-1 y,
+    // variance k(z, z) - k^T (K + sn^2 I)^-1 k, scaled back.
+    let n = y.len();
+    let offset = y.iter().sum::<f64>() / n as f64;
+    let scale = (y.iter().map(|v| (v - offset).powi(2)).sum::<f64>() / n as f64).sqrt();
+    let k = |a: &[f64], b: &[f64]| {
+        let s: f64 = (0..2)
+            .map(|i| ((a[i] - b[i]) / kernel.length_scales[i]).powi(2))
+            .sum();
+        kernel.signal_variance * (-0.5 * s).exp()
+    };
+    let big = DMatrix::from_fn(n, n, |i, j| {
+        k(&z[i], &z[j]) + if i == j { kernel.noise_variance } else { 0.0 }
+    });
+    let inv = big.try_inverse().unwrap();
+    let yn = DVector::from_iterator(n, y.iter().map(|v| (v - offset) / scale));
+    for query in [[0.3, 0.2], [-0.5, 1.1], [0.9, 0.0]] {
+        let ks = DVector::from_iterator(n, z.iter().map(|p| k(&query, p)));
+        let mean = offset + scale * (ks.transpose() * &inv * &yn)[0];
+        let var = scale * scale * (kernel.signal_variance - (ks.transpose() * &inv * &ks)[0]);
+        let got_mean = gp.mean(&query);
+        let got_var = gp.variance(&query);
+        // The predictor factors sn^2 K + K^2 (the DTC form), whose condition number is about
+        // the square of K's: it agrees with the direct form to 1e-7, not to rounding.
+        assert!(
+            (got_mean - mean).abs() < 1e-7 * (1.0 + mean.abs()),
+            "{got_mean} vs {mean}"
+        );
+        assert!(
+            (got_var - var).abs() < 1e-7 * (1.0 + var.abs()),
+            "{got_var} vs {var}"
+        );
+    }
+}
+
+#[test]
+fn the_fit_raises_the_marginal_likelihood_and_predicts_held_out_points() {
+    let z: Vec<Vec<f64>> = (0..60)
+        .map(|i| vec![(i as f64 * 0.37).sin() * 2.0, (i as f64 * 0.11).cos()])
+        .collect();
+    let f = |p: &[f64]| p[0].sin() + 0.3 * p[1];
+    let y: Vec<f64> = z.iter().map(|p| f(p)).collect();
+    let gp = Gp::fit(&z, &y, &GpSettings::default()).unwrap();
+    let start = Gp::fit(
+        &z,
+        &y,
+        &GpSettings {
+            iterations: 0,
+            ..GpSettings::default()
+        },
+    )
+    .unwrap();
+    assert!(gp.log_likelihood() > start.log_likelihood());
+    for q in [[0.5, 0.2], [-1.2, 0.8], [1.5, -0.5]] {
+        assert!((gp.mean(&q) - f(&q)).abs() < 0.02, "{q:?}: {}", gp.mean(&q));
+    }
+}
+
+#[test]
+fn bad_data_is_rejected_with_a_clear_error() {
+    let (z, y) = small_data();
+    let settings = GpSettings::default();
+    assert_eq!(
+        Gp::fit(&z[..3], &y[..3], &settings).unwrap_err(),
+        GpError::TooFewPoints { got: 3, need: 5 }
+    );
+    assert_eq!(
+        Gp::fit(&z, &y[..7], &settings).unwrap_err(),
+        GpError::CountMismatch {
+            inputs: 8,
+            outputs: 7
+        }
+    );
+    let mut nan = y.clone();
+    nan[4] = f64::NAN;
+    let e = Gp::fit(&z, &nan, &settings).unwrap_err();
+    assert_eq!(e.to_string(), "output 4 is not finite");
+    let mut short = z.clone();
+    short[2] = vec![1.0];
+    assert!(matches!(
+        Gp::fit(&short, &y, &settings).unwrap_err(),
+        GpError::Dimension { index: 2, .. }
+    ));
+    let mut data = Transitions::<2, 1>::new();
+    for i in 0..10 {
+        data.push([i as f64, 0.0], [0.0], [i as f64, 0.1]);
+    }
+    data.next.pop();
+    let disc = Discretization::new(Integrator::Euler, 0.05).unwrap();
+    assert!(matches!(
+        ResidualModel::fit(Pendulum::default(), &disc, &data, &settings).unwrap_err(),
+        LearnError::LengthMismatch { next: 9, .. }
+    ));
+    data.next.push([f64::INFINITY, 0.0]);
+    let e = ResidualModel::fit(Pendulum::default(), &disc, &data, &settings).unwrap_err();
+    assert_eq!(
+        e.to_string(),
+        "the next states x_k+1 is not finite at transition 9"
+    );
+}
+
+/// Transitions of a heavier pendulum, from states and torques spread over a box.
+fn heavier_pendulum_data(disc: &Discretization) -> Transitions<2, 1> {
+    let mut plant = Pendulum::default();
+    plant.set_param("m", 1.3).unwrap();
+    let mut data = Transitions::new();
+    for i in 0..150 {
+        let x = [(i as f64 * 0.61).sin() * 2.0, (i as f64 * 0.23).cos() * 2.0];
+        let u = [(i as f64 * 0.37).sin()];
+        data.push(x, u, disc.step(&plant, &x, &u));
+    }
+    data
+}
+
+#[test]
+fn the_residual_model_learns_a_parameter_change_and_its_derivatives_are_exact() {
+    let disc = Discretization::new(Integrator::Euler, 0.05).unwrap();
+    let data = heavier_pendulum_data(&disc);
+    let learned =
+        ResidualModel::fit(Pendulum::default(), &disc, &data, &GpSettings::default()).unwrap();
+    let mut truth = Pendulum::default();
+    truth.set_param("m", 1.3).unwrap();
+    let x = [0.4, -0.3];
+    let u = [0.2];
+    // With Euler the learned model's step is F + mean: close to the plant's step.
+    let step: [f64; 2] = disc.step(&learned, &x, &u);
+    let plant_step: [f64; 2] = disc.step(&truth, &x, &u);
+    let nominal: [f64; 2] = disc.step(&Pendulum::default(), &x, &u);
+    let err = (step[1] - plant_step[1]).abs();
+    assert!(
+        err < 0.05 * (nominal[1] - plant_step[1]).abs(),
+        "learned {step:?}, plant {plant_step:?}, nominal {nominal:?}"
+    );
+    // Jacobians from dual numbers against central differences of the f64 step.
+    let j = jacobians(&learned, &disc, &x, &u);
+    let h = 1e-6;
+    for c in 0..3 {
+        let shifted = |s: f64| {
+            let mut xs = x;
+            let mut us = u;
+            if c < 2 {
+                xs[c] += s;
+            } else {
+                us[0] += s;
+            }
+            disc.step(&learned, &xs, &us)
+        };
+        let (up, down) = (shifted(h), shifted(-h));
+        for r in 0..2 {
+            let fd = (up[r] - down[r]) / (2.0 * h);
+            let exact = if c < 2 { j.a[(r, c)] } else { j.b[(r, 0)] };
+            assert!(
+                (fd - exact).abs() < 1e-6 * (1.0 + fd.abs()),
+                "({r},{c}): {fd} vs {exact}"
+            );
+        }
+    }
+    // S_k from the predictive covariance: positive, larger far from the data.
+    let near = learned.covariance(&x, &u)[(1, 1)];
+    let far = learned.covariance(&[30.0, 30.0], &u)[(1, 1)];
+    assert!(near > 0.0 && far > 10.0 * near, "near {near}, far {far}");
+    let s = learned.s_stages(&[x], &[u], 2.0, 1e-12).unwrap();
+    match &s[0] {
+        robust_core::transcription::Weight::Diagonal(d) => {
+            assert!((d[1] - 1.0 / (4.0 * near + 1e-12)).abs() < 1e-9 * d[1]);
+        }
+        other => panic!("expected a diagonal S_k, got {other:?}"),
+    }
+}
+
+#[test]
+fn the_model_as_a_plant_reproduces_the_model_monte_carlo_bit_for_bit() {
+    let disc = Discretization::new(Integrator::Euler, 0.05).unwrap();
+    let model = Pendulum::default();
+    let n = 30;
+    let states: Vec<[f64; 2]> = (0..=n).map(|k| [0.01 * k as f64, 0.0]).collect();
+    let controls = vec![[0.1]; n];
+    let settings = MonteCarloSettings {
+        samples: 16,
+        noise: NoiseModel::paper_pendulum(),
+        ..MonteCarloSettings::default()
+    };
+    let policies = [
+        Policy::Constant(nalgebra::SMatrix::<f64, 1, 2>::new(-2.0, -0.5)),
+        Policy::OpenLoop,
+    ];
+    let reference =
+        sim::monte_carlo(&model, &disc, &states, &controls, &policies, &settings).unwrap();
+    let plant = ModelPlant { model, disc };
+    let on_plant =
+        learn::plant::monte_carlo(&plant, &states, &controls, &policies, &settings, &|| {})
+            .unwrap();
+    assert_eq!(reference, on_plant);
+    // A SimulatedPlant without structure is the model too.
+    let simulated = SimulatedPlant::new(Pendulum::default(), disc);
+    assert!(!simulated.has_structure());
+    let again =
+        learn::plant::monte_carlo(&simulated, &states, &controls, &policies, &settings, &|| {})
+            .unwrap();
+    assert_eq!(reference, again);
+}
+
+#[test]
+fn plant_options_change_the_rollout_and_bad_ones_are_refused() {
+    let disc = Discretization::new(Integrator::Euler, 0.05).unwrap();
+    let options = ["coulomb=0.3".to_string(), "delay=2".to_string()];
+    let plant =
+        robust_models::plants::build("pendulum", Pendulum::default(), disc, &options).unwrap();
+    assert_eq!(plant.actuator.delay, 2);
+    assert_eq!(plant.effects.len(), 1);
+    let nominal = SimulatedPlant::new(Pendulum::default(), disc);
+    let states = vec![[0.0, 1.0]; 11];
+    let controls = vec![[0.5]; 10];
+    let draw = sim::NoiseDraw::zero(10);
+    let a = learn::plant::rollout(
+        &plant,
+        &states,
+        &controls,
+        &Policy::OpenLoop,
+        &draw,
+        &Default::default(),
+    )
+    .unwrap();
+    let b = learn::plant::rollout(
+        &nominal,
+        &states,
+        &controls,
+        &Policy::OpenLoop,
+        &draw,
+        &Default::default(),
+    )
+    .unwrap();
+    // Friction and the delay change where the swing ends.
+    let gap = (0..2)
+        .map(|i| (a.states[10][i] - b.states[10][i]).abs())
+        .fold(0.0, f64::max);
+    assert!(gap > 0.05, "{:?} vs {:?}", a.states[10], b.states[10]);
+    let e = robust_models::plants::build("pendulum", Pendulum::default(), disc, &["spin=1".into()])
+        .unwrap_err();
+    assert!(
+        e.to_string().contains("neither a parameter of pendulum"),
+        "{e}"
+    );
+    let e =
+        robust_models::plants::build("pendulum", Pendulum::default(), disc, &["delay=1.5".into()])
+            .unwrap_err();
+    assert!(e.to_string().contains("whole number"), "{e}");
+    let mut heavy =
+        robust_models::plants::build("pendulum", Pendulum::default(), disc, &["m=2".into()])
+            .unwrap();
+    assert_eq!(heavy.model.params()[0], 2.0);
+    heavy.substeps = 1;
+}
+
+struct Quiet(Silent);
+
+impl LearnObserver<2, 1> for Quiet {
+    fn solver(&mut self) -> &mut dyn Observer {
+        &mut self.0
+    }
+}
+
+#[test]
+fn the_loop_learns_a_heavier_pendulum_on_a_short_horizon() {
+    // A short hold of the pendulum at a tilt on a heavier plant: the nominal model's torque
+    // is too weak, the learned one's is right.
+    let mut scenario =
+        robust_core::transcription::Scenario::new(20, 0.05, vec![0.3, 0.0], vec![0.6, 0.0]);
+    scenario.cost.q = Some(robust_core::transcription::Weight::Diagonal(vec![
+        10.0, 0.1,
+    ]));
+    scenario.cost.r = Some(robust_core::transcription::Weight::Diagonal(vec![0.01]));
+    scenario.terminal_constraint = true;
+    scenario.robust.form = robust_core::transcription::RobustForm::Objective;
+    scenario.robust.alpha = 0.1;
+    let disc = Discretization::new(Integrator::Euler, 0.05).unwrap();
+    let mut heavy = Pendulum::default();
+    heavy.set_param("m", 1.4).unwrap();
+    let plant = ModelPlant { model: heavy, disc };
+    let mut settings = LearnSettings::new(MonteCarloSettings {
+        samples: 20,
+        noise: NoiseModel::Uniform {
+            half_width: vec![0.01, 0.02],
+        },
+        ..MonteCarloSettings::default()
+    });
+    settings.episodes = 2;
+    settings.rollouts = 8;
+    settings.gp.inducing = 60;
+    settings.gp.hyper_points = 60;
+    let learned = learn::run(
+        &Pendulum::default(),
+        &plant,
+        &scenario,
+        &Settings::default(),
+        &settings,
+        &LqrWeights::default(),
+        &mut Quiet(Silent),
+    )
+    .unwrap();
+    assert_eq!(learned.episodes.len(), 3);
+    let first = &learned.episodes[0].record;
+    let last = &learned.episodes[2].record;
+    assert_eq!(last.data_points, 2 * 8 * 20);
+    assert!(
+        learned
+            .episodes
+            .iter()
+            .all(|e| e.solution.status.is_success())
+    );
+    assert!(
+        learned.episodes[1]
+            .s_stages
+            .as_ref()
+            .is_some_and(|s| s.len() == 20)
+    );
+    assert!(
+        last.open_loop_final_error < 0.5 * first.open_loop_final_error,
+        "open loop: episode 0 {}, episode 2 {}",
+        first.open_loop_final_error,
+        last.open_loop_final_error
+    );
+    // Zero rollouts cannot learn.
+    settings.rollouts = 0;
+    let e = learn::run(
+        &Pendulum::default(),
+        &plant,
+        &scenario,
+        &Settings::default(),
+        &settings,
+        &LqrWeights::default(),
+        &mut Quiet(Silent),
+    )
+    .unwrap_err();
+    assert_eq!(e, LearnError::NoRollouts);
+}
