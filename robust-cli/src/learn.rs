@@ -83,7 +83,7 @@ impl ModelVisitor for Learn<'_> {
     fn visit<M: Model<NX, NU>, const NX: usize, const NU: usize>(self, model: M) -> Self::Output {
         let args = self.0;
         let model = problem::configure(model, &args.problem.params)?;
-        let scenario = problem::scenario(&args.problem)?;
+        let mut scenario = problem::scenario(&args.problem)?;
         scenario
             .validate(NX, NU)
             .map_err(robust_core::transcription::TrajectoryError::from)?;
@@ -97,10 +97,13 @@ impl ModelVisitor for Learn<'_> {
                 source,
             })?;
         }
+        // The noise the evaluation draws is the noise the trajectory must withstand (the
+        // propagated form's Sigma_w in episode 0).
+        scenario.noise = evaluation_noise::<NX>(&scenario);
         let evaluation = MonteCarloSettings {
             samples: args.samples,
             seed: args.seed,
-            noise: evaluation_noise::<NX>(&scenario),
+            noise: scenario.noise.clone(),
             saturation: saturation(&scenario, args.saturate),
             keep_samples: 0,
             ..MonteCarloSettings::default()

@@ -149,9 +149,8 @@ impl LearnSettings {
         if self.rollouts == 0 && self.episodes > 0 {
             return Err(LearnError::NoRollouts);
         }
-        if !(self.confidence.is_finite() && self.confidence > 0.0)
-            || !(self.variance_floor.is_finite() && self.variance_floor > 0.0)
-        {
+        let positive = |v: f64| v.is_finite() && v > 0.0;
+        if !positive(self.confidence) || !positive(self.variance_floor) {
             return Err(LearnError::Scale {
                 confidence: self.confidence,
                 floor: self.variance_floor,

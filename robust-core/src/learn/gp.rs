@@ -172,7 +172,7 @@ impl Gp {
         let scale = var.sqrt();
         let input_scales = input_scales(z, dim);
         // An output without variation (to rounding) is its mean: nothing to learn.
-        if !(scale > 1e-12 * offset.abs().max(f64::MIN_POSITIVE)) {
+        if scale <= 1e-12 * offset.abs().max(f64::MIN_POSITIVE) {
             return Ok(Self::constant(offset, dim, input_scales, n));
         }
         let yn: Vec<f64> = y.iter().map(|v| (v - offset) / scale).collect();
@@ -211,7 +211,7 @@ impl Gp {
         let n = y.len();
         let offset = y.iter().sum::<f64>() / n as f64;
         let scale = (y.iter().map(|v| (v - offset).powi(2)).sum::<f64>() / n as f64).sqrt();
-        if !(scale > 0.0) {
+        if scale <= 0.0 {
             return Ok(Self::constant(offset, dim, kernel.length_scales, n));
         }
         let yn: Vec<f64> = y.iter().map(|v| (v - offset) / scale).collect();
