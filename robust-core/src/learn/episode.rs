@@ -8,7 +8,8 @@
 //!
 //! Episode 0 solves the scenario on the nominal model with the scenario's `S`. Episode
 //! `e >= 1` runs [`LearnSettings::rollouts`] noisy rollouts of episode `e - 1`'s policy on the
-//! plant (noise seed `data_seed + e`), adds their transitions to the data, fits one Gaussian
+//! plant (noise seed `data_seed + e`), adds the transitions of those that did not diverge to
+//! the data, fits one Gaussian
 //! process per state to the residuals, and solves again on the [`ResidualModel`], starting from
 //! the previous trajectory and gain, with `S_k = (c^2 Sigma_k)^-1` along the previous trajectory
 //! in the robust term's `S_stages` (the propagated form takes `S_0` for `E_0` and the mean of
@@ -325,8 +326,10 @@ impl<P: Plant<NX, NU>, const NX: usize, const NU: usize> Step<'_, P, NX, NU> {
             &settings,
             &|| {},
         )?;
+        // A diverged rollout's last steps are far outside the tube the policy tracks (states of
+        // 1e100 and more before the NaN); they would set the processes' output scale.
         for run in &runs {
-            for rollout in &run.samples {
+            for rollout in run.samples.iter().filter(|r| !r.diverged()) {
                 data.push_rollout(rollout);
             }
         }
