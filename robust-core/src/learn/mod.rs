@@ -16,6 +16,37 @@
 //!   sparse predictor), its mean generic over the scalar;
 //! * [`residual`]: transitions, residuals and the semi-parametric model;
 //! * [`episode`]: the loop.
+//!
+//! Data from a real system go in as [`Transitions`]; out come the residual model (a
+//! [`crate::Model`], for the solver, TVLQR and simulation) and the ellipsoids for the robust term:
+//!
+//! ```
+//! use robust_core::derivatives::{Discretization, Integrator};
+//! use robust_core::learn::{GpSettings, ResidualModel, Transitions};
+//! use robust_core::Model;
+//! use robust_models::Pendulum;
+//!
+//! let disc = Discretization::new(Integrator::Euler, 0.05)?;
+//! // Logged transitions of a pendulum heavier than the model (here simulated).
+//! let mut real = Pendulum::default();
+//! real.set_param("m", 1.3)?;
+//! let mut data = Transitions::new();
+//! for i in 0..60 {
+//!     let (x, u) = ([(i as f64 * 0.5).sin(), (i as f64 * 0.3).cos()], [(i as f64 * 0.7).sin()]);
+//!     data.push(x, u, disc.step(&real, &x, &u));
+//! }
+//! let learned = ResidualModel::fit(Pendulum::default(), &disc, &data, &GpSettings::default())?;
+//! let states = vec![[0.2, 0.1]; 3];
+//! let controls = vec![[0.0]; 2];
+//! // S_k = (c^2 Sigma_k)^-1 with c = 2, for `scenario.robust.s_stages`.
+//! let s_stages = learned.s_stages(&states[..2], &controls, 2.0, 1e-12)?;
+//! assert_eq!(s_stages.len(), 2);
+//! // The learned model's step is close to the real one.
+//! let (x, u) = ([0.2f64, 0.1], [0.0f64]);
+//! let err = (disc.step(&learned, &x, &u)[1] - disc.step(&real, &x, &u)[1]).abs();
+//! assert!(err < 1e-3, "{err}");
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
 
 pub mod episode;
 pub mod gp;
