@@ -15,6 +15,8 @@
 //! * [`policy`]: feedback policy classes beyond the constant gain, composed with the robust term;
 //! * [`noise`], [`sim`], [`lqr`], [`report`]: the noise model, closed-loop evaluation,
 //!   baselines and JSON; `plot` (the default-on `plot` feature): figures.
+//! * [`learn`]: plants that differ from the model, the residual learned by Gaussian processes,
+//!   and the loop that alternates solving and learning.
 //!
 //! # Where to start
 //!
@@ -67,6 +69,7 @@ extern crate self as robust_core;
 pub mod derivatives;
 pub mod expr;
 pub mod ipm;
+pub mod learn;
 pub mod linalg;
 pub mod lqr;
 pub mod model;
