@@ -2,4 +2,6 @@
 //! `tests/examples/`.
 
 pub mod bench;
+pub mod chain;
 pub mod hs;
+pub mod kkt;

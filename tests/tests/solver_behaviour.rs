@@ -13,6 +13,7 @@ use robust_core::ipm::{
     LogWriter, MuOracle, MuStrategy, Observer, Settings, Solution, SolveError, Status, WarmStart,
 };
 use robust_core::nlp::{EvalError, NlpProblem};
+use robust_tests::chain::Chain;
 use robust_tests::hs::{WithoutHessian, constraint_violation, find};
 
 const INF: f64 = f64::INFINITY;
@@ -941,4 +942,25 @@ fn restoration_returns_and_the_solve_ends_optimal() {
         );
         assert!(constraint_violation(&mut *problem, &solution.x).expect("violation") <= 1e-6);
     }
+}
+
+/// A 200-stage chain (a band KKT matrix) solves to optimality in few iterations.
+#[test]
+fn sparse_chain_is_solved() {
+    let (sol, log) = {
+        let mut log = LogWriter::new(Vec::new());
+        let sol = ipm::solve_with(
+            &mut Chain {
+                stages: 200,
+                controls_only: false,
+            },
+            &Settings::default(),
+            &mut log,
+        )
+        .unwrap();
+        (sol, String::from_utf8(log.into_inner()).unwrap())
+    };
+    assert_eq!(sol.status, Status::Optimal, "{log}");
+    assert!(sol.constraint_violation < 1e-8);
+    assert!(sol.iterations < 30, "{log}");
 }
