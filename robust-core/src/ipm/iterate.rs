@@ -236,8 +236,8 @@ pub(crate) struct Solver<'a, 's> {
 }
 
 impl<'a, 's> Solver<'a, 's> {
-    /// The state at `point` with barrier parameter `mu`, before any evaluation; `qf_bounds`:
-    /// allocate the quality-function oracle's buffers (it can run).
+    /// The state at `point` with barrier parameter `mu`, before any evaluation (the
+    /// quality-function oracle's buffers allocated only where it can run).
     pub fn new(
         inner: &'a mut dyn Inner,
         st: &'s Settings,
