@@ -383,25 +383,18 @@ impl<'a, P: NlpProblem + ?Sized> Prepared<'a, P> {
             // Scaled: the user's values are kept apart from the internal ones.
             self.jac_buf.resize(self.jac_orig.len(), 0.0);
         }
-        self.set_bounds(settings.bound_relax_factor);
+        self.set_bounds(settings.bound_relax_factor, settings.constr_viol_tol);
         Ok(())
     }
 
-    fn set_bounds(&mut self, relax: f64) {
-        let relax_lo = |v: f64| {
-            if v.is_finite() {
-                v - relax * v.abs().max(1.0)
-            } else {
-                v
-            }
-        };
-        let relax_hi = |v: f64| {
-            if v.is_finite() {
-                v + relax * v.abs().max(1.0)
-            } else {
-                v
-            }
-        };
+    /// The internal bounds: the user's, each relaxed by `relax` times `max(1, |bound|)` but by
+    /// at most `cap` (IPOPT 3.14 limits the relaxation by `constr_viol_tol`, so that a point on
+    /// a relaxed bound still meets the tolerance against the original one), and the slacks'
+    /// in the constraints' scaling.
+    fn set_bounds(&mut self, relax: f64, cap: f64) {
+        let width = |v: f64| (relax * v.abs().max(1.0)).min(cap);
+        let relax_lo = |v: f64| if v.is_finite() { v - width(v) } else { v };
+        let relax_hi = |v: f64| if v.is_finite() { v + width(v) } else { v };
         let nx = self.nx();
         let ns = self.ineq.len();
         self.lo = vec![f64::NEG_INFINITY; nx + ns];

@@ -174,7 +174,8 @@ pub struct Settings {
     pub slack_bound_push: f64,
     /// Relative push of the slacks into their bounds.
     pub slack_bound_frac: f64,
-    /// Relative relaxation of every bound before the solve.
+    /// Relative relaxation of every bound before the solve (times `max(1, |bound|)`, at most
+    /// `constr_viol_tol`).
     pub bound_relax_factor: f64,
     /// Initial value of the bound multipliers.
     pub bound_mult_init_val: f64,

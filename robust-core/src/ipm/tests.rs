@@ -708,3 +708,40 @@ fn log_shows_header_iterations_summary_and_exit() {
     );
     assert_eq!(lines.last(), Some(&"EXIT: Optimal Solution Found."));
 }
+
+/// A badly scaled problem whose solution sits on a constraint bound of 1e5: `min (x0 - 1e5)^2 +
+/// (x1 - 1e5)^2` (objective gradient 2e5 at the start, scaled by 5e-4) `s.t. x0 + x1 <= 1e5`.
+/// The bound is relaxed by `bound_relax_factor` (1e-8) relative, 1e-3 here; IPOPT limits the
+/// relaxation to `constr_viol_tol`, so that a point the termination test accepts on the relaxed
+/// bound violates the original one by at most that tolerance.
+#[test]
+fn an_optimal_point_violates_a_large_constraint_bound_by_at_most_constr_viol_tol() {
+    let mut p = Dense {
+        n: 2,
+        m: 1,
+        xl: vec![-INF; 2],
+        xu: vec![INF; 2],
+        cl: vec![-INF],
+        cu: vec![1e5],
+        x0: vec![0.0, 0.0],
+        f: |x| (x[0] - 1e5).powi(2) + (x[1] - 1e5).powi(2),
+        grad: |x, g| {
+            g[0] = 2.0 * (x[0] - 1e5);
+            g[1] = 2.0 * (x[1] - 1e5);
+        },
+        c: |x, c| c[0] = x[0] + x[1],
+        jac: |_, j| j.fill(1.0),
+        hess: Some(|_, s, _, h| {
+            h[0] = 2.0 * s;
+            h[3] = 2.0 * s;
+        }),
+    };
+    let settings = Settings::default();
+    let (sol, log) = log_of(&mut p, &settings);
+    assert_eq!(sol.status, Status::Optimal, "{log}");
+    assert!(
+        sol.constraint_violation <= settings.constr_viol_tol,
+        "violation {:e}\n{log}",
+        sol.constraint_violation
+    );
+}
