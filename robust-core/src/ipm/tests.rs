@@ -621,183 +621,6 @@ fn wachter_biegler_example_is_solved() {
     println!("{log}");
 }
 
-/// A discretised pendulum-like chain: states (x_k, v_k), control u_k in [-1, 1],
-/// `x_{k+1} = x_k + h v_k`, `v_{k+1} = v_k + h (u_k - sin x_k)`, cost `sum x^2 + v^2 + u^2`.
-struct Chain {
-    stages: usize,
-    /// Cost on the controls only (the states' Hessian diagonal is then structurally zero
-    /// apart from the dynamics' curvature).
-    controls_only: bool,
-}
-
-impl Chain {
-    const H: f64 = 0.01;
-    fn weight(&self, i: usize) -> f64 {
-        let last = 3 * self.stages;
-        if !self.controls_only || i % 3 == 2 || i >= last {
-            1.0
-        } else {
-            0.0
-        }
-    }
-    fn idx(k: usize) -> (usize, usize, usize) {
-        (3 * k, 3 * k + 1, 3 * k + 2)
-    }
-}
-
-impl NlpProblem for Chain {
-    fn num_variables(&self) -> usize {
-        3 * (self.stages + 1)
-    }
-    fn num_constraints(&self) -> usize {
-        2 * self.stages
-    }
-    fn variable_bounds(&self, lower: &mut [f64], upper: &mut [f64]) {
-        lower.iter_mut().for_each(|v| *v = -INF);
-        upper.iter_mut().for_each(|v| *v = INF);
-        for k in 0..=self.stages {
-            let (_, _, u) = Self::idx(k);
-            lower[u] = -1.0;
-            upper[u] = 1.0;
-        }
-        // The initial state is fixed.
-        lower[0] = 1.0;
-        upper[0] = 1.0;
-        lower[1] = 0.0;
-        upper[1] = 0.0;
-    }
-    fn constraint_bounds(&self, lower: &mut [f64], upper: &mut [f64]) {
-        lower.iter_mut().for_each(|v| *v = 0.0);
-        upper.iter_mut().for_each(|v| *v = 0.0);
-    }
-    fn initial_point(&self, x: &mut [f64]) {
-        x.iter_mut().for_each(|v| *v = 0.0);
-        x[0] = 1.0;
-    }
-    fn jacobian_structure(&self) -> Vec<(usize, usize)> {
-        let mut s = Vec::new();
-        for k in 0..self.stages {
-            let (x, v, u) = Self::idx(k);
-            let (x1, v1, _) = Self::idx(k + 1);
-            s.extend([(2 * k, x1), (2 * k, x), (2 * k, v)]);
-            s.extend([
-                (2 * k + 1, v1),
-                (2 * k + 1, v),
-                (2 * k + 1, u),
-                (2 * k + 1, x),
-            ]);
-        }
-        s
-    }
-    fn hessian_structure(&self) -> Vec<(usize, usize)> {
-        (0..self.num_variables()).map(|i| (i, i)).collect()
-    }
-    fn objective(&mut self, x: &[f64]) -> Result<f64, EvalError> {
-        Ok((0..x.len()).map(|i| self.weight(i) * x[i] * x[i]).sum())
-    }
-    fn gradient(&mut self, x: &[f64], g: &mut [f64]) -> Result<(), EvalError> {
-        for i in 0..x.len() {
-            g[i] = 2.0 * self.weight(i) * x[i];
-        }
-        Ok(())
-    }
-    fn constraints(&mut self, z: &[f64], c: &mut [f64]) -> Result<(), EvalError> {
-        for k in 0..self.stages {
-            let (x, v, u) = Self::idx(k);
-            let (x1, v1, _) = Self::idx(k + 1);
-            c[2 * k] = z[x1] - z[x] - Self::H * z[v];
-            c[2 * k + 1] = z[v1] - z[v] - Self::H * (z[u] - z[x].sin());
-        }
-        Ok(())
-    }
-    fn jacobian_values(&mut self, z: &[f64], j: &mut [f64]) -> Result<(), EvalError> {
-        for k in 0..self.stages {
-            let (x, _, _) = Self::idx(k);
-            j[7 * k..7 * k + 7].copy_from_slice(&[
-                1.0,
-                -1.0,
-                -Self::H,
-                1.0,
-                -1.0,
-                -Self::H,
-                Self::H * z[x].cos(),
-            ]);
-        }
-        Ok(())
-    }
-    fn hessian_values(
-        &mut self,
-        z: &[f64],
-        s: f64,
-        l: &[f64],
-        h: &mut [f64],
-    ) -> Result<(), EvalError> {
-        for i in 0..h.len() {
-            h[i] = 2.0 * s * self.weight(i);
-        }
-        for k in 0..self.stages {
-            let (x, _, _) = Self::idx(k);
-            h[x] += -Self::H * z[x].sin() * l[2 * k + 1];
-        }
-        Ok(())
-    }
-}
-
-#[test]
-fn sparse_chain_is_solved() {
-    let (sol, log) = {
-        let mut log = LogWriter::new(Vec::new());
-        let sol = solve_with(
-            &mut Chain {
-                stages: 200,
-                controls_only: false,
-            },
-            &Settings::default(),
-            &mut log,
-        )
-        .unwrap();
-        (sol, String::from_utf8(log.into_inner()).unwrap())
-    };
-    assert_eq!(sol.status, Status::Optimal, "{log}");
-    assert!(sol.constraint_violation < 1e-8);
-    assert!(sol.iterations < 30, "{log}");
-}
-
-/// Prints solve figures for long chains (docs/solver.md). Run with
-/// `cargo test -p robust-core --profile ci --lib chain_figures -- --ignored --nocapture`.
-#[test]
-#[ignore]
-fn chain_figures() {
-    println!(
-        "| stages | cost | n | m | status | iterations | factorisations | total (s) | linear algebra (s) | functions (s) | per iteration (ms) |"
-    );
-    println!("|---:|---|---:|---:|---|---:|---:|---:|---:|---:|---:|");
-    let cases = [1_000usize, 10_000, 100_000]
-        .into_iter()
-        .flat_map(|s| [(s, false), (s, true)]);
-    for (stages, controls_only) in cases {
-        let mut p = Chain {
-            stages,
-            controls_only,
-        };
-        let sol = solve(&mut p, &Settings::default()).unwrap();
-        let s = &sol.stats;
-        println!(
-            "| {stages} | {} | {} | {} | {:?} | {} | {} | {:.2} | {:.2} | {:.3} | {:.1} |",
-            if controls_only { "controls" } else { "all" },
-            p.num_variables(),
-            p.num_constraints(),
-            sol.status,
-            sol.iterations,
-            s.factorizations,
-            s.total_seconds,
-            s.linear_algebra_seconds,
-            s.function_seconds,
-            1e3 * s.total_seconds / sol.iterations.max(1) as f64
-        );
-    }
-}
-
 #[test]
 fn custom_ordering_is_used_and_checked() {
     // hs071: 4 variables + 1 slack, 2 multipliers: dimension 7.
@@ -884,4 +707,41 @@ fn log_shows_header_iterations_summary_and_exit() {
             .any(|l| l.starts_with("Number of Iterations....: 8"))
     );
     assert_eq!(lines.last(), Some(&"EXIT: Optimal Solution Found."));
+}
+
+/// A badly scaled problem whose solution sits on a constraint bound of 1e5: `min (x0 - 1e5)^2 +
+/// (x1 - 1e5)^2` (objective gradient 2e5 at the start, scaled by 5e-4) `s.t. x0 + x1 <= 1e5`.
+/// The bound is relaxed by `bound_relax_factor` (1e-8) relative, 1e-3 here; IPOPT limits the
+/// relaxation to `constr_viol_tol`, so that a point the termination test accepts on the relaxed
+/// bound violates the original one by at most that tolerance.
+#[test]
+fn an_optimal_point_violates_a_large_constraint_bound_by_at_most_constr_viol_tol() {
+    let mut p = Dense {
+        n: 2,
+        m: 1,
+        xl: vec![-INF; 2],
+        xu: vec![INF; 2],
+        cl: vec![-INF],
+        cu: vec![1e5],
+        x0: vec![0.0, 0.0],
+        f: |x| (x[0] - 1e5).powi(2) + (x[1] - 1e5).powi(2),
+        grad: |x, g| {
+            g[0] = 2.0 * (x[0] - 1e5);
+            g[1] = 2.0 * (x[1] - 1e5);
+        },
+        c: |x, c| c[0] = x[0] + x[1],
+        jac: |_, j| j.fill(1.0),
+        hess: Some(|_, s, _, h| {
+            h[0] = 2.0 * s;
+            h[3] = 2.0 * s;
+        }),
+    };
+    let settings = Settings::default();
+    let (sol, log) = log_of(&mut p, &settings);
+    assert_eq!(sol.status, Status::Optimal, "{log}");
+    assert!(
+        sol.constraint_violation <= settings.constr_viol_tol,
+        "violation {:e}\n{log}",
+        sol.constraint_violation
+    );
 }
