@@ -24,7 +24,7 @@ pub fn simulate(args: &SimulateArgs) -> Result<(), CliError> {
 }
 
 /// Runs `visitor` on the registered model or on the model file's.
-fn visit<V: ModelVisitor<Output = Result<(), CliError>>>(
+pub(crate) fn visit<V: ModelVisitor<Output = Result<(), CliError>>>(
     args: &ProblemArgs,
     visitor: V,
 ) -> Result<(), CliError> {
@@ -98,7 +98,7 @@ impl ModelVisitor for Simulate<'_> {
             let disc =
                 robust_core::derivatives::Discretization::new(scenario.integrator, scenario.dt)?;
             let plant = robust_models::plants::build(
-                &args.problem.model,
+                &args.problem.model_name(),
                 model.clone(),
                 disc,
                 &args.plant,
@@ -190,7 +190,7 @@ fn export_kkt<M: Model<NX, NU>, const NX: usize, const NU: usize>(
     dir: &Path,
 ) -> Result<Vec<PathBuf>, CliError> {
     let resolved = scenario
-        .resolve::<NX, NU>(M::info())
+        .resolve::<NX, NU>(model.model_info())
         .map_err(TrajectoryError::from)?;
     let mut program = TrajectoryProblem::new(model.clone(), resolved);
     let ipm = &solution.ipm;

@@ -101,7 +101,7 @@ where
         &disc,
         &solution.states,
         &solution.controls,
-        &lqr_weights::<M, NX, NU>(scenario),
+        &lqr_weights(model, scenario),
     )?;
     let closed_loop = match &solution.policy {
         Some(p) => sim::Policy::Parametric(p.clone()),

@@ -72,7 +72,7 @@ struct LearnReport {
 
 /// `robust learn <MODEL>`.
 pub fn run(args: &LearnArgs) -> Result<(), CliError> {
-    robust_models::visit(&args.problem.model, Learn(args))?
+    crate::commands::visit(&args.problem, Learn(args))
 }
 
 struct Learn<'a>(&'a LearnArgs);
@@ -90,7 +90,7 @@ impl ModelVisitor for Learn<'_> {
         let solver = problem::settings(&args.problem)?;
         let disc = Discretization::new(scenario.integrator, scenario.dt)?;
         let plant =
-            robust_models::plants::build(&args.problem.model, model.clone(), disc, &args.plant)?;
+            robust_models::plants::build(&args.problem.model_name(), model.clone(), disc, &args.plant)?;
         if let Some(dir) = &args.problem.out {
             std::fs::create_dir_all(dir).map_err(|source| CliError::CreateDir {
                 path: dir.clone(),
@@ -113,8 +113,8 @@ impl ModelVisitor for Learn<'_> {
         settings.rollouts = args.rollouts;
         settings.confidence = args.confidence;
         settings.gp.inducing = args.inducing;
-        let lqr = crate::evaluate::lqr_weights::<M, NX, NU>(&scenario);
-        println!("model        {}", args.problem.model);
+        let lqr = crate::evaluate::lqr_weights(&model, &scenario);
+        println!("model        {}", args.problem.model_name());
         let described = plant.describe();
         println!(
             "plant        {}",
@@ -145,7 +145,7 @@ impl ModelVisitor for Learn<'_> {
             learned.episodes.iter().map(|e| e.record.clone()).collect();
         if let Some(path) = &args.problem.json {
             let report = LearnReport {
-                model: args.problem.model.clone(),
+                model: args.problem.model_name(),
                 plant: described,
                 plant_options: args.plant.clone(),
                 rollouts: args.rollouts,
