@@ -39,19 +39,29 @@ pub(super) enum Var {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Cols {
     /// `start..start + len` in every row.
-    Span(usize),
+    Span,
     /// Column `start + i` alone.
     Diagonal,
     /// `start..=start + i`: with the rows, a lower triangle.
     Triangle,
 }
 
+/// A segment of columns, kept small: blocks are built for every stage at every evaluation.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 struct Segment {
-    var: Var,
     start: usize,
+    /// Columns of a span (unused otherwise).
+    len: u32,
+    var: Var,
     cols: Cols,
 }
+
+const BLANK: Segment = Segment {
+    start: 0,
+    len: 0,
+    var: Var::State,
+    cols: Cols::Diagonal,
+};
 
 /// One entry of a block as the values see it: row `i` of the block, column `j` of segment
 /// `var` (for a diagonal segment `j = i`).
@@ -77,57 +87,66 @@ pub(super) struct Block {
 }
 
 impl Block {
+    #[inline(always)]
     fn new(row0: usize, rows: usize) -> Self {
-        let blank = Segment {
-            var: Var::State,
-            start: 0,
-            cols: Cols::Diagonal,
-        };
         Block {
             row0,
             rows,
-            segments: [blank; MAX_SEGMENTS],
+            segments: [BLANK; MAX_SEGMENTS],
             count: 0,
         }
     }
 
-    fn with(mut self, var: Var, start: usize, cols: Cols) -> Self {
-        self.segments[self.count] = Segment { var, start, cols };
+    #[inline(always)]
+    fn with(mut self, var: Var, start: usize, len: usize, cols: Cols) -> Self {
+        // At most MAX_SEGMENTS per block, by construction of the stage blocks.
+        self.segments[self.count] = Segment {
+            start,
+            len: len as u32,
+            var,
+            cols,
+        };
         self.count += 1;
         self
     }
 
     /// Adds the columns `start..start + len` of `var` to every row.
+    #[inline(always)]
     fn span(self, var: Var, start: usize, len: usize) -> Self {
-        self.with(var, start, Cols::Span(len))
+        self.with(var, start, len, Cols::Span)
     }
 
     /// Adds column `start + i` of `var` to row `i`.
+    #[inline(always)]
     fn diagonal(self, var: Var, start: usize) -> Self {
-        self.with(var, start, Cols::Diagonal)
+        self.with(var, start, 1, Cols::Diagonal)
     }
 
     /// A lower triangle over `len` variables of `var` from `start`: rows and columns alike.
+    #[inline(always)]
     fn triangle(var: Var, start: usize, len: usize) -> Self {
-        Block::new(start, len).with(var, start, Cols::Triangle)
+        Block::new(start, len).with(var, start, len, Cols::Triangle)
     }
 
     /// Rows `row0..` against the columns `start..start + len` of `var`.
+    #[inline(always)]
     fn dense(row0: usize, rows: usize, var: Var, start: usize, len: usize) -> Self {
         Block::new(row0, rows).span(var, start, len)
     }
 
+    #[inline(always)]
     fn segments(&self) -> &[Segment] {
         &self.segments[..self.count]
     }
 
     /// Number of entries.
+    #[inline(always)]
     pub(super) fn len(&self) -> usize {
         let r = self.rows;
         self.segments()
             .iter()
             .map(|s| match s.cols {
-                Cols::Span(n) => r * n,
+                Cols::Span => r * s.len as usize,
                 Cols::Diagonal => r,
                 Cols::Triangle => r * (r + 1) / 2,
             })
@@ -139,17 +158,17 @@ impl Block {
     fn walk(&self, mut f: impl FnMut(usize, usize, Entry)) {
         for i in 0..self.rows {
             for s in self.segments() {
-                let (first, n) = match s.cols {
-                    Cols::Span(n) => (s.start, n),
-                    Cols::Diagonal => (s.start + i, 1),
-                    Cols::Triangle => (s.start, i + 1),
+                // Columns `first + j` for `j < n`, named `j0 + j` within the segment.
+                let (first, n, j0) = match s.cols {
+                    Cols::Span => (s.start, s.len as usize, 0),
+                    Cols::Diagonal => (s.start + i, 1, i),
+                    Cols::Triangle => (s.start, i + 1, 0),
                 };
                 for j in 0..n {
-                    let j_in = if s.cols == Cols::Diagonal { i } else { j };
                     let e = Entry {
                         i,
                         var: s.var,
-                        j: j_in,
+                        j: j0 + j,
                     };
                     f(self.row0 + i, first + j, e);
                 }
@@ -158,6 +177,7 @@ impl Block {
     }
 
     /// Appends the `(row, column)` of every entry, in order.
+    #[inline(always)]
     fn push_structure(&self, s: &mut Vec<(usize, usize)>) {
         self.walk(|r, c, _| s.push((r, c)));
     }
@@ -192,8 +212,9 @@ pub(super) enum JacobianBlock {
     Defects,
     /// The path constraints over `(x_k, u_k)`.
     Path,
-    /// The paper's row over `(x_k, u_k)`, the gain and (epigraph) the slack.
-    Robust,
+    /// The paper's row over `(x_k, u_k)`, the gain and (epigraph) the slack, of the `i`-th
+    /// robust stage.
+    Robust(usize),
     /// The propagation rows: `E_k` (from `k = 1`), `(x_k, u_k)`, `E_{k+1}`'s identity, the gain.
     Propagation,
     /// Margin row `i`: its control, that control's row of the gain, `E_k` (from `k = 1`).
@@ -234,30 +255,38 @@ impl Layout {
         [self.terminal_block().map_or(0, |b| b.len())]
     }
 
-    /// The blocks of stage `k`'s Jacobian rows, in the order of their entries.
-    pub(super) fn jacobian_blocks(
-        &self,
-        k: usize,
-    ) -> impl Iterator<Item = (JacobianBlock, Block)> + '_ {
+    /// Calls `f(what, block)` for each block of stage `k`'s Jacobian rows, in the order of
+    /// their entries: the one description of them that the structure, the offsets and the
+    /// values walk.
+    #[inline(always)]
+    pub(super) fn visit_jacobian_blocks(&self, k: usize, mut f: impl FnMut(JacobianBlock, &Block)) {
         let (nx, ns) = (self.nx, self.nx + self.nu);
         let (z, r0, gain) = (self.state_index(k), self.row[k], self.gain_col(k));
         let ek = self.ellipsoid_index(k);
         let defects = Block::new(r0, nx)
             .span(Var::Stage, z, ns)
             .diagonal(Var::NextState, self.state_index(k + 1));
-        let path = (self.ng > 0).then(|| Block::dense(r0 + nx, self.ng, Var::Stage, z, ns));
-        let robust = self.has_robust_row(k).then(|| {
+        f(JacobianBlock::Defects, &defects);
+        if self.ng > 0 {
+            f(
+                JacobianBlock::Path,
+                &Block::dense(r0 + nx, self.ng, Var::Stage, z, ns),
+            );
+        }
+        if let Some(i) = self.robust_index(k)
+            && self.has_robust_row(k)
+        {
             let row = Block::new(r0 + nx + self.ng, 1)
                 .span(Var::Stage, z, ns)
                 .span(Var::Gain, gain, self.nw);
-            match self.robust_index(k) {
-                Some(i) if self.form == RobustForm::Epigraph => {
-                    row.span(Var::Slack, self.slack0 + i, 1)
-                }
-                _ => row,
-            }
-        });
-        let propagation = (self.ne > 0).then(|| {
+            let row = if self.form == RobustForm::Epigraph {
+                row.span(Var::Slack, self.slack0 + i, 1)
+            } else {
+                row
+            };
+            f(JacobianBlock::Robust(i), &row);
+        }
+        if self.ne > 0 {
             let mut rows = Block::new(self.propagation_row(k), self.ne);
             if let Some(e) = ek {
                 rows = rows.span(Var::Ellipsoid, e, self.ne);
@@ -266,10 +295,13 @@ impl Layout {
             if let Some(e) = self.ellipsoid_index(k + 1) {
                 rows = rows.diagonal(Var::NextEllipsoid, e);
             }
-            rows.span(Var::Gain, gain, self.nw)
-        });
+            f(
+                JacobianBlock::Propagation,
+                &rows.span(Var::Gain, gain, self.nw),
+            );
+        }
         let m0 = self.margin_row(k);
-        let margins = self.margin.iter().enumerate().map(move |(i, mr)| {
+        for (i, mr) in self.margin.iter().enumerate() {
             let row = Block::new(m0 + i, 1)
                 .span(Var::Control, z + nx + mr.control, 1)
                 .span(Var::Gain, gain + mr.control * nx, nx);
@@ -277,22 +309,15 @@ impl Layout {
                 Some(e) => row.span(Var::Ellipsoid, e, self.ne),
                 None => row,
             };
-            (JacobianBlock::Margin(i), row)
-        });
-        [
-            Some((JacobianBlock::Defects, defects)),
-            path.map(|b| (JacobianBlock::Path, b)),
-            robust.map(|b| (JacobianBlock::Robust, b)),
-            propagation.map(|b| (JacobianBlock::Propagation, b)),
-        ]
-        .into_iter()
-        .flatten()
-        .chain(margins)
+            f(JacobianBlock::Margin(i), &row);
+        }
     }
 
     /// Number of Jacobian entries of stage `k`.
     pub(super) fn jacobian_len(&self, k: usize) -> usize {
-        self.jacobian_blocks(k).map(|(_, b)| b.len()).sum()
+        let mut n = 0;
+        self.visit_jacobian_blocks(k, |_, b| n += b.len());
+        n
     }
 
     /// Calls `f(what, block, values)` for each block of stage `k`'s Jacobian rows, with
@@ -305,11 +330,11 @@ impl Layout {
         mut f: impl FnMut(JacobianBlock, &Block, &mut [f64]),
     ) {
         let mut p = 0;
-        for (what, block) in self.jacobian_blocks(k) {
+        self.visit_jacobian_blocks(k, |what, block| {
             let n = block.len();
-            f(what, &block, &mut out[p..p + n]);
+            f(what, block, &mut out[p..p + n]);
             p += n;
-        }
+        });
         debug_assert_eq!(p, out.len());
     }
 
@@ -318,9 +343,7 @@ impl Layout {
         let mut s = Vec::with_capacity(self.jac_nnz);
         self.initial_block().push_structure(&mut s);
         for k in 0..self.horizon {
-            for (_, block) in self.jacobian_blocks(k) {
-                block.push_structure(&mut s);
-            }
+            self.visit_jacobian_blocks(k, |_, block| block.push_structure(&mut s));
         }
         if let Some(block) = self.terminal_block() {
             block.push_structure(&mut s);
@@ -354,46 +377,45 @@ impl Layout {
         ]
     }
 
-    /// The blocks of stage `k`'s Hessian entries, in order.
-    pub(super) fn hessian_blocks(
-        &self,
-        k: usize,
-    ) -> impl Iterator<Item = (HessianBlock, Block)> + '_ {
+    /// Calls `f(what, block)` for each block of stage `k`'s Hessian entries, in order: the one
+    /// description of them.
+    #[inline(always)]
+    pub(super) fn visit_hessian_blocks(&self, k: usize, mut f: impl FnMut(HessianBlock, &Block)) {
         let (ns, ne, nw) = (self.nx + self.nu, self.ne, self.nw);
         let (z, g) = (self.state_index(k), self.gain_col(k));
-        let ek = self.ellipsoid_index(k);
-        [
-            Some((HessianBlock::Stage, Block::triangle(Var::Stage, z, ns))),
-            self.has_wz(k).then(|| {
-                (
-                    HessianBlock::GainStage,
-                    Block::dense(g, nw, Var::Stage, z, ns),
-                )
-            }),
-            ek.map(|e| {
-                let b = Block::dense(z, ns, Var::Ellipsoid, e, ne);
-                (HessianBlock::StageEllipsoid, b)
-            }),
-            ek.map(|e| {
-                let b = Block::dense(g, nw, Var::Ellipsoid, e, ne);
-                (HessianBlock::GainEllipsoid, b)
-            }),
-            ek.filter(|_| !self.margin.is_empty()).map(|e| {
-                (
+        f(HessianBlock::Stage, &Block::triangle(Var::Stage, z, ns));
+        if self.has_wz(k) {
+            f(
+                HessianBlock::GainStage,
+                &Block::dense(g, nw, Var::Stage, z, ns),
+            );
+        }
+        if let Some(e) = self.ellipsoid_index(k) {
+            f(
+                HessianBlock::StageEllipsoid,
+                &Block::dense(z, ns, Var::Ellipsoid, e, ne),
+            );
+            f(
+                HessianBlock::GainEllipsoid,
+                &Block::dense(g, nw, Var::Ellipsoid, e, ne),
+            );
+            if !self.margin.is_empty() {
+                f(
                     HessianBlock::Ellipsoid,
-                    Block::triangle(Var::Ellipsoid, e, ne),
-                )
-            }),
-            self.has_kk(k)
-                .then(|| (HessianBlock::OwnGain, self.gain_block(k))),
-        ]
-        .into_iter()
-        .flatten()
+                    &Block::triangle(Var::Ellipsoid, e, ne),
+                );
+            }
+        }
+        if self.has_kk(k) {
+            f(HessianBlock::OwnGain, &self.gain_block(k));
+        }
     }
 
     /// Number of Hessian entries of stage `k`.
     pub(super) fn hessian_len(&self, k: usize) -> usize {
-        self.hessian_blocks(k).map(|(_, b)| b.len()).sum()
+        let mut n = 0;
+        self.visit_hessian_blocks(k, |_, b| n += b.len());
+        n
     }
 
     /// Calls `f(what, block, values)` for each block of stage `k`'s Hessian entries, with
@@ -406,11 +428,11 @@ impl Layout {
         mut f: impl FnMut(HessianBlock, &Block, &mut [f64]),
     ) {
         let mut p = 0;
-        for (what, block) in self.hessian_blocks(k) {
+        self.visit_hessian_blocks(k, |what, block| {
             let n = block.len();
-            f(what, &block, &mut out[p..p + n]);
+            f(what, block, &mut out[p..p + n]);
             p += n;
-        }
+        });
         debug_assert_eq!(p, out.len());
     }
 
@@ -418,9 +440,7 @@ impl Layout {
     pub(super) fn hessian_structure(&self) -> Vec<(usize, usize)> {
         let mut s = Vec::with_capacity(self.hess_nnz);
         for k in 0..self.horizon {
-            for (_, block) in self.hessian_blocks(k) {
-                block.push_structure(&mut s);
-            }
+            self.visit_hessian_blocks(k, |_, block| block.push_structure(&mut s));
         }
         self.terminal_hessian_block().push_structure(&mut s);
         self.border_block().push_structure(&mut s);
@@ -564,29 +584,21 @@ mod tests {
             let hess = lay.hessian_structure();
             for k in 0..lay.horizon {
                 let mut p = lay.jac[k];
-                for (what, block) in lay.jacobian_blocks(k) {
+                lay.visit_jacobian_blocks(k, |what, block| {
                     let mut s = Vec::new();
                     block.push_structure(&mut s);
                     assert_eq!(s.len(), block.len(), "{name}: {what:?} at stage {k}");
-                    assert_eq!(
-                        &jac[p..p + s.len()],
-                        &s[..],
-                        "{name}: {what:?} at stage {k}"
-                    );
+                    assert_eq!(&jac[p..p + s.len()], &s[..], "{name}: {what:?} at {k}");
                     p += s.len();
-                }
+                });
                 let mut p = lay.hess[k];
-                for (what, block) in lay.hessian_blocks(k) {
+                lay.visit_hessian_blocks(k, |what, block| {
                     let mut s = Vec::new();
                     block.push_structure(&mut s);
                     assert_eq!(s.len(), block.len(), "{name}: {what:?} at stage {k}");
-                    assert_eq!(
-                        &hess[p..p + s.len()],
-                        &s[..],
-                        "{name}: {what:?} at stage {k}"
-                    );
+                    assert_eq!(&hess[p..p + s.len()], &s[..], "{name}: {what:?} at {k}");
                     p += s.len();
-                }
+                });
             }
         }
     }
@@ -596,7 +608,7 @@ mod tests {
         let block = Block::new(10, 3)
             .span(Var::Stage, 0, 2)
             .diagonal(Var::NextState, 5)
-            .with(Var::Gain, 20, Cols::Triangle);
+            .with(Var::Gain, 20, 3, Cols::Triangle);
         let mut s = Vec::new();
         block.push_structure(&mut s);
         let mut values = vec![0.0; block.len()];

@@ -240,13 +240,12 @@ where
                         }
                     });
                 }
-                JacobianBlock::Robust => {
+                JacobianBlock::Robust(i) => {
                     let sign = if self.res.form == RobustForm::Epigraph {
                         -1.0
                     } else {
                         1.0
                     };
-                    let i = self.lay.robust_index(k).unwrap_or_default();
                     let rd = &self.rob[i];
                     block.write(out, |e| match e.var {
                         Var::Stage if e.j < NX => sign * rd.grad_x[e.j],
