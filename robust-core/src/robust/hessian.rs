@@ -253,9 +253,9 @@ fn second_with_curvature<M: Model<NX, NU>, const NX: usize, const NU: usize>(
 /// the cost of the curvature alone). At a repeated top eigenvalue the exact Hessian falls back
 /// to Gauss-Newton, so only the second derivatives are computed. For a smoothed spectrum the
 /// curvature is the shares' sum `sum_j p_j` of each direction's, one pass per direction whose
-/// share exceeds `1e-20` (the one [`smoothed_hessian`] takes). `first` holds `F`, `A`, `B`
-/// at the same point, from [`jacobians`](crate::derivatives::jacobians), and `spectrum` comes
-/// from [`spectrum`] there with `gain`.
+/// share exceeds `1e-20` (the one [`smoothed_hessian`](super::smoothed_hessian) takes).
+/// `first` holds `F`, `A`, `B` at the same point, from [`jacobians`](crate::derivatives::jacobians), and `spectrum` comes
+/// from [`spectrum`](super::spectrum) there with `gain`.
 #[allow(clippy::too_many_arguments)]
 pub fn second_derivatives_with_curvature<M: Model<NX, NU>, const NX: usize, const NU: usize>(
     model: &M,
@@ -309,7 +309,7 @@ pub fn second_derivatives_with_curvature<M: Model<NX, NU>, const NX: usize, cons
 
 /// The exact Hessian of `d_max` at `(x_k, u_k, W)` where the top eigenvalue is simple.
 ///
-/// `rd` must come from [`derivatives`] at the same point, with `sd` its second derivatives.
+/// `rd` must come from [`derivatives`](super::derivatives) at the same point, with `sd` its second derivatives.
 /// At a top cluster of more than one eigenvalue `d_max` has no Hessian; the Gauss-Newton
 /// Hessian of the cluster average is returned instead (and [`RobustHessian::is_exact`] says so).
 #[allow(clippy::too_many_arguments)]

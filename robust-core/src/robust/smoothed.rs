@@ -86,7 +86,7 @@ impl<const NX: usize, const NU: usize> StageHessian<NX, NU> for SmoothedHessian<
     }
 }
 
-/// The Hessian of the smoothed maximum ([`Spectrum::value`] with a width `mu > 0`) at
+/// The Hessian of the smoothed maximum ([`Spectrum::value`](super::Spectrum::value) with a width `mu > 0`) at
 /// `(x_k, u_k, W)`, by Lewis' formula for a spectral function:
 ///
 /// ```text
@@ -96,14 +96,15 @@ impl<const NX: usize, const NU: usize> StageHessian<NX, NU> for SmoothedHessian<
 ///
 /// with `p` the shares, `e_ij = v_i^T dH v_j`, `g_j = e_jj` the gradient of `lambda_j` and `g`
 /// the term's gradient. The first sum is the shares' Gauss-Newton Hessian `2 J_j^T P J_j` plus,
-/// with `curvature` (from [`second_derivatives_with_curvature`] for the same smoothed spectrum),
+/// with `curvature` (from [`second_derivatives_with_curvature`](super::second_derivatives_with_curvature) for the same smoothed spectrum),
 /// the shares' curvature of `M w_j`; without it the result is the exact Hessian of the smoothed
 /// maximum of `M` linearised at the point, which is convex, so positive semidefinite (the
 /// Gauss-Newton mode). The divided differences are taken as `p_i (1 - exp(-gap / mu)) / gap`,
 /// which does not cancel and tends to `p_i / mu` at a tie, where the formula stays exact.
 ///
-/// `rd` must come from [`derivatives_with_spectrum`] (or [`derivatives`]) with the smoothed
-/// spectrum, and `sd` be its second derivatives.
+/// `rd` must come from [`derivatives_with_spectrum`](super::derivatives_with_spectrum) (or
+/// [`derivatives`](super::derivatives)) with the smoothed spectrum, and `sd` be its second
+/// derivatives.
 pub fn smoothed_hessian<const NX: usize, const NU: usize>(
     sd: &SecondDerivatives<NX, NU>,
     gain: &SMatrix<f64, NU, NX>,
