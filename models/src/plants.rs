@@ -66,7 +66,7 @@ pub fn build<M: Model<NX, NU>, const NX: usize, const NU: usize>(
     let mut plant = SimulatedPlant::new(model, disc);
     let mut effects = Vec::new();
     for (name, value) in expand(model_name, assignments)? {
-        if M::info().param_index(&name).is_some() {
+        if plant.model.model_info().param_index(&name).is_some() {
             plant.model.set_param(&name, value)?;
             continue;
         }
@@ -91,9 +91,9 @@ pub fn build<M: Model<NX, NU>, const NX: usize, const NU: usize>(
     }
     // Effects read the plant's parameter values, whatever the order of the options.
     let params = plant.model.params();
+    let info = plant.model.model_info();
     let p = |n: &str| {
-        M::info()
-            .param_index(n)
+        info.param_index(n)
             .and_then(|i| params.get(i).copied())
             .unwrap_or(f64::NAN)
     };

@@ -89,8 +89,12 @@ impl ModelVisitor for Learn<'_> {
             .map_err(robust_core::transcription::TrajectoryError::from)?;
         let solver = problem::settings(&args.problem)?;
         let disc = Discretization::new(scenario.integrator, scenario.dt)?;
-        let plant =
-            robust_models::plants::build(&args.problem.model_name(), model.clone(), disc, &args.plant)?;
+        let plant = robust_models::plants::build(
+            &args.problem.model_name(),
+            model.clone(),
+            disc,
+            &args.plant,
+        )?;
         if let Some(dir) = &args.problem.out {
             std::fs::create_dir_all(dir).map_err(|source| CliError::CreateDir {
                 path: dir.clone(),
@@ -163,7 +167,7 @@ impl ModelVisitor for Learn<'_> {
             println!("report       {}", path.display());
         }
         if let Some(dir) = &args.problem.out {
-            for file in figures::<M, NX, NU>(dir, &scenario, &learned.episodes, args.confidence)? {
+            for file in figures(&model, dir, &scenario, &learned.episodes, args.confidence)? {
                 println!("figure       {}", file.display());
             }
         }
@@ -305,6 +309,7 @@ impl<const NX: usize, const NU: usize> LearnObserver<NX, NU> for Progress {
 /// The final errors over the episodes, and the learned ellipsoids' half-axes along the
 /// trajectory (one panel per state, one curve per learning episode).
 fn figures<M: Model<NX, NU>, const NX: usize, const NU: usize>(
+    model: &M,
     dir: &std::path::Path,
     scenario: &Scenario,
     episodes: &[EpisodeOutcome<NX, NU>],
@@ -371,7 +376,8 @@ fn figures<M: Model<NX, NU>, const NX: usize, const NU: usize>(
             .iter()
             .map(|e| format!("episode {}", e.record.episode))
             .collect(),
-        panels: M::info()
+        panels: model
+            .model_info()
             .states
             .iter()
             .enumerate()

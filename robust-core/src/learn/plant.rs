@@ -52,7 +52,7 @@ impl<M: Model<NX, NU>, const NX: usize, const NU: usize> Plant<NX, NU> for Model
     type Memory = ();
 
     fn info(&self) -> &'static ModelInfo {
-        M::info()
+        self.model.model_info()
     }
 
     fn start(&self, _x0: &[f64; NX]) {}
@@ -190,7 +190,7 @@ impl<M: Model<NX, NU>, const NX: usize, const NU: usize> Plant<NX, NU> for Simul
     type Memory = ActuatorState<NU>;
 
     fn info(&self) -> &'static ModelInfo {
-        M::info()
+        self.model.model_info()
     }
 
     fn start(&self, _x0: &[f64; NX]) -> ActuatorState<NU> {

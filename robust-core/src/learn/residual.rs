@@ -264,6 +264,10 @@ impl<M: Model<NX, NU>, const NX: usize, const NU: usize> Model<NX, NU> for Resid
         M::info()
     }
 
+    fn model_info(&self) -> &'static ModelInfo {
+        self.base.model_info()
+    }
+
     fn params(&self) -> Vec<f64> {
         self.base.params()
     }
