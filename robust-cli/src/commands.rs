@@ -3,6 +3,8 @@
 use crate::args::{ProblemArgs, SimulateArgs, SolveArgs};
 use crate::error::CliError;
 use crate::{evaluate, model_file, problem};
+use robust_core::derivatives::Discretization;
+use robust_core::learn::SimulatedPlant;
 use robust_core::report::{SimulationReport, SolveReport, status_name};
 use robust_core::sim::{MonteCarloSettings, Saturation};
 use robust_core::sparse::{NlpMatrices, Point};
@@ -90,21 +92,16 @@ impl ModelVisitor for Simulate<'_> {
         if args.samples == 0 {
             return Err(robust_core::sim::SimError::NoSamples.into());
         }
+        // A bad plant option fails before a possibly long solve.
+        let plant = plant_for(&model, args)?;
         let (model, scenario, solution) = solve_problem(model, &args.problem)?;
         let settings = monte_carlo_settings(&scenario, args.samples, args.seed, args.saturate);
-        let evaluation = if args.plant.is_empty() {
-            evaluate::run(&model, &scenario, &solution, &settings)?
-        } else {
-            let disc =
-                robust_core::derivatives::Discretization::new(scenario.integrator, scenario.dt)?;
-            let plant = robust_models::plants::build(
-                &args.problem.model_name(),
-                model.clone(),
-                disc,
-                &args.plant,
-            )?;
-            println!("plant        {}", plant.describe().join("; "));
-            evaluate::run_on_plant(&plant, &model, &scenario, &solution, &settings)?
+        let evaluation = match &plant {
+            None => evaluate::run(&model, &scenario, &solution, &settings)?,
+            Some(plant) => {
+                println!("plant        {}", plant.describe().join("; "));
+                evaluate::run_on_plant(plant, &model, &scenario, &solution, &settings)?
+            }
         };
         let label = match &solution.policy {
             Some(p) => format!("closed loop {}", p.name()),
@@ -143,6 +140,27 @@ impl ModelVisitor for Simulate<'_> {
         }
         converged(&solution)
     }
+}
+
+/// The plant of `simulate --plant ...`: the configured model with the plant's options, on the
+/// scenario's time step; `None` without `--plant`.
+fn plant_for<M: Model<NX, NU>, const NX: usize, const NU: usize>(
+    model: &M,
+    args: &SimulateArgs,
+) -> Result<Option<SimulatedPlant<M>>, CliError> {
+    if args.plant.is_empty() {
+        return Ok(None);
+    }
+    let model = problem::configure(model.clone(), &args.problem.params)?;
+    let scenario = problem::scenario(&args.problem)?;
+    let disc = Discretization::new(scenario.integrator, scenario.dt)?;
+    let name = args.problem.model_name();
+    Ok(Some(robust_models::plants::build(
+        &name,
+        model,
+        disc,
+        &args.plant,
+    )?))
 }
 
 /// Configure the model and the scenario from the options, solve and print the summary.

@@ -81,6 +81,14 @@ fn bad_plant_options_are_one_line_errors() {
     );
     let o = robust(&["learn", "pendulum", "--plant", "lag"]);
     assert!(String::from_utf8_lossy(&o.stderr).contains("not NAME=VALUE"));
+    // simulate refuses it before the solve: no iteration log, no summary.
+    let o = robust(&["simulate", "pendulum", "--plant", "spin=2"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("`spin` is neither"));
+    assert!(
+        String::from_utf8_lossy(&o.stdout).is_empty(),
+        "solved first"
+    );
 }
 
 #[test]
