@@ -439,19 +439,14 @@ pub fn check_trajectory<const NX: usize, const NU: usize>(
     Ok(controls.len())
 }
 
-/// Simulate one perturbed rollout of `policy` along the nominal trajectory.
-///
-/// `x_hat_0 = x_0 + draw.initial`; for `k = 0..N-1`: `u_hat_k = policy(k, u_k, x_hat_k - x_k)`,
-/// clipped as `saturation` says, and `x_hat_{k+1} = F(x_hat_k, u_hat_k) + draw.process[k]`.
-pub fn rollout<M: Model<NX, NU>, const NX: usize, const NU: usize>(
-    model: &M,
-    disc: &Discretization,
+/// Checks one rollout's input: the trajectory's lengths, the policy against the horizon, one
+/// finite process draw per step and a finite initial draw. Returns the horizon `N`.
+pub(crate) fn check_rollout<const NX: usize, const NU: usize>(
     states: &[[f64; NX]],
     controls: &[[f64; NU]],
     policy: &Policy<NX, NU>,
     draw: &NoiseDraw<NX>,
-    saturation: &Saturation,
-) -> Result<Rollout<NX, NU>, SimError> {
+) -> Result<usize, SimError> {
     let n = check_trajectory(states, controls)?;
     policy.validate(n)?;
     if draw.process.len() != n {
@@ -470,6 +465,23 @@ pub fn rollout<M: Model<NX, NU>, const NX: usize, const NU: usize>(
             index,
         });
     }
+    Ok(n)
+}
+
+/// Simulate one perturbed rollout of `policy` along the nominal trajectory.
+///
+/// `x_hat_0 = x_0 + draw.initial`; for `k = 0..N-1`: `u_hat_k = policy(k, u_k, x_hat_k - x_k)`,
+/// clipped as `saturation` says, and `x_hat_{k+1} = F(x_hat_k, u_hat_k) + draw.process[k]`.
+pub fn rollout<M: Model<NX, NU>, const NX: usize, const NU: usize>(
+    model: &M,
+    disc: &Discretization,
+    states: &[[f64; NX]],
+    controls: &[[f64; NU]],
+    policy: &Policy<NX, NU>,
+    draw: &NoiseDraw<NX>,
+    saturation: &Saturation,
+) -> Result<Rollout<NX, NU>, SimError> {
+    check_rollout(states, controls, policy, draw)?;
     let bounds = saturation.resolve_for::<NU>(model.model_info())?;
     Ok(rollout_checked(
         model,

@@ -237,24 +237,7 @@ pub fn rollout<P: Plant<NX, NU>, const NX: usize, const NU: usize>(
     draw: &NoiseDraw<NX>,
     saturation: &crate::sim::Saturation,
 ) -> Result<Rollout<NX, NU>, SimError> {
-    let n = check_trajectory(states, controls)?;
-    policy.validate(n)?;
-    if draw.process.len() != n {
-        return Err(SimError::DrawLength {
-            expected: n,
-            got: draw.process.len(),
-        });
-    }
-    let finite = |v: &[f64; NX]| v.iter().all(|x| x.is_finite());
-    if let Some(index) = std::iter::once(&draw.initial)
-        .chain(&draw.process)
-        .position(|v| !finite(v))
-    {
-        return Err(SimError::NonFinite {
-            what: "the noise draw (initial, then process steps)",
-            index,
-        });
-    }
+    crate::sim::check_rollout(states, controls, policy, draw)?;
     let bounds = saturation.resolve_for::<NU>(plant.info())?;
     Ok(rollout_checked(
         plant,
