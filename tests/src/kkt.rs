@@ -3,7 +3,7 @@
 //! In: a transcription (any [`NlpProblem`](robust_core::nlp::NlpProblem)) and a seed, or a
 //! number of stages. Out: the KKT data of a real transcription at a random point in the
 //! solver's layout ([`real_kkt`]), and the pattern of a synthetic trajectory problem with a
-//! shared gain ([`trajectory_pattern`], the layout the KKT system's own unit tests use).
+//! shared gain ([`trajectory_pattern`], for the KKT system's tests and figures).
 
 /// A path constraint `1 - x_1^2 / 100 - u_0^2 / 4 >= 0` (speed and torque in an ellipse).
 pub struct Ellipse;

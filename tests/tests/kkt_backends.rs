@@ -8,9 +8,9 @@
 //! pendulum solved with it reaches faer's optimum.
 
 use robust_core::ipm::kkt::{KktOptions, KktShape, KktSystem, KktValues, Refinement};
-use robust_core::linalg::LinearSolver;
+use robust_core::linalg::{AUTO_BAND_MIN_DIM, LinearSolver};
 use robust_core::transcription::NoCost;
-use robust_tests::kkt::{Ellipse, RealKkt, real_kkt};
+use robust_tests::kkt::{Ellipse, RealKkt, real_kkt, trajectory_pattern};
 
 fn pendulum_problem(
     form: robust_core::transcription::RobustForm,
@@ -188,4 +188,91 @@ fn band_backend_solves_the_pendulum_to_the_same_optimum() {
         rel <= 1e-8,
         "objectives {objectives:?}, relative difference {rel:e}"
     );
+}
+
+/// A low-rank block (L-BFGS) is a border of `r` dense rows: the band path takes it.
+#[test]
+fn band_backend_takes_the_low_rank_block() {
+    let (n, m, hess, jac) = trajectory_pattern(50);
+    let mut k = KktSystem::new(
+        &KktShape {
+            n,
+            m,
+            hessian: &hess,
+            jacobian: &jac,
+            low_rank: 4,
+        },
+        &KktOptions {
+            linear_solver: LinearSolver::Banded,
+            ..KktOptions::default()
+        },
+    )
+    .expect("analysis");
+    assert_eq!(k.linear_solver(), LinearSolver::Banded);
+    let hv = vec![0.0; hess.len()];
+    let jv: Vec<f64> = (0..jac.len())
+        .map(|i| 0.1 * ((i % 11) as f64 - 5.0) + 0.05)
+        .collect();
+    let diag = vec![3.0; n];
+    let v: Vec<f64> = (0..n * 4).map(|i| 0.01 * ((i % 13) as f64 - 6.0)).collect();
+    let mut km = vec![0.0; 16];
+    km[0] = 2.0;
+    km[5] = -1.0;
+    km[10] = 1.5;
+    km[15] = -0.5;
+    k.assemble(&KktValues {
+        hessian: &hv,
+        diagonal: &diag,
+        jacobian: &jv,
+        delta_w: 0.0,
+        delta_c: 1e-8,
+        low_rank: Some((&v, &km)),
+    })
+    .expect("assembly");
+    let inertia = k.factor().expect("factor");
+    assert_eq!(inertia, k.expected_inertia());
+    let mut rhs = vec![1.0; k.dim()];
+    let report = k
+        .solve(
+            &mut rhs,
+            Refinement {
+                min_steps: 1,
+                max_steps: 5,
+                residual_ratio_max: 1e-13,
+            },
+        )
+        .expect("solve");
+    assert!(report.residual_ratio <= 1e-13, "{report:?}");
+}
+
+/// `Auto` takes the band from `AUTO_BAND_MIN_DIM` rows on, faer below, and reports no
+/// fallback either way.
+#[test]
+fn auto_takes_the_band_for_long_trajectories_only() {
+    let auto = |n: usize, m: usize, hess: &[(usize, usize)], jac: &[(usize, usize)]| {
+        KktSystem::new(
+            &KktShape {
+                n,
+                m,
+                hessian: hess,
+                jacobian: jac,
+                low_rank: 0,
+            },
+            &KktOptions {
+                linear_solver: LinearSolver::Auto,
+                ..KktOptions::default()
+            },
+        )
+        .expect("analysis")
+    };
+    let (n, m, hess, jac) = trajectory_pattern(50);
+    assert!(n + m < AUTO_BAND_MIN_DIM);
+    let short = auto(n, m, &hess, &jac);
+    assert_eq!(short.linear_solver(), LinearSolver::Faer);
+    assert_eq!(short.fallback(), None);
+    let (n, m, hess, jac) = trajectory_pattern(AUTO_BAND_MIN_DIM);
+    assert!(n + m >= AUTO_BAND_MIN_DIM);
+    let long = auto(n, m, &hess, &jac);
+    assert_eq!(long.linear_solver(), LinearSolver::Banded);
+    assert_eq!(long.fallback(), None);
 }

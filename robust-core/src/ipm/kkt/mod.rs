@@ -23,7 +23,7 @@
 mod backend;
 
 use self::backend::Backend;
-#[cfg(any(doc, test))]
+#[cfg(doc)]
 use crate::linalg::AUTO_BAND_MIN_DIM;
 use crate::linalg::pattern::{Grouping, group_by_key, pattern_from_fn};
 use crate::linalg::vector;
@@ -1056,103 +1056,6 @@ mod tests {
         .unwrap();
         assert!((rhs[0] - 1.0).abs() < 1e-12 && (rhs[1] - 1.0).abs() < 1e-12);
     }
-    /// `(n, m, hessian, jacobian)` of a test problem.
-    pub(super) type TrajectoryPattern = (usize, usize, Vec<(usize, usize)>, Vec<(usize, usize)>);
-
-    /// The KKT pattern of a trajectory problem: `stages` stages of 4 states and 1 control,
-    /// dynamics defects `x_{k+1} - F(x_k, u_k, W) = 0`, and 4 shared variables (a gain `W`)
-    /// entering every stage. Returns `(n, m, hessian, jacobian)`.
-    pub(super) fn trajectory_pattern(stages: usize) -> TrajectoryPattern {
-        let (nx, nu, nw) = (4, 1, 4);
-        let per = nx + nu;
-        let n = stages * per + nx + nw;
-        let m = stages * nx;
-        let shared = stages * per + nx;
-        let mut hess = Vec::new();
-        let mut jac = Vec::new();
-        for k in 0..stages {
-            let base = k * per;
-            for i in 0..per {
-                for j in 0..=i {
-                    hess.push((base + i, base + j));
-                }
-                for w in 0..nw {
-                    hess.push((shared + w, base + i));
-                }
-            }
-            for r in 0..nx {
-                let row = k * nx + r;
-                for j in 0..per {
-                    jac.push((row, base + j));
-                }
-                jac.push((row, base + per + r));
-                for w in 0..nw {
-                    jac.push((row, shared + w));
-                }
-            }
-        }
-        for i in 0..nw {
-            for j in 0..=i {
-                hess.push((shared + i, shared + j));
-            }
-        }
-        (n, m, hess, jac)
-    }
-
-    /// A low-rank block (L-BFGS) is a border of `r` dense rows: the band path takes it.
-    #[test]
-    fn band_backend_takes_the_low_rank_block() {
-        let (n, m, hess, jac) = trajectory_pattern(50);
-        let mut k = KktSystem::new(
-            &KktShape {
-                n,
-                m,
-                hessian: &hess,
-                jacobian: &jac,
-                low_rank: 4,
-            },
-            &KktOptions {
-                linear_solver: LinearSolver::Banded,
-                ..KktOptions::default()
-            },
-        )
-        .expect("analysis");
-        assert_eq!(k.linear_solver(), LinearSolver::Banded);
-        let hv = vec![0.0; hess.len()];
-        let jv: Vec<f64> = (0..jac.len())
-            .map(|i| 0.1 * ((i % 11) as f64 - 5.0) + 0.05)
-            .collect();
-        let diag = vec![3.0; n];
-        let v: Vec<f64> = (0..n * 4).map(|i| 0.01 * ((i % 13) as f64 - 6.0)).collect();
-        let mut km = vec![0.0; 16];
-        km[0] = 2.0;
-        km[5] = -1.0;
-        km[10] = 1.5;
-        km[15] = -0.5;
-        k.assemble(&KktValues {
-            hessian: &hv,
-            diagonal: &diag,
-            jacobian: &jv,
-            delta_w: 0.0,
-            delta_c: 1e-8,
-            low_rank: Some((&v, &km)),
-        })
-        .expect("assembly");
-        let inertia = k.factor().expect("factor");
-        assert_eq!(inertia, k.expected_inertia());
-        let mut rhs = vec![1.0; k.dim()];
-        let report = k
-            .solve(
-                &mut rhs,
-                Refinement {
-                    min_steps: 1,
-                    max_steps: 5,
-                    residual_ratio_max: 1e-13,
-                },
-            )
-            .expect("solve");
-        assert!(report.residual_ratio <= 1e-13, "{report:?}");
-    }
 
     /// The band's early stop: only with `delta_c > 0`, only on a matrix with more negative
     /// eigenvalues than constraints, and never solving after it.
@@ -1284,37 +1187,5 @@ mod tests {
         }
         // The two-segment case and at least two of the three short ones.
         assert!(stops >= 3, "{stops} early stops");
-    }
-
-    /// `Auto` takes the band from `AUTO_BAND_MIN_DIM` rows on, faer below, and reports no
-    /// fallback either way.
-    #[test]
-    fn auto_takes_the_band_for_long_trajectories_only() {
-        let auto = |n: usize, m: usize, hess: &[(usize, usize)], jac: &[(usize, usize)]| {
-            KktSystem::new(
-                &KktShape {
-                    n,
-                    m,
-                    hessian: hess,
-                    jacobian: jac,
-                    low_rank: 0,
-                },
-                &KktOptions {
-                    linear_solver: LinearSolver::Auto,
-                    ..KktOptions::default()
-                },
-            )
-            .expect("analysis")
-        };
-        let (n, m, hess, jac) = trajectory_pattern(50);
-        assert!(n + m < AUTO_BAND_MIN_DIM);
-        let short = auto(n, m, &hess, &jac);
-        assert_eq!(short.linear_solver(), LinearSolver::Faer);
-        assert_eq!(short.fallback(), None);
-        let (n, m, hess, jac) = trajectory_pattern(AUTO_BAND_MIN_DIM);
-        assert!(n + m >= AUTO_BAND_MIN_DIM);
-        let long = auto(n, m, &hess, &jac);
-        assert_eq!(long.linear_solver(), LinearSolver::Banded);
-        assert_eq!(long.fallback(), None);
     }
 }
