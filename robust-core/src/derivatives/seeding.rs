@@ -13,6 +13,14 @@
 //! 165 ns; `docs/derivatives.md`): every operation then branches on which parts are there. A
 //! stored zero adds `+0.0` where an absent part adds nothing, so the values are the same; only
 //! the sign of an exactly zero derivative can differ (`-0.0 + 0.0 = 0.0`).
+//!
+//! The exception is the second derivatives of the transcription's stage scalars (user costs
+//! and path constraints): each of their passes seeds either `x` or `u`, so half the inputs or
+//! more are constants, and there the absent parts are the faster choice ([`sparse_dual2`],
+//! [`sparse_over_x_then_u`]): measured with `eval_phases -- 40 1000 terms` (a stage cost and a
+//! path constraint on the pendulum, 2026-12-24), the Hessian callback took 0.27 ms with them
+//! against 0.39-0.40 ms with stored zeros. Their gradients showed no difference, and keep the
+//! stored zeros.
 
 use nalgebra::{SMatrix, SVector};
 use num_dual::{
@@ -37,6 +45,14 @@ pub fn dual2<const N: usize>(re: f64, dir: Option<usize>) -> Dual2SVec64<N> {
         v1[i] = 1.0;
     }
     Dual2SVec64::new(re, Derivative::some(v1), Derivative::some(SMatrix::zeros()))
+}
+
+/// [`dual2`] with the derivative parts of a constant absent (`dir` none).
+pub fn sparse_dual2<const N: usize>(re: f64, dir: Option<usize>) -> Dual2SVec64<N> {
+    match dir {
+        Some(i) => Dual2SVec64::from_re(re).derivative(i),
+        None => Dual2SVec64::from_re(re),
+    }
 }
 
 /// A hyper-dual with `M` first and `N` second directions, seeded along `d1` and `d2`.
@@ -117,6 +133,18 @@ pub fn over_x_then_u<const NX: usize, const NU: usize>(
     (
         array::from_fn(|i| hyper(x[i], Some(i), None)),
         array::from_fn(|a| hyper(u[a], None, Some(a))),
+    )
+}
+
+/// [`over_x_then_u`] with the absent parts of [`sparse_dual2`]: each entry carries only the
+/// part it is seeded along.
+pub fn sparse_over_x_then_u<const NX: usize, const NU: usize>(
+    x: &[f64; NX],
+    u: &[f64; NU],
+) -> ([HyperDualSVec64<NX, NU>; NX], [HyperDualSVec64<NX, NU>; NU]) {
+    (
+        array::from_fn(|i| HyperDualSVec64::from_re(x[i]).derivative1(i)),
+        array::from_fn(|a| HyperDualSVec64::from_re(u[a]).derivative2(a)),
     )
 }
 

@@ -100,7 +100,8 @@ pub(super) fn scalar_gradient<S: StageScalar<NX, NU>, const NX: usize, const NU:
 }
 
 /// Hessian blocks `(xx, xu, uu)` of a stage scalar: second-order passes over `x` and over
-/// `u`, and one hyper-dual pass for the mixed block.
+/// `u`, and one hyper-dual pass for the mixed block, with the constants' parts absent (the
+/// faster seeding here, `seeding`'s module notes).
 pub(super) fn scalar_hessian<S: StageScalar<NX, NU>, const NX: usize, const NU: usize>(
     f: &S,
     x: &[f64; NX],
@@ -110,11 +111,11 @@ pub(super) fn scalar_hessian<S: StageScalar<NX, NU>, const NX: usize, const NU: 
     SMatrix<f64, NX, NU>,
     SMatrix<f64, NU, NU>,
 ) {
-    let (xs, uc): ([Dual2SVec64<NX>; NX], _) = seeding::over_x(x, u, seeding::dual2);
+    let (xs, uc): ([Dual2SVec64<NX>; NX], _) = seeding::over_x(x, u, seeding::sparse_dual2);
     let hxx = f.eval(&xs, &uc).v2.unwrap_generic(Const::<NX>, Const::<NX>);
-    let (xc, us): ([Dual2SVec64<NU>; NX], _) = seeding::over_u(x, u, seeding::dual2);
+    let (xc, us): ([Dual2SVec64<NU>; NX], _) = seeding::over_u(x, u, seeding::sparse_dual2);
     let huu = f.eval(&xc, &us).v2.unwrap_generic(Const::<NU>, Const::<NU>);
-    let (xh, uh) = seeding::over_x_then_u(x, u);
+    let (xh, uh) = seeding::sparse_over_x_then_u(x, u);
     let hxu = f
         .eval(&xh, &uh)
         .eps1eps2
@@ -147,8 +148,9 @@ mod tests {
         }
     }
 
-    /// [`scalar_gradient`] and [`scalar_hessian`] seeded with `num-dual`'s absent parts
-    /// (`from_re`), the way they were written before the seeding module.
+    /// [`scalar_gradient`] and [`scalar_hessian`] seeded by hand with `num-dual`'s absent parts
+    /// (`from_re`): the gradient's stored zeros and the Hessian's sparse seeds of the seeding
+    /// module must give these bits.
     fn absent_parts<S: StageScalar<NX, NU>, const NX: usize, const NU: usize>(
         f: &S,
         x: &[f64; NX],
