@@ -3,9 +3,13 @@
 //! In: a registry name. Out: the [`Scenario`] that `robust solve <MODEL>` solves when no
 //! scenario file is given: the paper's pendulum swing-up exactly, the paper's ball-and-beam
 //! regulation, a cart-pole and an acrobot swing-up, a planar-quadrotor transfer between hovers
-//! and a double-integrator transfer. Each solves to optimal with the default solver settings.
+//! and a double-integrator transfer. Each solves to optimal with the default solver settings,
+//! and each carries the noise its closed loop is evaluated against: the paper's for the
+//! pendulum, uniform noise of a fifth of the deviation ellipsoid `S` for the others
+//! ([`NoiseModel::within_ellipsoid`]).
 
 use robust_core::derivatives::Integrator;
+use robust_core::noise::NoiseModel;
 use robust_core::transcription::{
     HessianMode, InitialGuess, RobustForm, RobustSpec, Scenario, TrajectoryGuess, Weight,
 };
@@ -28,6 +32,14 @@ pub fn default_scenario(model_name: &str) -> Option<Scenario> {
 
 fn diag(v: &[f64]) -> Option<Weight> {
     Some(Weight::Diagonal(v.to_vec()))
+}
+
+/// Uniform noise of a fifth of the deviation ellipsoid of the diagonal `S = diag(s)`.
+fn fifth_of_ellipsoid(s: &[f64]) -> NoiseModel {
+    let s = robust_core::nalgebra::DMatrix::from_diagonal(
+        &robust_core::nalgebra::DVector::from_column_slice(s),
+    );
+    NoiseModel::within_ellipsoid(&s, 5.0).expect("a positive diagonal")
 }
 
 /// The robust term in the objective at every stage.
@@ -58,7 +70,7 @@ fn pendulum() -> Scenario {
     sc.hessian = HessianMode::Exact;
     sc.initial_guess = InitialGuess::default();
     // The paper's evaluation noise: w_theta ~ U(-0.2, 0.2), w_omega ~ U(-0.05, 0.05).
-    sc.noise = robust_core::sim::NoiseModel::paper_pendulum();
+    sc.noise = NoiseModel::paper_pendulum();
     sc
 }
 
@@ -78,6 +90,7 @@ fn ball_and_beam() -> Scenario {
     sc.bounds.control_upper = Some(vec![0.3]);
     let inv_sq: Vec<f64> = BB_SCALE.iter().map(|s| 1.0 / (s * s)).collect();
     sc.robust = robust_objective(0.1, &inv_sq, &inv_sq);
+    sc.noise = fifth_of_ellipsoid(&inv_sq);
     // The dry-friction tanh makes the dynamics stiff near rest: the exact Hessian converges
     // where Gauss-Newton stalls.
     sc.hessian = HessianMode::Exact;
@@ -96,6 +109,7 @@ fn cart_pole() -> Scenario {
     sc.bounds.control_lower = Some(vec![-20.0]);
     sc.bounds.control_upper = Some(vec![20.0]);
     sc.robust = robust_objective(1.0, &[25.0, 25.0, 4.0, 4.0], &[1.0; 4]);
+    sc.noise = fifth_of_ellipsoid(&[25.0, 25.0, 4.0, 4.0]);
     sc.initial_guess.trajectory = TrajectoryGuess::Linear;
     sc
 }
@@ -110,6 +124,7 @@ fn acrobot() -> Scenario {
     sc.bounds.control_lower = Some(vec![-20.0]);
     sc.bounds.control_upper = Some(vec![20.0]);
     sc.robust = robust_objective(1.0, &[25.0, 25.0, 4.0, 4.0], &[1.0; 4]);
+    sc.noise = fifth_of_ellipsoid(&[25.0, 25.0, 4.0, 4.0]);
     sc.initial_guess.trajectory = TrajectoryGuess::Linear;
     sc
 }
@@ -135,6 +150,7 @@ fn planar_quadrotor() -> Scenario {
     sc.bounds.control_upper = Some(vec![2.0 * hover, 2.0 * hover]);
     let inv_sq: Vec<f64> = QUAD_SCALE.iter().map(|s| 1.0 / (s * s)).collect();
     sc.robust = robust_objective(0.01, &inv_sq, &inv_sq);
+    sc.noise = fifth_of_ellipsoid(&inv_sq);
     let states = (0..=n)
         .map(|k| {
             let t = k as f64 / n as f64;
@@ -158,6 +174,7 @@ fn double_integrator() -> Scenario {
     sc.bounds.control_lower = Some(vec![-2.0]);
     sc.bounds.control_upper = Some(vec![2.0]);
     sc.robust = robust_objective(1.0, &[1.0, 1.0], &[1.0, 1.0]);
+    sc.noise = fifth_of_ellipsoid(&[1.0, 1.0]);
     sc
 }
 
@@ -174,5 +191,28 @@ mod tests {
                 .unwrap_or_else(|e| panic!("{}: {e}", entry.name));
         }
         assert!(default_scenario("no-such-robot").is_none());
+    }
+
+    /// Every default scenario is evaluated against noise inside its deviation ellipsoid: each
+    /// half-width is positive and at most the ellipsoid's extent along its state.
+    #[test]
+    fn every_default_scenario_has_noise_inside_its_ellipsoid() {
+        for entry in crate::all() {
+            let sc = default_scenario(entry.name).expect("registered");
+            let NoiseModel::Uniform { half_width } = &sc.noise else {
+                panic!("{}: no uniform noise model", entry.name);
+            };
+            let Some(robust_core::transcription::Weight::Diagonal(s)) = &sc.robust.s else {
+                panic!("{}: no diagonal S", entry.name);
+            };
+            for (i, (h, s)) in half_width.iter().zip(s).enumerate() {
+                let extent = 1.0 / s.sqrt();
+                assert!(
+                    *h > 0.0 && *h <= extent,
+                    "{} state {i}: {h} vs {extent}",
+                    entry.name
+                );
+            }
+        }
     }
 }

@@ -5,6 +5,7 @@ use crate::error::CliError;
 use crate::{evaluate, model_file, problem};
 use robust_core::derivatives::Discretization;
 use robust_core::learn::SimulatedPlant;
+use robust_core::noise::NoiseModel;
 use robust_core::report::{SimulationReport, SolveReport, status_name};
 use robust_core::sim::{MonteCarloSettings, Saturation};
 use robust_core::sparse::{NlpMatrices, Point};
@@ -96,6 +97,7 @@ impl ModelVisitor for Simulate<'_> {
         let plant = plant_for(&model, args)?;
         let (model, scenario, solution) = solve_problem(model, &args.problem)?;
         let settings = monte_carlo_settings(&scenario, args.samples, args.seed, args.saturate);
+        println!("noise        {}", describe_noise(&settings.noise));
         let evaluation = match &plant {
             None => evaluate::run(&model, &scenario, &solution, &settings)?,
             Some(plant) => {
@@ -243,6 +245,23 @@ fn monte_carlo_settings(
             Saturation::None
         },
         ..MonteCarloSettings::default()
+    }
+}
+
+/// The noise the Monte Carlo draws, in one line; without any, what that means and how to add it.
+fn describe_noise(noise: &NoiseModel) -> String {
+    let list = |v: &[f64]| {
+        let entries: Vec<String> = v.iter().map(|x| format!("{x:.4}")).collect();
+        entries.join(", ")
+    };
+    match noise {
+        NoiseModel::None => "none: the scenario has no noise model, so every draw follows the \
+                             nominal trajectory (add a [noise] table to the scenario)"
+            .to_string(),
+        NoiseModel::Uniform { half_width } => {
+            format!("uniform, half-widths [{}]", list(half_width))
+        }
+        NoiseModel::Gaussian { variance } => format!("gaussian, variances [{}]", list(variance)),
     }
 }
 

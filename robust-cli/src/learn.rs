@@ -175,8 +175,9 @@ impl ModelVisitor for Learn<'_> {
     }
 }
 
-/// The scenario's noise, or (without one) uniform noise of a fifth of the deviation scales
-/// `sqrt(diag(S^-1))` of the scenario's `S`.
+/// The scenario's noise, or (without one) uniform noise of a fifth of the deviation
+/// ellipsoid of the scenario's `S` ([`NoiseModel::within_ellipsoid`]; the identity when `S` is
+/// absent or not positive definite).
 fn evaluation_noise<const NX: usize>(scenario: &Scenario) -> NoiseModel {
     if scenario.noise != NoiseModel::None {
         return scenario.noise.clone();
@@ -188,12 +189,9 @@ fn evaluation_noise<const NX: usize>(scenario: &Scenario) -> NoiseModel {
         Some(Weight::Full(rows)) => nalgebra::DMatrix::from_fn(NX, NX, |i, j| rows[i][j]),
         None => nalgebra::DMatrix::identity(NX, NX),
     };
-    let inv = s
-        .try_inverse()
-        .unwrap_or_else(|| nalgebra::DMatrix::identity(NX, NX));
-    NoiseModel::Uniform {
-        half_width: (0..NX).map(|i| inv[(i, i)].max(0.0).sqrt() / 5.0).collect(),
-    }
+    NoiseModel::within_ellipsoid(&s, 5.0)
+        .or_else(|| NoiseModel::within_ellipsoid(&nalgebra::DMatrix::identity(NX, NX), 5.0))
+        .unwrap_or_default()
 }
 
 fn saturation(scenario: &Scenario, saturate: bool) -> Saturation {

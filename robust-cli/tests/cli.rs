@@ -158,6 +158,49 @@ fn simulate_prints_the_three_policies_and_writes_statistics() {
     assert_eq!(a["closed_loop"], report["closed_loop"]);
 }
 
+/// `simulate` names the noise it draws: a fifth of the deviation ellipsoid for the default
+/// ball-and-beam (whose closed loop then moves off the nominal), and a scenario without noise
+/// is said to have none.
+#[test]
+fn simulate_names_the_noise_it_draws() {
+    let o = robust(&["simulate", "ball-and-beam", "--quiet", "--samples", "4"]);
+    assert!(o.status.success(), "{}\n{}", stdout(&o), stderr(&o));
+    let text = stdout(&o);
+    assert!(
+        text.contains("noise        uniform, half-widths [0.0020, 0.0100, 0.0040, 0.0400]"),
+        "{text}"
+    );
+    let row = text
+        .lines()
+        .find(|l| l.starts_with("closed loop W"))
+        .unwrap_or_else(|| panic!("no closed-loop row: {text}"));
+    let final_mean: f64 = row.split_whitespace().nth(3).unwrap().parse().unwrap();
+    assert!(final_mean > 0.0, "{row}");
+
+    let dir = scratch("simulate_without_noise");
+    let file = dir.join("quiet.toml");
+    std::fs::write(
+        &file,
+        "horizon = 20\ndt = 0.05\nx0 = [0.0, 0.0]\ngoal = [1.0, 0.0]\nterminal_constraint = true\n",
+    )
+    .unwrap();
+    let o = robust(&[
+        "simulate",
+        "double-integrator",
+        "--quiet",
+        "--samples",
+        "2",
+        "--scenario",
+        file.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}\n{}", stdout(&o), stderr(&o));
+    assert!(
+        stdout(&o).contains("noise        none: the scenario has no noise model"),
+        "{}",
+        stdout(&o)
+    );
+}
+
 /// A failing invocation: exit code `code`, one line on stderr containing `needle`.
 fn fails_with(args: &[&str], code: i32, needle: &str) {
     let o = robust(args);

@@ -89,6 +89,22 @@ impl NoiseModel {
         }
     }
 
+    /// Uniform noise on the scale of the deviation ellipsoid `{dx : dx^T S dx <= 1}`: state
+    /// `i`'s half-width is the ellipsoid's extent along that state, `sqrt((S^-1)_ii)`, divided
+    /// by `divisor`. The default scenarios and `robust learn` (for a scenario without noise)
+    /// take a fifth (`divisor = 5`). `None` when `S` is singular or its inverse has a diagonal entry
+    /// that is not positive.
+    pub fn within_ellipsoid(s: &nalgebra::DMatrix<f64>, divisor: f64) -> Option<Self> {
+        let inverse = s.clone().try_inverse()?;
+        let half_width: Vec<f64> = (0..s.nrows())
+            .map(|i| inverse[(i, i)].sqrt() / divisor)
+            .collect();
+        half_width
+            .iter()
+            .all(|h| h.is_finite() && *h > 0.0)
+            .then_some(NoiseModel::Uniform { half_width })
+    }
+
     /// The variance of state `i`'s noise (`h^2 / 3` for a uniform half-width `h`). The model
     /// must have been validated.
     pub fn variance(&self, i: usize) -> f64 {
