@@ -6,11 +6,16 @@
 //! problem `min sum_k (dx_k^T Q dx_k + du_k^T R du_k) + dx_N^T Q_N dx_N` subject to
 //! `dx_{k+1} = A_k dx_k + B_k du_k`, with the sign convention of the constant gain:
 //! `u_hat_k = u_k + K_k (x_hat_k - x_k)`; and the cost-to-go matrices `P_k`.
+//!
+//! A baseline with the problem's own cost weights can be a soft one: [`tune`] picks, from a
+//! [`WeightGrid`] of scalings of `Q` and `R`, the weights whose TVLQR tracks best in a Monte
+//! Carlo of its own draws, so that a comparison with TVLQR is one with a tuned TVLQR.
 
 use crate::derivatives::{Discretization, jacobians};
 use crate::model::Model;
-use crate::sim::{SimError, check_trajectory};
+use crate::sim::{self, MonteCarloSettings, Policy, SimError, check_trajectory};
 use nalgebra::SMatrix;
+use serde::Serialize;
 use thiserror::Error;
 
 /// Errors from bad LQR input.
@@ -173,13 +178,148 @@ pub fn tvlqr<M: Model<NX, NU>, const NX: usize, const NU: usize>(
     weights: &LqrWeights<NX, NU>,
 ) -> Result<Tvlqr<NX, NU>, LqrError> {
     check_trajectory(states, controls)?;
-    let (a, b): (Vec<_>, Vec<_>) = states
+    let (a, b) = linearise(model, disc, states, controls);
+    riccati(&a, &b, weights)
+}
+
+/// `A_k` and `B_k` of every stage.
+type Linearisation<const NX: usize, const NU: usize> =
+    (Vec<SMatrix<f64, NX, NX>>, Vec<SMatrix<f64, NX, NU>>);
+
+/// The Jacobians along a nominal trajectory whose lengths have been checked.
+fn linearise<M: Model<NX, NU>, const NX: usize, const NU: usize>(
+    model: &M,
+    disc: &Discretization,
+    states: &[[f64; NX]],
+    controls: &[[f64; NU]],
+) -> Linearisation<NX, NU> {
+    states
         .iter()
         .zip(controls)
         .map(|(x, u)| {
             let j = jacobians(model, disc, x, u);
             (j.a, j.b)
         })
-        .unzip();
-    riccati(&a, &b, weights)
+        .unzip()
+}
+
+/// Scalings of the TVLQR weights that [`tune`] tries: `Q` and `Q_N` times each of `q_scales`,
+/// `R` times each of `r_scales`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct WeightGrid {
+    /// Factors of `Q` and `Q_N` (positive).
+    pub q_scales: Vec<f64>,
+    /// Factors of `R` (positive).
+    pub r_scales: Vec<f64>,
+}
+
+impl Default for WeightGrid {
+    /// `Q` times 1, 10, 100 and 1,000; `R` times 0.01, 0.1 and 1.
+    fn default() -> Self {
+        Self {
+            q_scales: vec![1.0, 10.0, 100.0, 1000.0],
+            r_scales: vec![0.01, 0.1, 1.0],
+        }
+    }
+}
+
+impl WeightGrid {
+    /// The grid's points in order (`Q` scale major), each `(q_scale, r_scale)`.
+    pub fn points(&self) -> Vec<(f64, f64)> {
+        self.q_scales
+            .iter()
+            .flat_map(|&q| self.r_scales.iter().map(move |&r| (q, r)))
+            .collect()
+    }
+}
+
+/// The TVLQR of the grid point that tracked best.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TunedTvlqr<const NX: usize, const NU: usize> {
+    /// The factor of `Q` and `Q_N`.
+    pub q_scale: f64,
+    /// The factor of `R`.
+    pub r_scale: f64,
+    /// The scaled weights.
+    pub weights: LqrWeights<NX, NU>,
+    /// Its gains along the trajectory.
+    pub tvlqr: Tvlqr<NX, NU>,
+    /// Its mean final error norm `|x_hat_N - x_N|` on the tuning draws.
+    pub final_error: f64,
+}
+
+/// Errors of [`tune`].
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum TuneError {
+    /// A grid without points, or with a factor that is not positive and finite.
+    #[error("the TVLQR weight grid needs positive, finite factors of Q and R, at least one each")]
+    BadGrid,
+    /// The Riccati recursion failed on the base weights or a scaling of them.
+    #[error(transparent)]
+    Lqr(#[from] LqrError),
+    /// The Monte Carlo failed.
+    #[error(transparent)]
+    Sim(#[from] SimError),
+    /// Every grid point diverged on some draw.
+    #[error("TVLQR diverged on the tuning draws with every weight of the grid")]
+    AllDiverged,
+}
+
+/// TVLQR along `(states, controls)` with the weights of `grid` (scalings of `base`) that give
+/// the lowest mean final error norm in a Monte Carlo with `settings` (its draws are the tuning
+/// draws: give them a seed of their own, not the evaluation's, so that the evaluation does not
+/// test on what was tuned). A grid point with a diverged rollout is out; ties keep the first
+/// point in [`WeightGrid::points`] order. Deterministic for given settings.
+pub fn tune<M: Model<NX, NU>, const NX: usize, const NU: usize>(
+    model: &M,
+    disc: &Discretization,
+    states: &[[f64; NX]],
+    controls: &[[f64; NU]],
+    base: &LqrWeights<NX, NU>,
+    grid: &WeightGrid,
+    settings: &MonteCarloSettings,
+) -> Result<TunedTvlqr<NX, NU>, TuneError> {
+    let points = grid.points();
+    let positive = |v: &f64| v.is_finite() && *v > 0.0;
+    if points.is_empty() || !grid.q_scales.iter().chain(&grid.r_scales).all(positive) {
+        return Err(TuneError::BadGrid);
+    }
+    check_trajectory(states, controls)?;
+    let (a, b) = linearise(model, disc, states, controls);
+    let mut candidates = points
+        .iter()
+        .map(|&(q_scale, r_scale)| {
+            let weights = LqrWeights {
+                q: base.q * q_scale,
+                r: base.r * r_scale,
+                q_n: base.q_n * q_scale,
+            };
+            Ok((q_scale, r_scale, weights, riccati(&a, &b, &weights)?))
+        })
+        .collect::<Result<Vec<_>, LqrError>>()?;
+    let policies: Vec<Policy<NX, NU>> = candidates
+        .iter()
+        .map(|c| Policy::TimeVarying(c.3.gains.clone()))
+        .collect();
+    let runs = sim::monte_carlo(model, disc, states, controls, &policies, settings)?;
+    let scores = runs.iter().map(|mc| match mc.statistics.norm.mean.last() {
+        Some(e) if mc.diverged == 0 && e.is_finite() => *e,
+        _ => f64::INFINITY,
+    });
+    let (best, final_error) =
+        scores.enumerate().fold(
+            (0, f64::INFINITY),
+            |acc, (i, e)| if e < acc.1 { (i, e) } else { acc },
+        );
+    if !final_error.is_finite() {
+        return Err(TuneError::AllDiverged);
+    }
+    let (q_scale, r_scale, weights, tvlqr) = candidates.swap_remove(best);
+    Ok(TunedTvlqr {
+        q_scale,
+        r_scale,
+        weights,
+        tvlqr,
+        final_error,
+    })
 }

@@ -2,7 +2,7 @@
 
 use nalgebra::{Matrix2, SMatrix, Vector2};
 use robust_core::derivatives::{Discretization, Integrator};
-use robust_core::lqr::{LqrError, LqrWeights, riccati, tvlqr};
+use robust_core::lqr::{LqrError, LqrWeights, TuneError, WeightGrid, riccati, tune, tvlqr};
 use robust_core::model::{Model, ModelError, ModelInfo, ParamInfo, Scalar, VarInfo};
 use robust_core::sim::{
     MonteCarloSettings, NoiseDraw, NoiseModel, Policy, Saturation, SimError, monte_carlo, rollout,
@@ -930,4 +930,122 @@ fn tvlqr_rejects_bad_weights_and_input() {
 
 fn m1(v: f64) -> SMatrix<f64, 1, 1> {
     SMatrix::from_element(v)
+}
+
+/// The tuned TVLQR is the grid point with the lowest mean final error on the tuning draws: it
+/// is at least as good there as the base weights (a point of the grid) and as every other
+/// point, and a run is the same run again.
+#[test]
+fn tuned_tvlqr_is_the_best_point_of_its_grid() {
+    let n = 90;
+    let controls = swing_controls(n);
+    let states = nominal(&Pendulum, [0.0, 0.0], &controls);
+    let base = LqrWeights::<2, 1> {
+        q: Matrix2::new(1.0, 0.0, 0.0, 0.1),
+        r: SMatrix::<f64, 1, 1>::new(0.1),
+        q_n: Matrix2::new(1.0, 0.0, 0.0, 0.1),
+    };
+    let grid = WeightGrid::default();
+    let settings = paper_settings(24, 11);
+    let tuned = tune(
+        &Pendulum,
+        &euler(),
+        &states,
+        &controls,
+        &base,
+        &grid,
+        &settings,
+    )
+    .expect("tuned");
+    assert!(grid.points().contains(&(tuned.q_scale, tuned.r_scale)));
+    assert_eq!(tuned.weights.q, base.q * tuned.q_scale);
+    assert_eq!(tuned.weights.r, base.r * tuned.r_scale);
+    let again = tune(
+        &Pendulum,
+        &euler(),
+        &states,
+        &controls,
+        &base,
+        &grid,
+        &settings,
+    )
+    .unwrap();
+    assert_eq!(again, tuned);
+    // Every grid point's own Monte Carlo on the same draws does no better.
+    for (q_scale, r_scale) in grid.points() {
+        let weights = LqrWeights {
+            q: base.q * q_scale,
+            r: base.r * r_scale,
+            q_n: base.q_n * q_scale,
+        };
+        let gains = tvlqr(&Pendulum, &euler(), &states, &controls, &weights)
+            .unwrap()
+            .gains;
+        let mc = monte_carlo(
+            &Pendulum,
+            &euler(),
+            &states,
+            &controls,
+            &[Policy::TimeVarying(gains)],
+            &settings,
+        )
+        .unwrap();
+        let final_error = *mc[0].statistics.norm.mean.last().unwrap();
+        assert!(
+            tuned.final_error <= final_error,
+            "({q_scale}, {r_scale}): {final_error} beats the tuned {}",
+            tuned.final_error
+        );
+    }
+    // A single-point grid is that point.
+    let one = WeightGrid {
+        q_scales: vec![1.0],
+        r_scales: vec![1.0],
+    };
+    let plain = tune(
+        &Pendulum,
+        &euler(),
+        &states,
+        &controls,
+        &base,
+        &one,
+        &settings,
+    )
+    .unwrap();
+    assert_eq!(
+        plain.tvlqr,
+        tvlqr(&Pendulum, &euler(), &states, &controls, &base).unwrap()
+    );
+}
+
+#[test]
+fn a_bad_weight_grid_is_refused() {
+    let controls = swing_controls(10);
+    let states = nominal(&Pendulum, [0.0, 0.0], &controls);
+    let settings = paper_settings(2, 0);
+    for grid in [
+        WeightGrid {
+            q_scales: vec![],
+            r_scales: vec![1.0],
+        },
+        WeightGrid {
+            q_scales: vec![1.0, -1.0],
+            r_scales: vec![1.0],
+        },
+        WeightGrid {
+            q_scales: vec![1.0],
+            r_scales: vec![f64::NAN],
+        },
+    ] {
+        let err = tune(
+            &Pendulum,
+            &euler(),
+            &states,
+            &controls,
+            &LqrWeights::default(),
+            &grid,
+            &settings,
+        );
+        assert_eq!(err, Err(TuneError::BadGrid), "{grid:?}");
+    }
 }
