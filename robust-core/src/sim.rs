@@ -1,6 +1,7 @@
 //! Closed-loop simulation and seeded Monte Carlo evaluation of feedback policies.
 //!
-//! In: a [`Model`], a [`Discretization`], a nominal trajectory (`N + 1` states, `N` controls),
+//! In: a [`Model`] and a [`Discretization`] (or any [`Plant`]: the `_on` functions run the
+//! same rollouts on a system other than the model), a nominal trajectory (`N + 1` states, `N` controls),
 //! one or more [`Policy`]s (the optimised constant gain `W`, open loop, time-varying LQR, any
 //! [`crate::policy::PolicyClass`] through [`Policy::Parametric`]) and
 //! [`MonteCarloSettings`] (noise model, seed, sample count, saturation). Out: the perturbed
@@ -13,7 +14,7 @@
 //! schedules the samples over threads.
 
 use crate::derivatives::Discretization;
-use crate::model::Model;
+use crate::model::{Model, ModelInfo};
 use crate::noise::NoiseError;
 pub use crate::noise::NoiseModel;
 use nalgebra::{SMatrix, SVector};
@@ -441,7 +442,7 @@ pub fn check_trajectory<const NX: usize, const NU: usize>(
 
 /// Checks one rollout's input: the trajectory's lengths, the policy against the horizon, one
 /// finite process draw per step and a finite initial draw. Returns the horizon `N`.
-pub(crate) fn check_rollout<const NX: usize, const NU: usize>(
+fn check_rollout<const NX: usize, const NU: usize>(
     states: &[[f64; NX]],
     controls: &[[f64; NU]],
     policy: &Policy<NX, NU>,
@@ -468,6 +469,70 @@ pub(crate) fn check_rollout<const NX: usize, const NU: usize>(
     Ok(n)
 }
 
+/// A system stepped one control period at a time, possibly with a hidden state of its own:
+/// what the rollouts and the Monte Carlo run on. The model itself is one ([`ModelPlant`]);
+/// [`crate::learn::SimulatedPlant`] is a model with effects it leaves out.
+///
+/// The states and controls are the model's (same names, order and units); what happens inside
+/// a step is the plant's business. A plant with memory (a lagging or delayed actuator) keeps it
+/// in [`Plant::Memory`], created afresh for every rollout by [`Plant::start`].
+pub trait Plant<const NX: usize, const NU: usize>: Send + Sync {
+    /// The hidden state of one rollout (`()` for a memoryless plant).
+    type Memory: Send;
+
+    /// Names, units and bounds of the states and controls (those of the model).
+    fn info(&self) -> &'static ModelInfo;
+
+    /// A fresh hidden state for a rollout that starts at `x0`.
+    fn start(&self, x0: &[f64; NX]) -> Self::Memory;
+
+    /// The state one control period after `x` under the commanded control `u`.
+    fn step(&self, memory: &mut Self::Memory, x: &[f64; NX], u: &[f64; NU]) -> [f64; NX];
+}
+
+/// The model itself as a plant: `x_{k+1} = F(x_k, u_k)` with the model's discretisation.
+#[derive(Debug, Clone)]
+pub struct ModelPlant<M> {
+    /// The model.
+    pub model: M,
+    /// Its discretisation (the scenario's).
+    pub disc: Discretization,
+}
+
+impl<M: Model<NX, NU>, const NX: usize, const NU: usize> Plant<NX, NU> for ModelPlant<M> {
+    type Memory = ();
+
+    fn info(&self) -> &'static ModelInfo {
+        self.model.model_info()
+    }
+
+    fn start(&self, _x0: &[f64; NX]) {}
+
+    fn step(&self, _memory: &mut (), x: &[f64; NX], u: &[f64; NU]) -> [f64; NX] {
+        self.disc.step(&self.model, x, u)
+    }
+}
+
+/// [`ModelPlant`] borrowing its model: the plant of the functions that take a model.
+struct Borrowed<'a, M> {
+    model: &'a M,
+    disc: &'a Discretization,
+}
+
+impl<M: Model<NX, NU>, const NX: usize, const NU: usize> Plant<NX, NU> for Borrowed<'_, M> {
+    type Memory = ();
+
+    fn info(&self) -> &'static ModelInfo {
+        self.model.model_info()
+    }
+
+    fn start(&self, _x0: &[f64; NX]) {}
+
+    fn step(&self, _memory: &mut (), x: &[f64; NX], u: &[f64; NU]) -> [f64; NX] {
+        self.disc.step(self.model, x, u)
+    }
+}
+
 /// Simulate one perturbed rollout of `policy` along the nominal trajectory.
 ///
 /// `x_hat_0 = x_0 + draw.initial`; for `k = 0..N-1`: `u_hat_k = policy(k, u_k, x_hat_k - x_k)`,
@@ -481,11 +546,23 @@ pub fn rollout<M: Model<NX, NU>, const NX: usize, const NU: usize>(
     draw: &NoiseDraw<NX>,
     saturation: &Saturation,
 ) -> Result<Rollout<NX, NU>, SimError> {
+    let plant = Borrowed { model, disc };
+    rollout_on(&plant, states, controls, policy, draw, saturation)
+}
+
+/// [`rollout`] on `plant`: its step in the place of `F`, its memory started at `x_hat_0`.
+pub fn rollout_on<P: Plant<NX, NU>, const NX: usize, const NU: usize>(
+    plant: &P,
+    states: &[[f64; NX]],
+    controls: &[[f64; NU]],
+    policy: &Policy<NX, NU>,
+    draw: &NoiseDraw<NX>,
+    saturation: &Saturation,
+) -> Result<Rollout<NX, NU>, SimError> {
     check_rollout(states, controls, policy, draw)?;
-    let bounds = saturation.resolve_for::<NU>(model.model_info())?;
+    let bounds = saturation.resolve_for::<NU>(plant.info())?;
     Ok(rollout_checked(
-        model,
-        disc,
+        plant,
         states,
         controls,
         policy,
@@ -494,9 +571,8 @@ pub fn rollout<M: Model<NX, NU>, const NX: usize, const NU: usize>(
     ))
 }
 
-fn rollout_checked<M: Model<NX, NU>, const NX: usize, const NU: usize>(
-    model: &M,
-    disc: &Discretization,
+fn rollout_checked<P: Plant<NX, NU>, const NX: usize, const NU: usize>(
+    plant: &P,
     states: &[[f64; NX]],
     controls: &[[f64; NU]],
     policy: &Policy<NX, NU>,
@@ -512,6 +588,7 @@ fn rollout_checked<M: Model<NX, NU>, const NX: usize, const NU: usize>(
     if x_hat.iter().any(|v| !v.is_finite()) {
         return out;
     }
+    let mut memory = plant.start(&x_hat);
     out.states.push(x_hat);
     for k in 0..n {
         let dx = SVector::<f64, NX>::from_fn(|i, _| x_hat[i] - states[k][i]);
@@ -522,7 +599,7 @@ fn rollout_checked<M: Model<NX, NU>, const NX: usize, const NU: usize>(
             }
         }
         out.controls.push(u_hat);
-        let next = disc.step(model, &x_hat, &u_hat);
+        let next = plant.step(&mut memory, &x_hat, &u_hat);
         x_hat = std::array::from_fn(|i| next[i] + draw.process[k][i]);
         if x_hat.iter().any(|v| !v.is_finite()) {
             break;
@@ -709,6 +786,20 @@ pub fn monte_carlo_with_progress<M: Model<NX, NU>, const NX: usize, const NU: us
     settings: &MonteCarloSettings,
     progress: &(dyn Fn() + Sync),
 ) -> Result<Vec<MonteCarlo<NX, NU>>, SimError> {
+    let plant = Borrowed { model, disc };
+    monte_carlo_on(&plant, states, controls, policies, settings, progress)
+}
+
+/// [`monte_carlo_with_progress`] on `plant`: the same draws (sample `i` uses the draw
+/// [`NoiseDraw::draw`] gives for `(settings.seed, i)`), policies, saturation and statistics.
+pub fn monte_carlo_on<P: Plant<NX, NU>, const NX: usize, const NU: usize>(
+    plant: &P,
+    states: &[[f64; NX]],
+    controls: &[[f64; NU]],
+    policies: &[Policy<NX, NU>],
+    settings: &MonteCarloSettings,
+    progress: &(dyn Fn() + Sync),
+) -> Result<Vec<MonteCarlo<NX, NU>>, SimError> {
     let n = check_trajectory(states, controls)?;
     if policies.is_empty() {
         return Err(SimError::NoPolicies);
@@ -717,8 +808,7 @@ pub fn monte_carlo_with_progress<M: Model<NX, NU>, const NX: usize, const NU: us
         policy.validate(n)?;
     }
     settings.validate(NX)?;
-    let bounds = settings.saturation.resolve_for::<NU>(model.model_info())?;
-
+    let bounds = settings.saturation.resolve_for::<NU>(plant.info())?;
     // One entry per sample: for each policy its error vectors and, for kept samples, the rollout.
     type Sample<const NX: usize, const NU: usize> = Vec<(Vec<[f64; NX]>, Option<Rollout<NX, NU>>)>;
     let run = || -> Vec<MonteCarlo<NX, NU>> {
@@ -730,8 +820,7 @@ pub fn monte_carlo_with_progress<M: Model<NX, NU>, const NX: usize, const NU: us
                     .iter()
                     .map(|policy| {
                         let r = rollout_checked(
-                            model,
-                            disc,
+                            plant,
                             states,
                             controls,
                             policy,
@@ -832,14 +921,36 @@ pub fn compare_policy<M: Model<NX, NU>, const NX: usize, const NU: usize>(
     settings: &MonteCarloSettings,
     progress: &(dyn Fn() + Sync),
 ) -> Result<Comparison<NX, NU>, SimError> {
+    let plant = Borrowed { model, disc };
+    compare_on(
+        &plant,
+        states,
+        controls,
+        closed_loop,
+        tvlqr_gains,
+        settings,
+        progress,
+    )
+}
+
+/// [`compare_policy`] on `plant` (the TVLQR gains computed on the model, as the controller
+/// would be).
+pub fn compare_on<P: Plant<NX, NU>, const NX: usize, const NU: usize>(
+    plant: &P,
+    states: &[[f64; NX]],
+    controls: &[[f64; NU]],
+    closed_loop: &Policy<NX, NU>,
+    tvlqr_gains: &[SMatrix<f64, NU, NX>],
+    settings: &MonteCarloSettings,
+    progress: &(dyn Fn() + Sync),
+) -> Result<Comparison<NX, NU>, SimError> {
     let policies = [
         closed_loop.clone(),
         Policy::OpenLoop,
         Policy::TimeVarying(tvlqr_gains.to_vec()),
     ];
     let mut results =
-        monte_carlo_with_progress(model, disc, states, controls, &policies, settings, progress)?
-            .into_iter();
+        monte_carlo_on(plant, states, controls, &policies, settings, progress)?.into_iter();
     match (results.next(), results.next(), results.next()) {
         (Some(closed_loop), Some(open_loop), Some(tvlqr)) => Ok(Comparison {
             closed_loop,

@@ -4,63 +4,18 @@
 //! a [`SimulatedPlant`]: the model with other parameter values, unmodelled effects added to
 //! its continuous dynamics ([`Unmodelled`], e.g. Coulomb friction), an actuator that lags or
 //! delays the commanded controls ([`Actuator`]), integrated in substeps. Out: one step
-//! `x_{k+1} = plant(x_k, u_k)` at a time through the [`Plant`] trait, and on top of it the
-//! perturbed closed-loop rollouts and the seeded Monte Carlo of [`crate::sim`] run on the plant
-//! ([`rollout`], [`monte_carlo`], [`compare`]): the same noise draws, policies, saturation and
-//! statistics, so every policy sees the same draws.
+//! `x_{k+1} = plant(x_k, u_k)` at a time through the [`Plant`] trait (defined in
+//! [`crate::sim`], which runs its rollouts and Monte Carlo on any plant; re-exported here with
+//! them: [`rollout`], [`monte_carlo`], [`compare`]): the same noise draws, policies, saturation
+//! and statistics as on the model, so every policy sees the same draws.
 
 use crate::derivatives::Discretization;
 use crate::model::{Model, ModelInfo};
-use crate::sim::{
-    Comparison, ErrorStatistics, MonteCarlo, MonteCarloSettings, NoiseDraw, Policy, Rollout,
-    SimError, check_trajectory,
+pub use crate::sim::{
+    ModelPlant, Plant, compare_on as compare, monte_carlo_on as monte_carlo, rollout_on as rollout,
 };
-use nalgebra::SVector;
-use rayon::prelude::*;
 use std::collections::VecDeque;
 use std::sync::Arc;
-
-/// A system stepped one control period at a time, possibly with a hidden state of its own.
-///
-/// The states and controls are the model's (same names, order and units); what happens inside
-/// a step is the plant's business. A plant with memory (a lagging or delayed actuator) keeps it
-/// in [`Plant::Memory`], created afresh for every rollout by [`Plant::start`].
-pub trait Plant<const NX: usize, const NU: usize>: Send + Sync {
-    /// The hidden state of one rollout (`()` for a memoryless plant).
-    type Memory: Send;
-
-    /// Names, units and bounds of the states and controls (those of the model).
-    fn info(&self) -> &'static ModelInfo;
-
-    /// A fresh hidden state for a rollout that starts at `x0`.
-    fn start(&self, x0: &[f64; NX]) -> Self::Memory;
-
-    /// The state one control period after `x` under the commanded control `u`.
-    fn step(&self, memory: &mut Self::Memory, x: &[f64; NX], u: &[f64; NU]) -> [f64; NX];
-}
-
-/// The model itself as a plant: `x_{k+1} = F(x_k, u_k)` with the model's discretisation.
-#[derive(Debug, Clone)]
-pub struct ModelPlant<M> {
-    /// The model.
-    pub model: M,
-    /// Its discretisation (the scenario's).
-    pub disc: Discretization,
-}
-
-impl<M: Model<NX, NU>, const NX: usize, const NU: usize> Plant<NX, NU> for ModelPlant<M> {
-    type Memory = ();
-
-    fn info(&self) -> &'static ModelInfo {
-        self.model.model_info()
-    }
-
-    fn start(&self, _x0: &[f64; NX]) {}
-
-    fn step(&self, _memory: &mut (), x: &[f64; NX], u: &[f64; NU]) -> [f64; NX] {
-        self.disc.step(&self.model, x, u)
-    }
-}
 
 /// An effect the model leaves out, added to the plant's continuous dynamics `xdot`.
 ///
@@ -224,172 +179,5 @@ impl<M: Model<NX, NU>, const NX: usize, const NU: usize> Plant<NX, NU> for Simul
         }
         memory.applied = Some(applied);
         state
-    }
-}
-
-/// One perturbed rollout of `policy` on `plant` along the nominal trajectory: the plant's
-/// counterpart of [`crate::sim::rollout`] (same draw, policy and saturation semantics).
-pub fn rollout<P: Plant<NX, NU>, const NX: usize, const NU: usize>(
-    plant: &P,
-    states: &[[f64; NX]],
-    controls: &[[f64; NU]],
-    policy: &Policy<NX, NU>,
-    draw: &NoiseDraw<NX>,
-    saturation: &crate::sim::Saturation,
-) -> Result<Rollout<NX, NU>, SimError> {
-    crate::sim::check_rollout(states, controls, policy, draw)?;
-    let bounds = saturation.resolve_for::<NU>(plant.info())?;
-    Ok(rollout_checked(
-        plant,
-        states,
-        controls,
-        policy,
-        draw,
-        bounds.as_ref(),
-    ))
-}
-
-fn rollout_checked<P: Plant<NX, NU>, const NX: usize, const NU: usize>(
-    plant: &P,
-    states: &[[f64; NX]],
-    controls: &[[f64; NU]],
-    policy: &Policy<NX, NU>,
-    draw: &NoiseDraw<NX>,
-    bounds: Option<&[(f64, f64); NU]>,
-) -> Rollout<NX, NU> {
-    let n = controls.len();
-    let mut x_hat: [f64; NX] = std::array::from_fn(|i| states[0][i] + draw.initial[i]);
-    let mut out = Rollout {
-        states: Vec::with_capacity(n + 1),
-        controls: Vec::with_capacity(n),
-    };
-    if x_hat.iter().any(|v| !v.is_finite()) {
-        return out;
-    }
-    let mut memory = plant.start(&x_hat);
-    out.states.push(x_hat);
-    for k in 0..n {
-        let dx = SVector::<f64, NX>::from_fn(|i, _| x_hat[i] - states[k][i]);
-        let mut u_hat = policy.control(k, &controls[k], &dx);
-        if let Some(bounds) = bounds {
-            for (u, (lo, hi)) in u_hat.iter_mut().zip(bounds) {
-                *u = u.clamp(*lo, *hi);
-            }
-        }
-        out.controls.push(u_hat);
-        let next = plant.step(&mut memory, &x_hat, &u_hat);
-        x_hat = std::array::from_fn(|i| next[i] + draw.process[k][i]);
-        if x_hat.iter().any(|v| !v.is_finite()) {
-            break;
-        }
-        out.states.push(x_hat);
-    }
-    out
-}
-
-/// The seeded Monte Carlo of every policy on `plant`, on the same noise draws: the plant's
-/// counterpart of [`crate::sim::monte_carlo_with_progress`] (sample `i` uses the draw
-/// [`NoiseDraw::draw`] gives for `(settings.seed, i)`; `progress` is called after each sample).
-pub fn monte_carlo<P: Plant<NX, NU>, const NX: usize, const NU: usize>(
-    plant: &P,
-    states: &[[f64; NX]],
-    controls: &[[f64; NU]],
-    policies: &[Policy<NX, NU>],
-    settings: &MonteCarloSettings,
-    progress: &(dyn Fn() + Sync),
-) -> Result<Vec<MonteCarlo<NX, NU>>, SimError> {
-    let n = check_trajectory(states, controls)?;
-    if policies.is_empty() {
-        return Err(SimError::NoPolicies);
-    }
-    for policy in policies {
-        policy.validate(n)?;
-    }
-    settings.validate(NX)?;
-    let bounds = settings.saturation.resolve_for::<NU>(plant.info())?;
-    let run = || -> Result<Vec<MonteCarlo<NX, NU>>, SimError> {
-        let samples = (0..settings.samples)
-            .into_par_iter()
-            .map(|i| {
-                let draw = NoiseDraw::<NX>::draw(settings, i, n)?;
-                let rollouts: Vec<Rollout<NX, NU>> = policies
-                    .iter()
-                    .map(|p| rollout_checked(plant, states, controls, p, &draw, bounds.as_ref()))
-                    .collect();
-                progress();
-                Ok(rollouts)
-            })
-            .collect::<Result<Vec<_>, SimError>>()?;
-        Ok((0..policies.len())
-            .map(|p| summarise(samples.iter().map(|s| &s[p]), states, settings))
-            .collect())
-    };
-    if settings.threads == 0 {
-        run()
-    } else {
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(settings.threads)
-            .build()
-            .map_err(|e| SimError::ThreadPool {
-                threads: settings.threads,
-                message: e.to_string(),
-            })?
-            .install(run)
-    }
-}
-
-/// The statistics of one policy's rollouts (in sample order).
-fn summarise<'a, const NX: usize, const NU: usize>(
-    rollouts: impl Iterator<Item = &'a Rollout<NX, NU>>,
-    states: &[[f64; NX]],
-    settings: &MonteCarloSettings,
-) -> MonteCarlo<NX, NU> {
-    let mut errors = Vec::new();
-    let mut samples = Vec::new();
-    for (i, r) in rollouts.enumerate() {
-        errors.push(
-            r.states
-                .iter()
-                .zip(states)
-                .map(|(xh, x)| std::array::from_fn(|j| xh[j] - x[j]))
-                .collect::<Vec<[f64; NX]>>(),
-        );
-        if i < settings.keep_samples {
-            samples.push(r.clone());
-        }
-    }
-    MonteCarlo {
-        statistics: ErrorStatistics::from_errors(&errors, states.len()),
-        diverged: errors.iter().filter(|e| e.len() < states.len()).count(),
-        samples,
-    }
-}
-
-/// The paper's comparison on `plant`: `closed_loop` against open loop and the TVLQR gains,
-/// on the same noise draws (the plant's counterpart of [`crate::sim::compare_policy`]).
-pub fn compare<P: Plant<NX, NU>, const NX: usize, const NU: usize>(
-    plant: &P,
-    states: &[[f64; NX]],
-    controls: &[[f64; NU]],
-    closed_loop: &Policy<NX, NU>,
-    tvlqr_gains: &[nalgebra::SMatrix<f64, NU, NX>],
-    settings: &MonteCarloSettings,
-    progress: &(dyn Fn() + Sync),
-) -> Result<Comparison<NX, NU>, SimError> {
-    let policies = [
-        closed_loop.clone(),
-        Policy::OpenLoop,
-        Policy::TimeVarying(tvlqr_gains.to_vec()),
-    ];
-    let mut results =
-        monte_carlo(plant, states, controls, &policies, settings, progress)?.into_iter();
-    match (results.next(), results.next(), results.next()) {
-        (Some(closed_loop), Some(open_loop), Some(tvlqr)) => Ok(Comparison {
-            closed_loop,
-            open_loop,
-            tvlqr,
-        }),
-        // monte_carlo returns one result per policy.
-        _ => Err(SimError::NoPolicies),
     }
 }
