@@ -25,7 +25,7 @@
 use nalgebra::{SMatrix, SVector};
 use num_dual::{
     Derivative, Dual2SVec, Dual2SVec64, Dual64, DualSVec64, HyperDual64, HyperDualSVec64,
-    HyperHyperDual64,
+    HyperDualVec, HyperHyperDual64,
 };
 use std::array;
 
@@ -146,6 +146,30 @@ pub fn sparse_over_x_then_u<const NX: usize, const NU: usize>(
         array::from_fn(|i| HyperDualSVec64::from_re(x[i]).derivative1(i)),
         array::from_fn(|a| HyperDualSVec64::from_re(u[a]).derivative2(a)),
     )
+}
+
+/// A hyper-dual over `C` first and `C` second directions whose parts are first-order duals:
+/// the dual parts carry a third, inner direction, so that one pass gives a `C x C` block of
+/// second derivatives of a first derivative (the policy gain's curvature, [`crate::policy`]).
+pub type ChunkHyper<const C: usize> = HyperDualVec<Dual64, nalgebra::Const<C>, nalgebra::Const<C>>;
+
+/// A [`ChunkHyper`] with real part `re`, inner derivative `inner`, seeded along first
+/// direction `d1` and second direction `d2`; the parts of the directions it is not seeded
+/// along are absent (most inputs of a pass are constants of it).
+pub fn chunk_hyper<const C: usize>(
+    re: f64,
+    inner: f64,
+    d1: Option<usize>,
+    d2: Option<usize>,
+) -> ChunkHyper<C> {
+    let mut v = ChunkHyper::<C>::from_re(Dual64::new(re, inner));
+    if let Some(i) = d1 {
+        v = v.derivative1(i);
+    }
+    if let Some(i) = d2 {
+        v = v.derivative2(i);
+    }
+    v
 }
 
 /// A scalar first-order dual with derivative part `eps`.

@@ -24,10 +24,10 @@ pub use classes::{Builtin, ConstantGain, Mlp, ScheduleFeatures, Scheduled, TimeV
 pub use problem::{PolicyProblem, StageGainLayout};
 pub use sampled::WorstCaseTerm;
 
-use crate::derivatives::seeding::{dual64, hyper_dual64, hyper_hyper_dual64, unit};
+use crate::derivatives::seeding::{ChunkHyper, chunk_hyper, dual64, hyper_dual64, unit};
 use crate::model::Scalar;
-use nalgebra::{DMatrix, SMatrix, SVector};
-use num_dual::{Dual64, HyperDual64, HyperHyperDual64};
+use nalgebra::{Const, DMatrix, SMatrix, SVector};
+use num_dual::{Dual64, HyperDual64};
 use std::sync::Arc;
 use thiserror::Error;
 
@@ -233,10 +233,17 @@ pub fn gain_jacobian<C: PolicyClass<NX, NU>, const NX: usize, const NU: usize>(
     (k, jac)
 }
 
+/// Directions of `y` per pass of [`gain_hessian`]: each pass gives one
+/// `HESSIAN_CHUNK x HESSIAN_CHUNK` block of the Hessian.
+const HESSIAN_CHUNK: usize = 4;
+
 /// `sum_q c_q hess_y K_q` (ny x ny, symmetric) for the weights `c` (shape of `K`).
 ///
-/// One evaluation per control and pair `(i, j)`: row `a` of `c` is the direction in `dx`, so
-/// `sum_b c_ab dK_ab` is one directional third derivative.
+/// Row `a` of `c` is a direction in `dx`, so `sum_b c_ab dK_ab` is the derivative of `pi_a`
+/// along it: the inner dual direction of a [`ChunkHyper`], whose hyper-dual directions take the
+/// entries of `y` [`HESSIAN_CHUNK`] at a time. One pass per control and pair of chunks (the
+/// lower triangle of blocks), instead of one per pair of entries: the class is evaluated
+/// `ceil(ny / 4) (ceil(ny / 4) + 1) / 2` times per control rather than `ny (ny + 1) / 2`.
 pub fn gain_hessian<C: PolicyClass<NX, NU>, const NX: usize, const NU: usize>(
     class: &C,
     theta: &[f64],
@@ -244,23 +251,37 @@ pub fn gain_hessian<C: PolicyClass<NX, NU>, const NX: usize, const NU: usize>(
     nominal: &[f64; NX],
     c: &SMatrix<f64, NU, NX>,
 ) -> DMatrix<f64> {
+    const W: usize = HESSIAN_CHUNK;
     let ny = NX + theta_k.len() + theta.len();
+    let chunks = ny.div_ceil(W);
     let mut h = DMatrix::zeros(ny, ny);
     for a in 0..NU {
         if c.row(a).iter().all(|v| *v == 0.0) {
             continue;
         }
-        for i in 0..ny {
-            for j in 0..=i {
+        let dx: [ChunkHyper<W>; NX] =
+            std::array::from_fn(|b| chunk_hyper(0.0, c[(a, b)], None, None));
+        for bi in 0..chunks {
+            for bj in 0..=bi {
+                let within = |p: usize, chunk: usize| (p / W == chunk).then_some(p % W);
                 let (x, tk, th) = seeded(theta, theta_k, nominal, |p, v| {
-                    hyper_hyper_dual64(v, [0.0, unit(p == i), unit(p == j)])
+                    chunk_hyper(v, 0.0, within(p, bi), within(p, bj))
                 });
-                let dx: [HyperHyperDual64; NX] =
-                    std::array::from_fn(|b| hyper_hyper_dual64(0.0, [c[(a, b)], 0.0, 0.0]));
-                let v = class.feedback(&th, &tk, &x, &dx)[a].eps1eps2eps3;
-                h[(i, j)] += v;
-                if i != j {
-                    h[(j, i)] += v;
+                let out = class.feedback(&th, &tk, &x, &dx)[a].eps1eps2;
+                let block = out.unwrap_generic(Const::<W>, Const::<W>);
+                for p in 0..W {
+                    for q in 0..W {
+                        let (i, j) = (bi * W + p, bj * W + q);
+                        if i >= ny || j >= ny {
+                            continue;
+                        }
+                        let v = block[(p, q)].eps;
+                        h[(i, j)] += v;
+                        // A diagonal block holds both triangles; the others mirror.
+                        if bi != bj {
+                            h[(j, i)] += v;
+                        }
+                    }
                 }
             }
         }
