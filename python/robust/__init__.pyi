@@ -1,6 +1,6 @@
 """Type stubs of the ``robust`` package."""
 
-from typing import Any, Mapping, Optional, Sequence, Tuple, Union
+from typing import Any, Mapping, Optional, Sequence, Tuple, TypedDict, Union
 
 import numpy as np
 import numpy.typing as npt
@@ -77,3 +77,47 @@ def simulate(
     log: bool = False,
 ) -> Simulation:
     """Solve, then run the Monte Carlo of the closed loop against open loop and TVLQR."""
+
+class ErrorSummary(TypedDict):
+    """The tracking error of one policy in a point's Monte Carlo."""
+
+    final_mean: float
+    final_std: float
+    mean: float
+    diverged: int
+
+class SweepMonteCarlo(TypedDict):
+    """A point's Monte Carlo: the optimised policy, open loop and TVLQR on the same draws."""
+
+    samples: int
+    seed: int
+    closed_loop: ErrorSummary
+    open_loop: ErrorSummary
+    tvlqr: ErrorSummary
+
+class SweepResult(TypedDict):
+    """One point of :func:`sweep` (a plain, picklable dict)."""
+
+    index: int
+    point: dict[str, Any]
+    status: str
+    iterations: int
+    objective: float
+    gain: list[list[float]]
+    max_d_max: Optional[float]
+    solve_seconds: float
+    monte_carlo: Optional[SweepMonteCarlo]
+    error: Optional[str]
+
+def sweep(
+    model: Union[str, Model],
+    scenario: Optional[Mapping[str, Any]] = None,
+    grid: Optional[Mapping[str, Sequence[Any]]] = None,
+    settings: Optional[Mapping[str, Any]] = None,
+    simulate: Union[None, bool, Mapping[str, Any]] = None,
+    client: Optional[Any] = None,
+    threads: int = 0,
+) -> list[SweepResult]:
+    """Solve at every point of ``grid`` (the cartesian product of its values, first key
+    outermost): on ``threads`` local threads (0: one per core), or as tasks of a
+    ``dask.distributed.Client``; the results in grid order."""

@@ -5,17 +5,19 @@
 //! `robust.RobustError` with the library's message. Dicts go through serde
 //! (`pythonize`, with `serde_path_to_error` for the key path), so a scenario dict has exactly the
 //! fields of a TOML scenario file. Solves run with the GIL released; the optional log is written
-//! to Python's `sys.stdout`.
+//! to Python's `sys.stdout`. Sweeps run on rayon ([`robust_core::sweep`]) or one point at a time
+//! (what a distributed worker runs); their results are plain dicts, and a [`Model`] pickles, so
+//! both travel between processes.
 
 use numpy::{IntoPyArray, PyArray1, PyArray2};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
-use pyo3::types::{PyDict, PyList};
-use robust_core::expr::{ModelFile, RuntimeModel};
+use pyo3::types::{PyDict, PyList, PyTuple, PyType};
+use robust_core::expr::{ModelFile, ModelSpec, RuntimeModel};
 use robust_core::ipm::{LogWriter, Observer, Settings, Silent};
-use robust_core::lqr::{self, LqrWeights};
 use robust_core::report::{SimulationReport, status_name};
-use robust_core::sim::{self, MonteCarloSettings, Saturation};
+use robust_core::sim::{self, MonteCarloSettings};
+use robust_core::sweep::{self, Axis, Grid, Point, PointResult, Simulation as SweepSimulation};
 use robust_core::transcription::{Scenario, TrajectorySolution, solve_trajectory};
 use robust_core::{Model as CoreModel, ModelVisitor};
 use serde::de::DeserializeOwned;
@@ -46,9 +48,10 @@ fn from_python<T: DeserializeOwned>(obj: &Bound<'_, PyAny>, what: &str) -> PyRes
 
 /// A robot defined by expressions.
 #[pyclass(module = "robust", frozen)]
-#[derive(Clone)]
 pub struct Model {
     inner: RuntimeModel,
+    /// The description it was built from (what pickling sends).
+    spec: ModelSpec,
 }
 
 #[pymethods]
@@ -76,8 +79,40 @@ impl Model {
         }
         fields.set_item("name", name.unwrap_or_else(|| "model".to_string()))?;
         let file: ModelFile = from_python(fields.as_any(), "model")?;
-        let inner = RuntimeModel::new(&file.spec()).map_err(error)?;
-        Ok(Model { inner })
+        let spec = file.spec();
+        let inner = RuntimeModel::new(&spec).map_err(error)?;
+        Ok(Model { inner, spec })
+    }
+
+    /// Pickling: the class and the arguments that build the same model (states and controls
+    /// with their bounds, the dynamics' texts, the parameters' defaults, the name).
+    fn __reduce__<'py>(
+        slf: &Bound<'py, Self>,
+    ) -> PyResult<(Bound<'py, PyType>, Bound<'py, PyTuple>)> {
+        let py = slf.py();
+        let spec = &slf.get().spec;
+        let variables = |vars: &[robust_core::expr::Variable]| -> PyResult<Bound<'py, PyDict>> {
+            let d = PyDict::new(py);
+            for v in vars {
+                d.set_item(&v.name, (v.lower, v.upper))?;
+            }
+            Ok(d)
+        };
+        let params = PyDict::new(py);
+        for p in &spec.params {
+            params.set_item(&p.name, p.value)?;
+        }
+        let args = PyTuple::new(
+            py,
+            [
+                variables(&spec.states)?.into_any(),
+                PyList::new(py, &spec.dynamics)?.into_any(),
+                variables(&spec.controls)?.into_any(),
+                params.into_any(),
+                spec.name.clone().into_pyobject(py)?.into_any(),
+            ],
+        )?;
+        Ok((py.get_type::<Model>(), args))
     }
 
     /// The model's name.
@@ -290,50 +325,17 @@ impl Job {
         solution: &TrajectorySolution<NX, NU>,
         settings: &MonteCarloSettings,
     ) -> Result<SimulationReport, String> {
-        let text = |e: &dyn std::fmt::Display| e.to_string();
-        let disc = robust_core::derivatives::Discretization::new(
-            self.scenario.integrator,
-            self.scenario.dt,
-        )
-        .map_err(|e| text(&e))?;
-        let weights = match self.scenario.resolve::<NX, NU>(model.model_info()) {
-            Ok(r) => LqrWeights {
-                q: r.q,
-                r: r.r,
-                q_n: if r.qn.amax() > 0.0 { r.qn } else { r.q },
-            },
-            Err(_) => LqrWeights::default(),
-        };
-        let weights = if weights.validate().is_ok() {
-            weights
-        } else {
-            LqrWeights::default()
-        };
-        let tvlqr = lqr::tvlqr(model, &disc, &solution.states, &solution.controls, &weights)
-            .map_err(|e| text(&e))?;
-        let closed_loop = match &solution.policy {
-            Some(p) => sim::Policy::Parametric(p.clone()),
-            None => sim::Policy::Constant(solution.gain),
-        };
-        let comparison = sim::compare_policy(
-            model,
-            &disc,
-            &solution.states,
-            &solution.controls,
-            &closed_loop,
-            &tvlqr.gains,
-            settings,
-            &|| {},
-        )
-        .map_err(|e| text(&e))?;
+        let evaluation =
+            robust_core::evaluate::run(model, &self.scenario, solution, settings, &|| {})
+                .map_err(|e| e.to_string())?;
         Ok(SimulationReport::new(
             &self.name,
             model,
             &self.scenario,
             solution,
             settings,
-            &tvlqr.gains,
-            &comparison,
+            &evaluation.tvlqr.gains,
+            &evaluation.comparison,
         ))
     }
 }
@@ -389,7 +391,7 @@ impl Target {
         }
     }
 
-    fn run(self, job: Job) -> Result<Outcome, String> {
+    fn run<T, V: ModelVisitor<Output = Result<T, String>>>(self, job: V) -> Result<T, String> {
         match self {
             Target::Named(n) => robust_models::visit(&n, job).map_err(|e| e.to_string())?,
             Target::Expr(m) => robust_core::expr::visit(m, job).map_err(|e| e.to_string())?,
@@ -415,6 +417,14 @@ fn settings_from(dict: Option<&Bound<'_, PyDict>>) -> PyResult<Settings> {
     Ok(settings)
 }
 
+/// The scenario dict, or the model's default scenario when there is none.
+fn scenario_from(target: &Target, scenario: Option<&Bound<'_, PyAny>>) -> PyResult<Scenario> {
+    match scenario {
+        Some(s) if !s.is_none() => from_python(s, "scenario"),
+        _ => target.default_scenario(),
+    }
+}
+
 fn job(
     target: &Target,
     scenario: Option<&Bound<'_, PyAny>>,
@@ -422,10 +432,7 @@ fn job(
     params: Option<&Bound<'_, PyDict>>,
     log: bool,
 ) -> PyResult<Job> {
-    let scenario = match scenario {
-        Some(s) if !s.is_none() => from_python(s, "scenario")?,
-        _ => target.default_scenario()?,
-    };
+    let scenario = scenario_from(target, scenario)?;
     let params = match params {
         Some(p) => p.extract::<Vec<(String, f64)>>().or_else(|_| {
             p.iter()
@@ -485,22 +492,12 @@ fn simulate(
     }
     let target = Target::from_python(model)?;
     let mut job = job(&target, scenario, settings, params, log)?;
-    let bounds = &job.scenario.bounds;
-    let saturation = match (saturate, &bounds.control_lower, &bounds.control_upper) {
-        (false, _, _) => Saturation::None,
-        (true, Some(lower), Some(upper)) => Saturation::Bounds {
-            lower: lower.clone(),
-            upper: upper.clone(),
-        },
-        (true, _, _) => Saturation::ModelBounds,
-    };
-    job.monte_carlo = Some(MonteCarloSettings {
+    job.monte_carlo = Some(robust_core::evaluate::monte_carlo_settings(
+        &job.scenario,
         samples,
         seed,
-        noise: job.scenario.noise.clone(),
-        saturation,
-        ..MonteCarloSettings::default()
-    });
+        saturate,
+    ));
     let outcome = run(py, target, job)?;
     let report = outcome
         .report
@@ -510,6 +507,182 @@ fn simulate(
         solution: Py::new(py, outcome.solved.into_python(py)?)?,
         report: report.unbind(),
     })
+}
+
+/// A sweep's grid from a dict `{key: [values]}`, in the dict's order.
+fn grid_from(grid: Option<&Bound<'_, PyAny>>) -> PyResult<Grid> {
+    let Some(grid) = grid.filter(|g| !g.is_none()) else {
+        return Ok(Grid::default());
+    };
+    let dict = grid
+        .cast::<PyDict>()
+        .map_err(|_| error("grid must be a dict from sweep key to a list of values"))?;
+    let mut axes = Vec::new();
+    for (key, values) in dict.iter() {
+        let key: String = key
+            .extract()
+            .map_err(|_| error("grid: keys must be strings such as \"robust.alpha\""))?;
+        let key: sweep::Key = key.parse().map_err(error)?;
+        let values: Vec<serde_json::Value> = from_python(&values, &format!("grid `{key}`"))?;
+        axes.push(Axis { key, values });
+    }
+    Ok(Grid { axes })
+}
+
+/// The simulation of a sweep: `None`, `True` (the defaults) or a dict of `samples`, `seed`,
+/// `saturate`.
+fn simulation_from(simulate: Option<&Bound<'_, PyAny>>) -> PyResult<Option<SweepSimulation>> {
+    match simulate {
+        None => Ok(None),
+        Some(s) if s.is_none() => Ok(None),
+        Some(s) => match s.extract::<bool>() {
+            Ok(true) => Ok(Some(SweepSimulation::default())),
+            Ok(false) => Ok(None),
+            Err(_) => from_python(s, "simulate").map(Some),
+        },
+    }
+}
+
+/// A result as a plain dict (picklable: strings, numbers, lists, dicts, `None`).
+fn result_to_python<'py>(py: Python<'py>, result: &PointResult) -> PyResult<Bound<'py, PyAny>> {
+    pythonize::pythonize(py, result).map_err(|e| error(e.to_string()))
+}
+
+/// Everything a sweep needs, without the GIL.
+struct SweepJob {
+    scenario: Scenario,
+    grid: Grid,
+    options: sweep::SweepOptions,
+    /// Only check the points (every one set up, none solved) and return them.
+    check_only: bool,
+    /// `Some`: solve this point alone.
+    point: Option<Point>,
+}
+
+/// What a sweep job produces: the points it checked, or the results.
+enum SweepOutput {
+    Points(Vec<Point>),
+    Results(Vec<PointResult>),
+}
+
+impl ModelVisitor for SweepJob {
+    type Output = Result<SweepOutput, String>;
+
+    fn visit<M: CoreModel<NX, NU>, const NX: usize, const NU: usize>(
+        self,
+        model: M,
+    ) -> Self::Output {
+        let text = |e: sweep::SweepError| e.to_string();
+        if let Some(point) = &self.point {
+            let result = sweep::solve_point(
+                &model,
+                &self.scenario,
+                point,
+                &self.options.settings,
+                self.options.simulation.as_ref(),
+            )
+            .map_err(text)?;
+            return Ok(SweepOutput::Results(vec![result]));
+        }
+        if self.check_only {
+            let points =
+                sweep::check(&model, &self.scenario, &self.grid, &self.options).map_err(text)?;
+            return Ok(SweepOutput::Points(points));
+        }
+        sweep::run(&model, &self.scenario, &self.grid, &self.options, &|_| {})
+            .map(SweepOutput::Results)
+            .map_err(text)
+    }
+}
+
+fn sweep_job(
+    target: &Target,
+    scenario: Option<&Bound<'_, PyAny>>,
+    grid: Option<&Bound<'_, PyAny>>,
+    settings: Option<&Bound<'_, PyDict>>,
+    simulate: Option<&Bound<'_, PyAny>>,
+    threads: usize,
+) -> PyResult<SweepJob> {
+    Ok(SweepJob {
+        scenario: scenario_from(target, scenario)?,
+        grid: grid_from(grid)?,
+        options: sweep::SweepOptions {
+            settings: settings_from(settings)?,
+            simulation: simulation_from(simulate)?,
+            threads,
+        },
+        check_only: false,
+        point: None,
+    })
+}
+
+/// Solves `model` at every point of `grid` on rayon's threads (the GIL released); a list of
+/// result dicts in grid order.
+#[pyfunction]
+#[pyo3(signature = (model, scenario = None, grid = None, settings = None, simulate = None, threads = 0))]
+fn sweep<'py>(
+    py: Python<'py>,
+    model: &Bound<'py, PyAny>,
+    scenario: Option<&Bound<'py, PyAny>>,
+    grid: Option<&Bound<'py, PyAny>>,
+    settings: Option<&Bound<'py, PyDict>>,
+    simulate: Option<&Bound<'py, PyAny>>,
+    threads: usize,
+) -> PyResult<Vec<Bound<'py, PyAny>>> {
+    let target = Target::from_python(model)?;
+    let job = sweep_job(&target, scenario, grid, settings, simulate, threads)?;
+    match py.detach(move || target.run(job)).map_err(error)? {
+        SweepOutput::Results(results) => results.iter().map(|r| result_to_python(py, r)).collect(),
+        SweepOutput::Points(_) => Err(error("internal: the sweep returned no results")),
+    }
+}
+
+/// Checks every point of a sweep as [`sweep`] does before it solves, and returns the points
+/// as dicts (`index`, `values`) for [`sweep_point`].
+#[pyfunction]
+#[pyo3(signature = (model, scenario = None, grid = None, settings = None, simulate = None))]
+fn sweep_points<'py>(
+    py: Python<'py>,
+    model: &Bound<'py, PyAny>,
+    scenario: Option<&Bound<'py, PyAny>>,
+    grid: Option<&Bound<'py, PyAny>>,
+    settings: Option<&Bound<'py, PyDict>>,
+    simulate: Option<&Bound<'py, PyAny>>,
+) -> PyResult<Vec<Bound<'py, PyAny>>> {
+    let target = Target::from_python(model)?;
+    let mut job = sweep_job(&target, scenario, grid, settings, simulate, 0)?;
+    job.check_only = true;
+    match py.detach(move || target.run(job)).map_err(error)? {
+        SweepOutput::Points(points) => points
+            .iter()
+            .map(|p| pythonize::pythonize(py, p).map_err(|e| error(e.to_string())))
+            .collect(),
+        SweepOutput::Results(_) => Err(error("internal: the check returned no points")),
+    }
+}
+
+/// Solves one point of a sweep (a dict from [`sweep_points`]); the same dict as its row of
+/// [`sweep`].
+#[pyfunction]
+#[pyo3(signature = (model, point, scenario = None, settings = None, simulate = None))]
+fn sweep_point<'py>(
+    py: Python<'py>,
+    model: &Bound<'py, PyAny>,
+    point: &Bound<'py, PyAny>,
+    scenario: Option<&Bound<'py, PyAny>>,
+    settings: Option<&Bound<'py, PyDict>>,
+    simulate: Option<&Bound<'py, PyAny>>,
+) -> PyResult<Bound<'py, PyAny>> {
+    let target = Target::from_python(model)?;
+    let mut job = sweep_job(&target, scenario, None, settings, simulate, 0)?;
+    job.point = Some(from_python(point, "point")?);
+    match py.detach(move || target.run(job)).map_err(error)? {
+        SweepOutput::Results(results) => match results.first() {
+            Some(r) => result_to_python(py, r),
+            None => Err(error("internal: the point returned no result")),
+        },
+        SweepOutput::Points(_) => Err(error("internal: the point returned no result")),
+    }
 }
 
 /// The registered robots: name, sizes, states, controls and parameters.
@@ -552,6 +725,9 @@ fn _robust(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Simulation>()?;
     m.add_function(wrap_pyfunction!(solve, m)?)?;
     m.add_function(wrap_pyfunction!(simulate, m)?)?;
+    m.add_function(wrap_pyfunction!(sweep, m)?)?;
+    m.add_function(wrap_pyfunction!(sweep_points, m)?)?;
+    m.add_function(wrap_pyfunction!(sweep_point, m)?)?;
     m.add_function(wrap_pyfunction!(models, m)?)?;
     m.add_function(wrap_pyfunction!(supported_sizes, m)?)?;
     m.add("RobustError", m.py().get_type::<RobustError>())?;

@@ -26,6 +26,24 @@ pub enum Command {
     /// Learn the model's error on a plant: solve, run the policy on the plant, fit Gaussian
     /// processes to the residuals, solve again; a table per episode.
     Learn(crate::learn::LearnArgs),
+    /// Solve at every point of a grid of scenario values (alpha, S, seeds, initial states,
+    /// parameters, ...) in parallel; a table and optionally a JSON report.
+    Sweep(SweepArgs),
+}
+
+/// `robust sweep`.
+#[derive(Debug, Args)]
+pub struct SweepArgs {
+    /// The grid file: the model, the base scenario, solver settings, an optional simulation
+    /// and the axes (see docs/sweeps.md).
+    #[arg(value_name = "GRID.toml")]
+    pub grid: PathBuf,
+    /// Write the JSON report here.
+    #[arg(long, value_name = "PATH")]
+    pub json: Option<PathBuf>,
+    /// Threads solving points at once (0: one per core).
+    #[arg(long, default_value_t = 0, value_name = "N")]
+    pub threads: usize,
 }
 
 /// How the robust term enters the problem.

@@ -6,7 +6,6 @@ use crate::{evaluate, model_file, problem};
 use robust_core::derivatives::Discretization;
 use robust_core::learn::SimulatedPlant;
 use robust_core::report::{SimulationReport, SolveReport, status_name};
-use robust_core::sim::{MonteCarloSettings, Saturation};
 use robust_core::sparse::{NlpMatrices, Point};
 use robust_core::transcription::{
     Scenario, TrajectoryError, TrajectoryProblem, TrajectorySolution,
@@ -30,15 +29,25 @@ pub(crate) fn visit<V: ModelVisitor<Output = Result<(), CliError>>>(
     args: &ProblemArgs,
     visitor: V,
 ) -> Result<(), CliError> {
-    match &args.model_file {
+    visit_model(&args.model_name(), args.model_file.as_deref(), visitor)
+}
+
+/// Runs `visitor` on the model file's robot when there is a file, else on the registered
+/// model `name`.
+pub(crate) fn visit_model<T, V: ModelVisitor<Output = Result<T, CliError>>>(
+    name: &str,
+    file: Option<&Path>,
+    visitor: V,
+) -> Result<T, CliError> {
+    match file {
         Some(path) => {
             let model = model_file::load(path)?.model;
             robust_core::expr::visit(model, visitor).map_err(|source| CliError::ModelSpec {
-                path: path.clone(),
+                path: path.to_path_buf(),
                 source: Box::new(source),
             })?
         }
-        None => robust_models::visit(&args.model_name(), visitor)?,
+        None => robust_models::visit(name, visitor)?,
     }
 }
 
@@ -64,7 +73,7 @@ impl ModelVisitor for Solve<'_> {
             println!("report       {}", path.display());
         }
         if let Some(dir) = &args.out {
-            let settings = monte_carlo_settings(&scenario, 12, 0, false);
+            let settings = robust_core::evaluate::monte_carlo_settings(&scenario, 12, 0, false);
             let evaluation = evaluate::run(&model, &scenario, &solution, &settings)?;
             for file in evaluate::figures(
                 &model,
@@ -95,7 +104,12 @@ impl ModelVisitor for Simulate<'_> {
         // A bad plant option fails before a possibly long solve.
         let plant = plant_for(&model, args)?;
         let (model, scenario, solution) = solve_problem(model, &args.problem)?;
-        let settings = monte_carlo_settings(&scenario, args.samples, args.seed, args.saturate);
+        let settings = robust_core::evaluate::monte_carlo_settings(
+            &scenario,
+            args.samples,
+            args.seed,
+            args.saturate,
+        );
         let evaluation = match &plant {
             None => evaluate::run(&model, &scenario, &solution, &settings)?,
             Some(plant) => {
@@ -219,31 +233,6 @@ fn export_kkt<M: Model<NX, NU>, const NX: usize, const NU: usize>(
         z_upper: &ipm.z_upper,
     };
     Ok(NlpMatrices::at(&mut program, point)?.write_matrix_market(dir)?)
-}
-
-/// The Monte Carlo of a scenario: its noise model, and with `saturate` its control bounds.
-fn monte_carlo_settings(
-    scenario: &Scenario,
-    samples: usize,
-    seed: u64,
-    saturate: bool,
-) -> MonteCarloSettings {
-    MonteCarloSettings {
-        samples,
-        seed,
-        noise: scenario.noise.clone(),
-        saturation: if saturate {
-            let lower = scenario.bounds.control_lower.clone();
-            let upper = scenario.bounds.control_upper.clone();
-            match (lower, upper) {
-                (Some(lower), Some(upper)) => Saturation::Bounds { lower, upper },
-                _ => Saturation::ModelBounds,
-            }
-        } else {
-            Saturation::None
-        },
-        ..MonteCarloSettings::default()
-    }
 }
 
 /// Success, or the non-convergence error (after everything asked for was written).

@@ -116,9 +116,31 @@ pub enum CliError {
     /// The learning loop refused its input or a step of it failed.
     #[error(transparent)]
     Learn(#[from] robust_core::learn::LearnError),
+    /// A sweep that cannot run: a bad axis or point, or no thread pool.
+    #[error(transparent)]
+    Sweep(#[from] robust_core::sweep::SweepError),
+    /// A grid file's keys that do not go together.
+    #[error("invalid grid file {}: {message}", path.display())]
+    Grid {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
     /// Writing to the terminal failed.
     #[error("{0}")]
     Io(#[from] std::io::Error),
+}
+
+impl From<robust_core::evaluate::EvaluateError> for CliError {
+    fn from(e: robust_core::evaluate::EvaluateError) -> Self {
+        use robust_core::evaluate::EvaluateError;
+        match e {
+            EvaluateError::Discretization(e) => CliError::Discretization(e),
+            EvaluateError::Lqr(e) => CliError::Lqr(e),
+            EvaluateError::Simulation(e) => CliError::Simulation(e),
+        }
+    }
 }
 
 impl CliError {

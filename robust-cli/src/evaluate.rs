@@ -5,82 +5,30 @@ use crate::error::CliError;
 use indicatif::{ProgressBar, ProgressStyle};
 use robust_core::Model;
 use robust_core::derivatives::Discretization;
-use robust_core::lqr::{self, LqrWeights, Tvlqr};
+use robust_core::lqr;
 use robust_core::plot::{self, FigureData};
-use robust_core::sim::{self, Comparison, MonteCarloSettings};
+use robust_core::sim::{Comparison, MonteCarloSettings};
 use robust_core::transcription::{Scenario, TrajectorySolution};
 use std::path::{Path, PathBuf};
 
-/// Everything the evaluation produced.
-pub struct Evaluation<const NX: usize, const NU: usize> {
-    /// The TVLQR baseline along the solved trajectory.
-    pub tvlqr: Tvlqr<NX, NU>,
-    /// The three policies on the same noise draws.
-    pub comparison: Comparison<NX, NU>,
-}
+pub use robust_core::evaluate::{Evaluation, lqr_weights};
 
-/// TVLQR weights from the scenario's stage costs where they are definite, else identities.
-pub fn lqr_weights<M: Model<NX, NU>, const NX: usize, const NU: usize>(
-    model: &M,
-    scenario: &Scenario,
-) -> LqrWeights<NX, NU> {
-    let fallback = LqrWeights::<NX, NU>::default();
-    let Ok(resolved) = scenario.resolve::<NX, NU>(model.model_info()) else {
-        return fallback;
-    };
-    let weights = LqrWeights {
-        q: resolved.q,
-        r: resolved.r,
-        q_n: if resolved.qn.amax() > 0.0 {
-            resolved.qn
-        } else {
-            resolved.q
-        },
-    };
-    if weights.validate().is_ok() {
-        weights
-    } else {
-        fallback
-    }
-}
-
-/// Run TVLQR and the Monte Carlo for the solved trajectory.
+/// Run TVLQR and the Monte Carlo for the solved trajectory, with a progress bar on stderr.
 pub fn run<M: Model<NX, NU>, const NX: usize, const NU: usize>(
     model: &M,
     scenario: &Scenario,
     solution: &TrajectorySolution<NX, NU>,
     settings: &MonteCarloSettings,
 ) -> Result<Evaluation<NX, NU>, CliError> {
-    let disc = Discretization::new(scenario.integrator, scenario.dt)?;
-    let tvlqr = lqr::tvlqr(
-        model,
-        &disc,
-        &solution.states,
-        &solution.controls,
-        &lqr_weights(model, scenario),
-    )?;
     let bar = ProgressBar::new(settings.samples as u64).with_style(
         ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} samples ({elapsed})")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     bar.set_message("Monte Carlo");
-    // The optimised policy: the constant gain, or the solved policy class.
-    let closed_loop = match &solution.policy {
-        Some(p) => sim::Policy::Parametric(p.clone()),
-        None => sim::Policy::Constant(solution.gain),
-    };
-    let comparison = sim::compare_policy(
-        model,
-        &disc,
-        &solution.states,
-        &solution.controls,
-        &closed_loop,
-        &tvlqr.gains,
-        settings,
-        &|| bar.inc(1),
-    )?;
+    let evaluation =
+        robust_core::evaluate::run(model, scenario, solution, settings, &|| bar.inc(1))?;
     bar.finish_and_clear();
-    Ok(Evaluation { tvlqr, comparison })
+    Ok(evaluation)
 }
 
 /// [`run`] with the Monte Carlo on `plant` instead of the model (TVLQR still on the model).
@@ -103,15 +51,11 @@ where
         &solution.controls,
         &lqr_weights(model, scenario),
     )?;
-    let closed_loop = match &solution.policy {
-        Some(p) => sim::Policy::Parametric(p.clone()),
-        None => sim::Policy::Constant(solution.gain),
-    };
     let comparison = robust_core::learn::plant::compare(
         plant,
         &solution.states,
         &solution.controls,
-        &closed_loop,
+        &robust_core::evaluate::closed_loop(solution),
         &tvlqr.gains,
         settings,
         &|| {},

@@ -1,5 +1,5 @@
 //! The `robust` command: list the robots, solve a robust trajectory problem, simulate it,
-//! benchmark long horizons, learn the model's error on a plant.
+//! benchmark long horizons, learn the model's error on a plant, sweep a grid of scenarios.
 //!
 //! In: command-line arguments (and optionally a TOML scenario). Out: the solver's log and a
 //! summary on stdout, the JSON report and figures where asked; on bad input a one-line message
@@ -15,6 +15,7 @@ mod learn;
 mod model_file;
 mod models_cmd;
 mod problem;
+mod sweep;
 mod toml_file;
 
 use args::{Cli, Command};
@@ -29,6 +30,7 @@ fn main() -> ExitCode {
         Command::Simulate(args) => commands::simulate(args),
         Command::Bench(args) => bench::run(args),
         Command::Learn(args) => learn::run(args),
+        Command::Sweep(args) => sweep::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -14,16 +14,9 @@ use std::ops::ControlFlow;
 
 /// The model's default scenario or the `--scenario` file, with the command-line overrides.
 pub fn scenario(args: &ProblemArgs) -> Result<Scenario, CliError> {
-    let mut scenario = match (&args.scenario, &args.model_file) {
-        (Some(path), _) => crate::toml_file::read(path, "scenario")?,
-        (None, Some(path)) => crate::model_file::load(path)?
-            .scenario
-            .ok_or_else(|| CliError::NoDefaultScenario(args.model_name()))?,
-        (None, None) => {
-            let name = args.model_name();
-            robust_models::scenarios::default_scenario(&name)
-                .ok_or(CliError::NoDefaultScenario(name))?
-        }
+    let mut scenario = match &args.scenario {
+        Some(path) => crate::toml_file::read(path, "scenario")?,
+        None => default_scenario(&args.model_name(), args.model_file.as_deref())?,
     };
     if let Some(n) = args.horizon {
         scenario.set_horizon(n);
@@ -69,6 +62,18 @@ pub fn scenario(args: &ProblemArgs) -> Result<Scenario, CliError> {
         scenario.worst_case_samples = Some(m);
     }
     Ok(scenario)
+}
+
+/// The model file's `[scenario]` when there is a file, else the registered model's default.
+pub fn default_scenario(
+    name: &str,
+    model_file: Option<&std::path::Path>,
+) -> Result<Scenario, CliError> {
+    let scenario = match model_file {
+        Some(path) => crate::model_file::load(path)?.scenario,
+        None => robust_models::scenarios::default_scenario(name),
+    };
+    scenario.ok_or_else(|| CliError::NoDefaultScenario(name.to_string()))
 }
 
 /// The model with the `--param NAME=VALUE` overrides applied.

@@ -67,6 +67,7 @@
 extern crate self as robust_core;
 
 pub mod derivatives;
+pub mod evaluate;
 pub mod expr;
 pub mod ipm;
 pub mod learn;
@@ -82,6 +83,7 @@ pub mod report;
 pub mod robust;
 pub mod sim;
 pub mod sparse;
+pub mod sweep;
 pub mod transcription;
 
 /// The KKT system's former path, kept for callers: [`ipm::kkt`].

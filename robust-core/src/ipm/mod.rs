@@ -92,11 +92,14 @@ pub fn solve_with<P: NlpProblem + ?Sized>(
 ) -> Result<Solution, SolveError> {
     // The pool's threads allocate their thread-local state with their first job; started
     // lazily by a solve, they would do it during its first iterations. Once per process, every
-    // thread of the pool runs a job first.
+    // thread of the pool runs a job first. Not from a thread of a pool (solves running side by
+    // side, as a sweep's): there the broadcast would wait for threads that wait for the `Once`.
     static POOL_STARTED: std::sync::Once = std::sync::Once::new();
-    POOL_STARTED.call_once(|| {
-        rayon::broadcast(|_| ());
-    });
+    if rayon::current_thread_index().is_none() {
+        POOL_STARTED.call_once(|| {
+            rayon::broadcast(|_| ());
+        });
+    }
     rayon::scope(|_| solve_on_pool(problem, settings, observer))
 }
 

@@ -98,7 +98,10 @@ impl Weight {
 }
 
 /// How the robust term enters the program (the paper's three variants, or not at all).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+///
+/// Read from its name (`form = "objective"`); anything else, a table or a list too, is refused
+/// with the names it may have.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum RobustForm {
     /// `alpha * sum_k d_max,k` in the objective ("RelaxedRobustTrajOpt").
@@ -114,6 +117,38 @@ pub enum RobustForm {
     /// No robust term; `W` is then fixed at its initial value.
     #[default]
     Off,
+}
+
+impl RobustForm {
+    /// The forms' names, as a scenario writes them.
+    pub const NAMES: &'static [&'static str] =
+        &["objective", "constraint", "epigraph", "propagated", "off"];
+}
+
+impl<'de> Deserialize<'de> for RobustForm {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        struct Name;
+        impl serde::de::Visitor<'_> for Name {
+            type Value = RobustForm;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str(
+                    "the name of a robust form, one of \"objective\", \"constraint\", \
+                     \"epigraph\", \"propagated\" or \"off\" (e.g. form = \"objective\")",
+                )
+            }
+            fn visit_str<E: serde::de::Error>(self, v: &str) -> Result<RobustForm, E> {
+                Ok(match v {
+                    "objective" => RobustForm::Objective,
+                    "constraint" => RobustForm::Constraint,
+                    "epigraph" => RobustForm::Epigraph,
+                    "propagated" => RobustForm::Propagated,
+                    "off" => RobustForm::Off,
+                    _ => return Err(E::unknown_variant(v, RobustForm::NAMES)),
+                })
+            }
+        }
+        deserializer.deserialize_any(Name)
+    }
 }
 
 /// The bound `eps_k` of the constraint form: one for all stages or one per stage.
