@@ -173,8 +173,12 @@ def test_bad_models_raise_clean_exceptions():
 @pytest.mark.parametrize(
     "change, message",
     [
-        ({"robust": {"form": {}}}, "at `robust.form`"),
-        ({"robust": {"form": [1.0, 2.0, 3.0]}}, "at `robust.form`"),
+        ({"robust": {"form": {}}}, "at `robust.form`: invalid type: map, expected the name"),
+        (
+            {"robust": {"form": [1.0, 2.0, 3.0]}},
+            'at `robust.form`: invalid type: sequence, expected the name of a robust form, one of '
+            '"objective", "constraint", "epigraph", "propagated" or "off"',
+        ),
         ({"robust": {"form": "sideways"}}, "unknown variant `sideways`"),
         ({"horizon": -3}, "at `horizon`"),
         ({"cost": {"Qq": [1.0]}}, "at `cost.Qq`: unknown field `Qq`"),

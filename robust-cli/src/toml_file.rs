@@ -55,11 +55,25 @@ mod tests {
 
     #[test]
     fn errors_name_line_column_and_key() {
+        // What was expected, in the words of a scenario file.
+        let expected = "expected the name of a robust form, one of \"objective\", \"constraint\", \
+                        \"epigraph\", \"propagated\" or \"off\" (e.g. form = \"objective\")";
         let e = parse::<Scenario>(&format!("{HEAD}[robust]\nform = {{}}\n")).unwrap_err();
-        assert!(e.starts_with("line 6, column 8: at `robust.form`: "), "{e}");
+        assert_eq!(
+            e,
+            format!("line 6, column 8: at `robust.form`: invalid type: map, {expected}")
+        );
         let e =
             parse::<Scenario>(&format!("{HEAD}[robust]\nform = [1.0, 2.0, 3.0]\n")).unwrap_err();
-        assert!(e.starts_with("line 6, column 8: at `robust.form`: "), "{e}");
+        assert_eq!(
+            e,
+            format!("line 6, column 8: at `robust.form`: invalid type: sequence, {expected}")
+        );
+        let e = parse::<Scenario>(&format!("{HEAD}[robust]\nform = \"sideways\"\n")).unwrap_err();
+        assert!(
+            e.starts_with("line 6, column 8: at `robust.form`: unknown variant `sideways`, expected one of `objective`"),
+            "{e}"
+        );
         let e = parse::<Scenario>(&format!("{HEAD}[cost]\nQq = [1.0]\n")).unwrap_err();
         assert!(
             e.contains("at `cost.Qq`") && e.contains("unknown field"),
