@@ -17,7 +17,9 @@ use robust_core::expr::{ModelFile, ModelSpec, RuntimeModel};
 use robust_core::ipm::{LogWriter, Observer, Settings, Silent};
 use robust_core::report::{SimulationReport, status_name};
 use robust_core::sim::{self, MonteCarloSettings};
-use robust_core::sweep::{self, Axis, Grid, Point, PointResult, Simulation as SweepSimulation};
+use robust_core::sweep::{
+    self as core_sweep, Axis, Grid, Point, PointResult, Simulation as SweepSimulation,
+};
 use robust_core::transcription::{Scenario, TrajectorySolution, solve_trajectory};
 use robust_core::{Model as CoreModel, ModelVisitor};
 use serde::de::DeserializeOwned;
@@ -522,7 +524,7 @@ fn grid_from(grid: Option<&Bound<'_, PyAny>>) -> PyResult<Grid> {
         let key: String = key
             .extract()
             .map_err(|_| error("grid: keys must be strings such as \"robust.alpha\""))?;
-        let key: sweep::Key = key.parse().map_err(error)?;
+        let key: core_sweep::Key = key.parse().map_err(error)?;
         let values: Vec<serde_json::Value> = from_python(&values, &format!("grid `{key}`"))?;
         axes.push(Axis { key, values });
     }
@@ -552,7 +554,7 @@ fn result_to_python<'py>(py: Python<'py>, result: &PointResult) -> PyResult<Boun
 struct SweepJob {
     scenario: Scenario,
     grid: Grid,
-    options: sweep::SweepOptions,
+    options: core_sweep::SweepOptions,
     /// Only check the points (every one set up, none solved) and return them.
     check_only: bool,
     /// `Some`: solve this point alone.
@@ -572,9 +574,9 @@ impl ModelVisitor for SweepJob {
         self,
         model: M,
     ) -> Self::Output {
-        let text = |e: sweep::SweepError| e.to_string();
+        let text = |e: core_sweep::SweepError| e.to_string();
         if let Some(point) = &self.point {
-            let result = sweep::solve_point(
+            let result = core_sweep::solve_point(
                 &model,
                 &self.scenario,
                 point,
@@ -585,11 +587,11 @@ impl ModelVisitor for SweepJob {
             return Ok(SweepOutput::Results(vec![result]));
         }
         if self.check_only {
-            let points =
-                sweep::check(&model, &self.scenario, &self.grid, &self.options).map_err(text)?;
+            let points = core_sweep::check(&model, &self.scenario, &self.grid, &self.options)
+                .map_err(text)?;
             return Ok(SweepOutput::Points(points));
         }
-        sweep::run(&model, &self.scenario, &self.grid, &self.options, &|_| {})
+        core_sweep::run(&model, &self.scenario, &self.grid, &self.options, &|_| {})
             .map(SweepOutput::Results)
             .map_err(text)
     }
@@ -606,7 +608,7 @@ fn sweep_job(
     Ok(SweepJob {
         scenario: scenario_from(target, scenario)?,
         grid: grid_from(grid)?,
-        options: sweep::SweepOptions {
+        options: core_sweep::SweepOptions {
             settings: settings_from(settings)?,
             simulation: simulation_from(simulate)?,
             threads,

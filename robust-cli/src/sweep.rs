@@ -11,7 +11,7 @@ use crate::commands::visit_model;
 use crate::error::CliError;
 use indicatif::{ProgressBar, ProgressStyle};
 use robust_core::ipm::Settings;
-use robust_core::sweep::{self, Grid, PointResult, Simulation, SweepOptions};
+use robust_core::sweep::{self, Grid, PointResult, Simulation, SweepError, SweepOptions};
 use robust_core::transcription::Scenario;
 use robust_core::{Model, ModelVisitor};
 use serde::{Deserialize, Serialize};
@@ -136,7 +136,7 @@ impl ModelVisitor for Job<'_> {
     type Output = Result<(), CliError>;
 
     fn visit<M: Model<NX, NU>, const NX: usize, const NU: usize>(self, model: M) -> Self::Output {
-        let count = self.grid.len()?;
+        let count = self.grid.len().unwrap_or(0);
         let bar = ProgressBar::new(count as u64).with_style(
             ProgressStyle::with_template(
                 "sweep [{bar:30}] {pos}/{len} points ({elapsed}, eta {eta})",
@@ -146,6 +146,14 @@ impl ModelVisitor for Job<'_> {
         let started = Instant::now();
         let results = sweep::run(&model, self.scenario, self.grid, self.options, &|_| {
             bar.inc(1)
+        })
+        .map_err(|e| match e {
+            SweepError::ThreadPool { .. } => CliError::Sweep(e),
+            // The rest is about the grid: say which file.
+            e => CliError::Grid {
+                path: self.grid_path.to_path_buf(),
+                message: e.to_string(),
+            },
         })?;
         bar.finish_and_clear();
         let seconds = started.elapsed().as_secs_f64();

@@ -50,7 +50,7 @@ const FORBIDDEN: &[(&str, &[&str], &str)] = &[
     ),
     (
         "transcription",
-        &["sim", "report", "plot", "lqr"],
+        &["sim", "report", "plot", "lqr", "evaluate", "sweep"],
         "the program is built before anything evaluates it",
     ),
     (
@@ -91,8 +91,13 @@ const FORBIDDEN: &[(&str, &[&str], &str)] = &[
     ),
     (
         "sim",
-        &["ipm", "report", "plot"],
+        &["ipm", "report", "plot", "evaluate", "sweep"],
         "the simulation runs policies, it does not solve",
+    ),
+    (
+        "evaluate",
+        &["ipm", "report", "plot", "sweep"],
+        "the evaluation runs a solved trajectory's policies, it does not solve",
     ),
     (
         "policy",
