@@ -121,7 +121,8 @@ def sweep(
     a task of ``client.map`` (``model`` and the results pickle); the results are the same as
     the local ones.
 
-    Each result has ``index``, ``point`` (key to value), ``status``, ``iterations``,
+    Each result has ``index``, ``point`` (key to value), ``status``, ``converged``,
+    ``iterations``,
     ``objective``, ``gain`` (``nu`` rows of ``nx``), ``max_d_max``, ``solve_seconds``,
     ``monte_carlo`` (``None``, or ``samples``, ``seed`` and the ``closed_loop``, ``open_loop``
     and ``tvlqr`` tracking errors: ``final_mean``, ``final_std``, ``mean``, ``diverged``) and

@@ -101,6 +101,7 @@ class SweepResult(TypedDict):
     index: int
     point: dict[str, Any]
     status: str
+    converged: bool
     iterations: int
     objective: float
     gain: list[list[float]]

@@ -40,7 +40,7 @@ def test_a_local_sweep_solves_each_point_as_solve_does():
         scenario = dict(BASE, x0=r["point"]["x0"])
         scenario["robust"] = dict(BASE["robust"], alpha=r["point"]["robust.alpha"])
         sol = robust.solve(model, scenario=scenario)
-        assert r["status"] == sol.status == "optimal"
+        assert r["status"] == sol.status == "optimal" and r["converged"]
         assert r["iterations"] == sol.iterations
         assert r["objective"] == sol.objective
         assert r["gain"] == sol.gain.tolist()
@@ -74,6 +74,7 @@ def test_a_point_that_does_not_converge_is_a_result_with_its_status():
     results = robust.sweep("pendulum", grid={"robust.alpha": [1.0, 10.0]}, settings={"max_iter": 3})
     assert [r["status"] for r in results] == ["maximum_iterations_exceeded"] * 2
     assert [r["iterations"] for r in results] == [3, 3]
+    assert not any(r["converged"] for r in results)
 
 
 @pytest.mark.parametrize(

@@ -59,7 +59,7 @@ struct SweepReport<'a> {
     threads: usize,
     /// The Monte Carlo at each point, if any.
     simulate: Option<Simulation>,
-    /// Points that reached an optimum (or an acceptable point).
+    /// Points whose solve found a (locally) optimal point.
     converged: usize,
     /// Wall-clock seconds of the whole sweep.
     seconds: f64,
@@ -158,7 +158,7 @@ impl ModelVisitor for Job<'_> {
         bar.finish_and_clear();
         let seconds = started.elapsed().as_secs_f64();
         let keys: Vec<String> = self.grid.axes.iter().map(|a| a.key.name()).collect();
-        let converged = results.iter().filter(|r| r.converged()).count();
+        let converged = results.iter().filter(|r| r.converged).count();
         let mut out = std::io::stdout().lock();
         print_table(&mut out, &keys, &results, self.options.simulation.is_some())?;
         writeln!(out)?;

@@ -115,6 +115,7 @@ fn the_example_grid_gives_a_row_and_a_result_per_point_on_any_number_of_threads(
         assert_eq!(r["index"], i);
         assert_eq!(r["point"]["robust.alpha"], alphas[i]);
         assert_eq!(r["status"], "optimal");
+        assert_eq!(r["converged"], true);
         assert!(r["iterations"].as_u64().is_some_and(|n| n > 0));
         assert!(r["objective"].as_f64().is_some_and(f64::is_finite));
         assert_eq!(r["gain"].as_array().map(Vec::len), Some(1));
@@ -161,6 +162,7 @@ fn a_point_that_does_not_converge_is_a_row_with_its_status() {
     assert_eq!(report["converged"], 0);
     for r in report["results"].as_array().expect("results") {
         assert_eq!(r["status"], "maximum_iterations_exceeded");
+        assert_eq!(r["converged"], false);
         assert_eq!(r["iterations"], 3);
     }
 }

@@ -377,6 +377,9 @@ pub struct PointResult {
     /// The solver's status (`optimal`, `max_iterations_exceeded`, ...), or `error` when the
     /// solve or the Monte Carlo refused the point (see `error`).
     pub status: String,
+    /// Whether the solve found a (locally) optimal point (`optimal` or
+    /// `solved_to_acceptable_level`).
+    pub converged: bool,
     /// Interior-point iterations.
     pub iterations: usize,
     /// The final objective (NaN, `null` in JSON, after an error).
@@ -391,13 +394,6 @@ pub struct PointResult {
     pub monte_carlo: Option<MonteCarloSummary>,
     /// Why the point has no solution (status `error`).
     pub error: Option<String>,
-}
-
-impl PointResult {
-    /// Whether the solve reached an optimum (or an acceptable point).
-    pub fn converged(&self) -> bool {
-        matches!(self.status.as_str(), "optimal" | "acceptable")
-    }
 }
 
 /// What is wrong with a sweep.
@@ -555,6 +551,7 @@ fn solve_prepared<M: Model<NX, NU>, const NX: usize, const NU: usize>(
         index: point.index,
         point: point.values.clone(),
         status: "error".to_string(),
+        converged: false,
         iterations: 0,
         objective: f64::NAN,
         gain: Vec::new(),
@@ -572,6 +569,7 @@ fn solve_prepared<M: Model<NX, NU>, const NX: usize, const NU: usize>(
             }
         };
     result.status = status_name(solution.status);
+    result.converged = solution.status.is_success();
     result.iterations = solution.iterations;
     result.objective = solution.objective;
     result.gain = matrix_rows(&solution.gain);
@@ -591,6 +589,7 @@ fn solve_prepared<M: Model<NX, NU>, const NX: usize, const NU: usize>(
             }
             Err(e) => {
                 result.status = "error".to_string();
+                result.converged = false;
                 result.error = Some(format!("Monte Carlo: {e}"));
             }
         }
