@@ -5,6 +5,7 @@ use crate::error::CliError;
 use crate::{evaluate, model_file, problem};
 use robust_core::derivatives::Discretization;
 use robust_core::learn::SimulatedPlant;
+use robust_core::lqr::WeightGrid;
 use robust_core::noise::NoiseModel;
 use robust_core::report::{SimulationReport, SolveReport, status_name};
 use robust_core::sparse::{NlpMatrices, Point};
@@ -123,14 +124,36 @@ impl ModelVisitor for Simulate<'_> {
             Some(p) => format!("closed loop {}", p.name()),
             None => "closed loop W".to_string(),
         };
-        evaluate::print_comparison(
-            &model,
-            &mut std::io::stdout().lock(),
-            &evaluation.comparison,
-            &label,
-        )?;
+        // The tuned baseline runs on the model: a plant's comparison has the scenario's TVLQR.
+        let tuned = match plant {
+            None => Some(robust_core::evaluate::tuned_tvlqr(
+                &model,
+                &scenario,
+                &solution,
+                &settings,
+                &WeightGrid::default(),
+            )?),
+            Some(_) => None,
+        };
+        let c = &evaluation.comparison;
+        let mut rows = vec![
+            (label.as_str(), &c.closed_loop),
+            ("open loop", &c.open_loop),
+            ("TVLQR", &c.tvlqr),
+        ];
+        if let Some(t) = &tuned {
+            rows.push(("TVLQR tuned", &t.monte_carlo));
+        }
+        evaluate::print_comparison(&model, &mut std::io::stdout().lock(), &rows)?;
+        if let Some(t) = &tuned {
+            println!(
+                "\nTVLQR tuned: the scenario's Q x {}, R x {} (the best of Q x 1-1000, R x 0.01-1 \
+                 on draws of seed {})",
+                t.tuned.q_scale, t.tuned.r_scale, t.tuning_seed
+            );
+        }
         if let Some(path) = &args.problem.json {
-            let report = SimulationReport::new(
+            let mut report = SimulationReport::new(
                 &args.problem.model_name(),
                 &model,
                 &scenario,
@@ -139,6 +162,9 @@ impl ModelVisitor for Simulate<'_> {
                 &evaluation.tvlqr.gains,
                 &evaluation.comparison,
             );
+            if let Some(t) = &tuned {
+                report = report.with_tuned(t);
+            }
             report.write_json(path)?;
             println!("report       {}", path.display());
         }

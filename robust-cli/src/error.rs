@@ -130,6 +130,9 @@ pub enum CliError {
     /// Writing to the terminal failed.
     #[error("{0}")]
     Io(#[from] std::io::Error),
+    /// The tuned TVLQR baseline could not be found.
+    #[error("tuned TVLQR: {0}")]
+    Tune(#[from] robust_core::lqr::TuneError),
 }
 
 impl From<robust_core::evaluate::EvaluateError> for CliError {
@@ -139,6 +142,7 @@ impl From<robust_core::evaluate::EvaluateError> for CliError {
             EvaluateError::Discretization(e) => CliError::Discretization(e),
             EvaluateError::Lqr(e) => CliError::Lqr(e),
             EvaluateError::Simulation(e) => CliError::Simulation(e),
+            EvaluateError::Tune(e) => CliError::Tune(e),
         }
     }
 }

@@ -7,7 +7,7 @@ use robust_core::Model;
 use robust_core::derivatives::Discretization;
 use robust_core::lqr;
 use robust_core::plot::{self, FigureData};
-use robust_core::sim::{Comparison, MonteCarloSettings};
+use robust_core::sim::{MonteCarlo, MonteCarloSettings};
 use robust_core::transcription::{Scenario, TrajectorySolution};
 use std::path::{Path, PathBuf};
 
@@ -95,12 +95,12 @@ pub fn figures<M: Model<NX, NU>, const NX: usize, const NU: usize>(
     Ok(plot::write_all(&data, dir)?)
 }
 
-/// Final-step and time-averaged tracking error norms of the three policies, as a table.
+/// Final-step and time-averaged tracking error norms of each policy, as a table: `rows` are
+/// the policies' names and Monte Carlo runs (on the same draws).
 pub fn print_comparison<M: Model<NX, NU>, const NX: usize, const NU: usize>(
     model: &M,
     out: &mut impl std::io::Write,
-    comparison: &Comparison<NX, NU>,
-    closed_loop_label: &str,
+    rows: &[(&str, &MonteCarlo<NX, NU>)],
 ) -> std::io::Result<()> {
     let first = model.model_info().states.first().map_or("x_1", |s| s.name);
     let first_col = format!("final |d{first}|");
@@ -110,11 +110,7 @@ pub fn print_comparison<M: Model<NX, NU>, const NX: usize, const NU: usize>(
         "{:<14} {:>16} {:>16} {:>16} {:>16} {:>9}",
         "policy", "final |dx| mean", "final |dx| std", &first_col, "mean |dx| (all)", "diverged"
     )?;
-    for (name, mc) in [
-        (closed_loop_label, &comparison.closed_loop),
-        ("open loop", &comparison.open_loop),
-        ("TVLQR", &comparison.tvlqr),
-    ] {
+    for &(name, mc) in rows {
         let norm = &mc.statistics.norm;
         let last = norm.mean.len().saturating_sub(1);
         let final_mean = norm.mean.get(last).copied().unwrap_or(f64::NAN);

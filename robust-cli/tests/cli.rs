@@ -126,11 +126,29 @@ fn simulate_prints_the_three_policies_and_writes_statistics() {
     ]);
     assert!(o.status.success(), "{}\n{}", stdout(&o), stderr(&o));
     let text = stdout(&o);
-    for policy in ["closed loop W", "open loop", "TVLQR"] {
+    for policy in ["closed loop W", "open loop", "TVLQR", "TVLQR tuned"] {
         assert!(text.contains(policy), "{text}");
     }
     let report: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(report["status"], "optimal");
+    assert_eq!(report["iterations"], 24);
+    // The tuned TVLQR: a point of the default grid, chosen on draws other than these.
+    let tuned = &report["tvlqr_tuned"];
+    let q = tuned["q_scale"].as_f64().unwrap();
+    let r = tuned["r_scale"].as_f64().unwrap();
+    assert!(
+        [1.0, 10.0, 100.0, 1000.0].contains(&q) && [0.01, 0.1, 1.0].contains(&r),
+        "{tuned}"
+    );
+    assert_ne!(tuned["tuning_seed"], 3);
+    assert_eq!(
+        tuned["statistics"]["norm"]["mean"]
+            .as_array()
+            .unwrap()
+            .len(),
+        121
+    );
     assert_eq!(report["settings"]["samples"], 8);
     assert_eq!(report["settings"]["seed"], 3);
     let steps = report["closed_loop"]["statistics"]["norm"]["mean"]

@@ -1,14 +1,15 @@
 //! The closed-loop evaluation of a solved trajectory, shared by the command line, the Python
 //! package and [`crate::sweep`]: the TVLQR baseline along the trajectory and the seeded Monte
-//! Carlo of the optimised policy against open loop and TVLQR on the same noise draws.
+//! Carlo of the optimised policy against open loop and TVLQR on the same noise draws; and a
+//! tuned TVLQR ([`tuned_tvlqr`]), so that "beats TVLQR" can mean beating a tuned one.
 //!
 //! In: a model, its scenario, the solution and the Monte Carlo settings. Out: an
 //! [`Evaluation`], or an [`EvaluateError`] naming the step that refused its input.
 
 use crate::Model;
 use crate::derivatives::{Discretization, DiscretizationError};
-use crate::lqr::{self, LqrError, LqrWeights, Tvlqr};
-use crate::sim::{self, Comparison, MonteCarloSettings, Saturation, SimError};
+use crate::lqr::{self, LqrError, LqrWeights, TuneError, TunedTvlqr, Tvlqr, WeightGrid};
+use crate::sim::{self, Comparison, MonteCarlo, MonteCarloSettings, Saturation, SimError};
 use crate::transcription::{Scenario, TrajectorySolution};
 use thiserror::Error;
 
@@ -33,6 +34,9 @@ pub enum EvaluateError {
     /// The Monte Carlo refused its input.
     #[error(transparent)]
     Simulation(#[from] SimError),
+    /// The tuned TVLQR could not be found.
+    #[error("tuned TVLQR: {0}")]
+    Tune(#[from] TuneError),
 }
 
 /// TVLQR weights from the scenario's stage costs where they are definite, else identities.
@@ -125,4 +129,50 @@ pub fn closed_loop<const NX: usize, const NU: usize>(
         Some(p) => sim::Policy::Parametric(p.clone()),
         None => sim::Policy::Constant(solution.gain),
     }
+}
+
+/// The tuning draws of [`tuned_tvlqr`] use the evaluation's seed plus this, so that within a
+/// run the weights are never chosen on the draws they are evaluated on.
+pub const TUNING_SEED_OFFSET: u64 = 0x9E37_79B9_7F4A_7C15;
+
+/// TVLQR with the tuned weights, and its Monte Carlo on the evaluation draws.
+#[derive(Debug, Clone)]
+pub struct TunedBaseline<const NX: usize, const NU: usize> {
+    /// The grid point that tracked best on the tuning draws, with its gains.
+    pub tuned: TunedTvlqr<NX, NU>,
+    /// The seed of the tuning draws.
+    pub tuning_seed: u64,
+    /// Its rollouts on the evaluation draws (`settings`, the same as the comparison's).
+    pub monte_carlo: MonteCarlo<NX, NU>,
+}
+
+/// TVLQR along the solved trajectory with the weights of `grid` (scalings of the scenario's,
+/// [`lqr_weights`]) that give the lowest mean final error on tuning draws of their own (seed
+/// `settings.seed + TUNING_SEED_OFFSET`), then its Monte Carlo on the evaluation draws of
+/// `settings`.
+pub fn tuned_tvlqr<M: Model<NX, NU>, const NX: usize, const NU: usize>(
+    model: &M,
+    scenario: &Scenario,
+    solution: &TrajectorySolution<NX, NU>,
+    settings: &MonteCarloSettings,
+    grid: &WeightGrid,
+) -> Result<TunedBaseline<NX, NU>, EvaluateError> {
+    let disc = Discretization::new(scenario.integrator, scenario.dt)?;
+    let (states, controls) = (&solution.states, &solution.controls);
+    let tuning = MonteCarloSettings {
+        seed: settings.seed.wrapping_add(TUNING_SEED_OFFSET),
+        keep_samples: 0,
+        ..settings.clone()
+    };
+    let base = lqr_weights(model, scenario);
+    let tuned = lqr::tune(model, &disc, states, controls, &base, grid, &tuning)?;
+    let policy = sim::Policy::TimeVarying(tuned.tvlqr.gains.clone());
+    let monte_carlo = sim::monte_carlo(model, &disc, states, controls, &[policy], settings)?
+        .pop()
+        .ok_or(SimError::NoPolicies)?;
+    Ok(TunedBaseline {
+        tuned,
+        tuning_seed: tuning.seed,
+        monte_carlo,
+    })
 }

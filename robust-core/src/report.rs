@@ -9,6 +9,7 @@
 //! `Vec<Vec<f64>>` rows of the JSON.
 
 use crate::Model;
+use crate::evaluate::TunedBaseline;
 use crate::ipm::Status;
 use crate::sim::{Comparison, ErrorStatistics, MonteCarlo, MonteCarloSettings};
 use crate::transcription::{Eps, RobustForm, Scenario, TrajectorySolution, Weight};
@@ -184,6 +185,41 @@ pub struct SimulationReport {
     pub open_loop: PolicyReport,
     /// `u_hat = u_k + K_k dx`.
     pub tvlqr: PolicyReport,
+    /// The solve's status, e.g. `optimal`.
+    #[serde(default)]
+    pub status: String,
+    /// The solve's iterations.
+    #[serde(default)]
+    pub iterations: usize,
+    /// TVLQR with the weights of a grid that tracked best on draws of their own, on the same
+    /// draws as the policies above (omitted when not run).
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub tvlqr_tuned: Option<TunedReport>,
+}
+
+/// The tuned TVLQR of a simulation report.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TunedReport {
+    /// The factor of the scenario's `Q` and `Q_N`.
+    pub q_scale: f64,
+    /// The factor of the scenario's `R`.
+    pub r_scale: f64,
+    /// The seed of the draws the weights were chosen on.
+    pub tuning_seed: u64,
+    /// Its outcome on the evaluation draws.
+    #[serde(flatten)]
+    pub outcome: PolicyReport,
+}
+
+impl<const NX: usize, const NU: usize> From<&TunedBaseline<NX, NU>> for TunedReport {
+    fn from(t: &TunedBaseline<NX, NU>) -> Self {
+        Self {
+            q_scale: t.tuned.q_scale,
+            r_scale: t.tuned.r_scale,
+            tuning_seed: t.tuning_seed,
+            outcome: (&t.monte_carlo).into(),
+        }
+    }
 }
 
 fn write_json_file<T: Serialize>(value: &T, path: &Path) -> Result<(), ReportError> {
@@ -308,7 +344,19 @@ impl SimulationReport {
             closed_loop: (&comparison.closed_loop).into(),
             open_loop: (&comparison.open_loop).into(),
             tvlqr: (&comparison.tvlqr).into(),
+            status: status_name(solution.status),
+            iterations: solution.iterations,
+            tvlqr_tuned: None,
         }
+    }
+
+    /// The report with the tuned TVLQR of `tuned` added.
+    pub fn with_tuned<const NX: usize, const NU: usize>(
+        mut self,
+        tuned: &TunedBaseline<NX, NU>,
+    ) -> Self {
+        self.tvlqr_tuned = Some(tuned.into());
+        self
     }
 
     /// Write the report as pretty-printed JSON (statistics of steps no sample reached are

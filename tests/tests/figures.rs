@@ -431,6 +431,9 @@ fn simulation_report_has_statistics_per_step_for_each_policy() {
         closed_loop: PolicyReport::from(&e.comparison.closed_loop),
         open_loop: PolicyReport::from(&e.comparison.open_loop),
         tvlqr: PolicyReport::from(&e.comparison.tvlqr),
+        status: "optimal".into(),
+        iterations: 24,
+        tvlqr_tuned: None,
     };
     let dir = scratch("sim-report");
     let path = dir.join("simulate.json");
@@ -449,7 +452,9 @@ fn simulation_report_has_statistics_per_step_for_each_policy() {
             "tvlqr_gains",
             "closed_loop",
             "open_loop",
-            "tvlqr"
+            "tvlqr",
+            "status",
+            "iterations"
         ])
     );
     for policy in ["closed_loop", "open_loop", "tvlqr"] {
