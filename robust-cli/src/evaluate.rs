@@ -4,8 +4,6 @@
 use crate::error::CliError;
 use indicatif::{ProgressBar, ProgressStyle};
 use robust_core::Model;
-use robust_core::derivatives::Discretization;
-use robust_core::lqr;
 use robust_core::plot::{self, FigureData};
 use robust_core::sim::{MonteCarlo, MonteCarloSettings};
 use robust_core::transcription::{Scenario, TrajectorySolution};
@@ -41,26 +39,11 @@ pub fn run_on_plant<M, P, const NX: usize, const NU: usize>(
 ) -> Result<Evaluation<NX, NU>, CliError>
 where
     M: Model<NX, NU>,
-    P: robust_core::learn::Plant<NX, NU>,
+    P: robust_core::sim::Plant<NX, NU>,
 {
-    let disc = Discretization::new(scenario.integrator, scenario.dt)?;
-    let tvlqr = lqr::tvlqr(
-        model,
-        &disc,
-        &solution.states,
-        &solution.controls,
-        &lqr_weights(model, scenario),
-    )?;
-    let comparison = robust_core::learn::plant::compare(
-        plant,
-        &solution.states,
-        &solution.controls,
-        &robust_core::evaluate::closed_loop(solution),
-        &tvlqr.gains,
-        settings,
-        &|| {},
-    )?;
-    Ok(Evaluation { tvlqr, comparison })
+    let evaluation =
+        robust_core::evaluate::run_on(plant, model, scenario, solution, settings, &|| {})?;
+    Ok(evaluation)
 }
 
 /// Write the three figures (SVG and PNG) into `dir`; returns the files written.

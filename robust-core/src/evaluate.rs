@@ -9,7 +9,9 @@
 use crate::Model;
 use crate::derivatives::{Discretization, DiscretizationError};
 use crate::lqr::{self, LqrError, LqrWeights, TuneError, TunedTvlqr, Tvlqr, WeightGrid};
-use crate::sim::{self, Comparison, MonteCarlo, MonteCarloSettings, Saturation, SimError};
+use crate::sim::{
+    self, Comparison, ModelPlant, MonteCarlo, MonteCarloSettings, Plant, Saturation, SimError,
+};
 use crate::transcription::{Scenario, TrajectorySolution};
 use thiserror::Error;
 
@@ -101,6 +103,28 @@ pub fn run<M: Model<NX, NU>, const NX: usize, const NU: usize>(
     progress: &(dyn Fn() + Sync),
 ) -> Result<Evaluation<NX, NU>, EvaluateError> {
     let disc = Discretization::new(scenario.integrator, scenario.dt)?;
+    let plant = ModelPlant {
+        model: model.clone(),
+        disc,
+    };
+    run_on(&plant, model, scenario, solution, settings, progress)
+}
+
+/// [`run`] with the Monte Carlo on `plant` instead of the model (TVLQR still on the model, as
+/// the controller would have it).
+pub fn run_on<P, M, const NX: usize, const NU: usize>(
+    plant: &P,
+    model: &M,
+    scenario: &Scenario,
+    solution: &TrajectorySolution<NX, NU>,
+    settings: &MonteCarloSettings,
+    progress: &(dyn Fn() + Sync),
+) -> Result<Evaluation<NX, NU>, EvaluateError>
+where
+    P: Plant<NX, NU>,
+    M: Model<NX, NU>,
+{
+    let disc = Discretization::new(scenario.integrator, scenario.dt)?;
     let tvlqr = lqr::tvlqr(
         model,
         &disc,
@@ -108,9 +132,8 @@ pub fn run<M: Model<NX, NU>, const NX: usize, const NU: usize>(
         &solution.controls,
         &lqr_weights(model, scenario),
     )?;
-    let comparison = sim::compare_policy(
-        model,
-        &disc,
+    let comparison = sim::compare_on(
+        plant,
         &solution.states,
         &solution.controls,
         &closed_loop(solution),
