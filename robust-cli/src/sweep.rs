@@ -136,7 +136,7 @@ impl ModelVisitor for Job<'_> {
     type Output = Result<(), CliError>;
 
     fn visit<M: Model<NX, NU>, const NX: usize, const NU: usize>(self, model: M) -> Self::Output {
-        let count = self.grid.len().unwrap_or(0);
+        let count = self.grid.point_count().unwrap_or(0);
         let bar = ProgressBar::new(count as u64).with_style(
             ProgressStyle::with_template(
                 "sweep [{bar:30}] {pos}/{len} points ({elapsed}, eta {eta})",

@@ -243,7 +243,7 @@ impl Grid {
     }
 
     /// The number of points, or the error when there are more than [`MAX_POINTS`].
-    pub fn len(&self) -> Result<usize, SweepError> {
+    pub fn point_count(&self) -> Result<usize, SweepError> {
         self.axes
             .iter()
             .try_fold(1usize, |n, a| n.checked_mul(a.values.len()))
@@ -259,7 +259,7 @@ impl Grid {
     /// The points in order: the last axis varies fastest.
     pub fn points(&self) -> Result<Vec<Point>, SweepError> {
         self.validate()?;
-        let count = self.len()?;
+        let count = self.point_count()?;
         Ok((0..count)
             .map(|index| {
                 let mut rest = index;
@@ -732,7 +732,7 @@ mod tests {
             .map(|i| serde_json::json!({ "key": SCENARIO_KEYS[i], "values": vec![0; 10] }))
             .collect();
         let big = grid(serde_json::Value::Array(big));
-        assert_eq!(big.len(), Err(SweepError::TooManyPoints));
+        assert_eq!(big.point_count(), Err(SweepError::TooManyPoints));
     }
 
     #[test]
