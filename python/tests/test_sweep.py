@@ -126,3 +126,26 @@ def test_a_dask_sweep_equals_the_local_sweep(client):
 def test_a_dask_sweep_checks_every_point_before_submitting(client):
     with pytest.raises(robust.RobustError, match="point 1"):
         robust.sweep("pendulum", BASE, {"x0": [[0.0, 0.0], [1.0]]}, client=client)
+
+
+def test_the_gil_is_released_during_a_local_sweep():
+    import threading
+    import time
+
+    from test_robust import PAPER
+
+    started = threading.Event()
+    finished = []
+
+    def work():
+        started.set()
+        robust.sweep("pendulum", dict(PAPER, horizon=300), {"robust.alpha": [10.0, 12.0]})
+        finished.append(time.perf_counter())
+
+    worker = threading.Thread(target=work)
+    worker.start()
+    started.wait()
+    # This thread runs again while the sweep is still going only if it let go of the GIL.
+    woke = time.perf_counter()
+    worker.join()
+    assert woke < finished[0]
