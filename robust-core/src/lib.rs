@@ -66,6 +66,8 @@
 // The `model!` macro expands to `::robust_core::...` paths; this makes them resolve here too.
 extern crate self as robust_core;
 
+#[macro_use]
+mod by_name;
 pub mod derivatives;
 pub mod evaluate;
 pub mod expr;

@@ -17,8 +17,9 @@ use seeding::{Nested, dual, dual2, nested, over_u, over_x, over_x_then_u};
 use std::array;
 use thiserror::Error;
 
-/// The integration rule that turns `xdot = f(x, u)` into `x_{k+1} = F(x_k, u_k)`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+/// The integration rule that turns `xdot = f(x, u)` into `x_{k+1} = F(x_k, u_k)`. Read from
+/// its name (`integrator = "rk4"`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Integrator {
     /// Explicit Euler, `F = x + dt f(x, u)` (the paper's).
@@ -27,6 +28,11 @@ pub enum Integrator {
     /// Classical fourth-order Runge-Kutta with the control held over the step.
     Rk4,
 }
+
+by_name!(Integrator, "an integration rule", "integrator = \"rk4\"", [
+    "euler" => Integrator::Euler,
+    "rk4" => Integrator::Rk4,
+]);
 
 /// An integration rule with its step.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -119,37 +119,13 @@ pub enum RobustForm {
     Off,
 }
 
-impl RobustForm {
-    /// The forms' names, as a scenario writes them.
-    pub const NAMES: &'static [&'static str] =
-        &["objective", "constraint", "epigraph", "propagated", "off"];
-}
-
-impl<'de> Deserialize<'de> for RobustForm {
-    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
-        struct Name;
-        impl serde::de::Visitor<'_> for Name {
-            type Value = RobustForm;
-            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
-                f.write_str(
-                    "the name of a robust form, one of \"objective\", \"constraint\", \
-                     \"epigraph\", \"propagated\" or \"off\" (e.g. form = \"objective\")",
-                )
-            }
-            fn visit_str<E: serde::de::Error>(self, v: &str) -> Result<RobustForm, E> {
-                Ok(match v {
-                    "objective" => RobustForm::Objective,
-                    "constraint" => RobustForm::Constraint,
-                    "epigraph" => RobustForm::Epigraph,
-                    "propagated" => RobustForm::Propagated,
-                    "off" => RobustForm::Off,
-                    _ => return Err(E::unknown_variant(v, RobustForm::NAMES)),
-                })
-            }
-        }
-        deserializer.deserialize_any(Name)
-    }
-}
+by_name!(RobustForm, "a robust form", "form = \"objective\"", [
+    "objective" => RobustForm::Objective,
+    "constraint" => RobustForm::Constraint,
+    "epigraph" => RobustForm::Epigraph,
+    "propagated" => RobustForm::Propagated,
+    "off" => RobustForm::Off,
+]);
 
 /// The bound `eps_k` of the constraint form: one for all stages or one per stage.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -224,7 +200,8 @@ impl Default for RobustSpec {
 }
 
 /// Which Hessian of the robust term the solver gets (the rest of the Lagrangian is always exact).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+/// Read from its name (`hessian = "exact"`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum HessianMode {
     /// Gauss-Newton for the spectral norm: with `M` linearised at the current point, the exact
@@ -241,6 +218,12 @@ pub enum HessianMode {
     /// of the cluster average at a repeated top eigenvalue.
     Exact,
 }
+
+by_name!(HessianMode, "a Hessian of the robust term", "hessian = \"exact\"", [
+    "gauss_newton" => HessianMode::GaussNewton,
+    "residual_gauss_newton" => HessianMode::ResidualGaussNewton,
+    "exact" => HessianMode::Exact,
+]);
 
 /// Quadratic costs around the goal: `(x - x_g)^T Q (x - x_g) + u^T R u` per stage
 /// `k = 0..N-1` and `(x_N - x_g)^T Q_N (x_N - x_g)`; absent weights are zero.
