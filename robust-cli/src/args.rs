@@ -66,6 +66,9 @@ pub enum LinearSolverArg {
     /// The band `L D L^T` with the dense rows of the gain last (falls back to faer when the
     /// pattern has no band).
     Banded,
+    /// The stage-structured `L D L^T` of the trajectory program (falls back to `banded` for
+    /// the forms it does not cover yet, with the reason in the log).
+    Structured,
 }
 
 impl LinearSolverArg {
@@ -75,6 +78,7 @@ impl LinearSolverArg {
             LinearSolverArg::Auto => robust_core::linsolve::LinearSolver::Auto,
             LinearSolverArg::Faer => robust_core::linsolve::LinearSolver::Faer,
             LinearSolverArg::Banded => robust_core::linsolve::LinearSolver::Banded,
+            LinearSolverArg::Structured => robust_core::linsolve::LinearSolver::Structured,
         }
     }
 
@@ -84,6 +88,7 @@ impl LinearSolverArg {
             LinearSolverArg::Auto => "auto",
             LinearSolverArg::Faer => "faer",
             LinearSolverArg::Banded => "banded",
+            LinearSolverArg::Structured => "structured",
         }
     }
 }

@@ -7,6 +7,8 @@
 
 use thiserror::Error;
 
+use crate::linalg::{LinsolveError, StructuredKkt};
+
 /// A problem's refusal to evaluate at a point (outside the model's domain, a non-finite value).
 ///
 /// In the line search the solver cuts the step back; at the starting point the solve ends with
@@ -67,5 +69,14 @@ pub trait NlpProblem: Send {
     /// limited-memory quasi-Newton (L-BFGS) approximation.
     fn has_exact_hessian(&self) -> bool {
         true
+    }
+    /// A stage-structured factorisation of the KKT matrix, for problems that have stages
+    /// (a trajectory program, which knows its stage sizes at compile time), used under
+    /// [`LinearSolver::Structured`](crate::linalg::LinearSolver::Structured). The default
+    /// offers none; the error says why, for the solver's log, and the band backend factors.
+    fn structured_kkt(&self) -> Result<StructuredKkt, LinsolveError> {
+        Err(LinsolveError::NoStageStructure(
+            "the problem offers no stage structure".into(),
+        ))
     }
 }

@@ -453,7 +453,7 @@ pub(super) fn analyse_kkt(
         linear_solver: st.linear_solver,
         ..KktOptions::default()
     };
-    let kkt = KktSystem::new(&shape, &options);
+    let kkt = KktSystem::with_structure(&shape, &options, || inner.structured_kkt());
     sh.la_seconds += t.elapsed().as_secs_f64();
     kkt
 }

@@ -12,7 +12,7 @@ use std::time::Instant;
 use super::settings::Settings;
 use super::solution::SolveStats;
 use super::status::{SolveError, Status};
-use crate::linalg::all_finite;
+use crate::linalg::{LinsolveError, StageFactorization, StageRole, all_finite};
 use crate::nlp::{EvalError, NlpProblem};
 
 /// Why an evaluation failed.
@@ -71,6 +71,13 @@ pub(crate) trait Inner {
     fn resto_check(&mut self, w: &[f64]) -> Result<(bool, f64), EvalFail> {
         let _ = w;
         Ok((false, 0.0))
+    }
+    /// The problem's stage-structured KKT factorisation, its roles mapped onto this form's
+    /// KKT matrix (variables, then rows), or why there is none.
+    fn structured_kkt(&self) -> Result<Box<dyn StageFactorization>, LinsolveError> {
+        Err(LinsolveError::NoStageStructure(
+            "the restoration phase's own KKT matrix has no stage structure".into(),
+        ))
     }
 }
 
@@ -501,6 +508,33 @@ impl<'a, P: NlpProblem + ?Sized> Prepared<'a, P> {
 impl<P: NlpProblem + ?Sized> Inner for Prepared<'_, P> {
     fn n(&self) -> usize {
         self.nx() + self.ineq.len()
+    }
+    fn structured_kkt(&self) -> Result<Box<dyn StageFactorization>, LinsolveError> {
+        let offer = catch_unwind(AssertUnwindSafe(|| self.problem.structured_kkt()))
+            .map_err(|p| LinsolveError::NoStageStructure(panic_text(p)))??;
+        let refuse = |why: String| Err(LinsolveError::NoStageStructure(why));
+        if offer.variables.len() != self.n_orig || offer.rows.len() != self.m {
+            return refuse(format!(
+                "roles for {} variables and {} rows, the problem has {} and {}",
+                offer.variables.len(),
+                offer.rows.len(),
+                self.n_orig,
+                self.m
+            ));
+        }
+        // The internal KKT matrix: the free variables, the slacks, then the rows.
+        let n = self.n();
+        let to_kkt = |role: StageRole| match role {
+            StageRole::Slack { row } => StageRole::Slack { row: n + row },
+            other => other,
+        };
+        let mut roles = Vec::with_capacity(n + self.m);
+        roles.extend(self.free.iter().map(|&j| to_kkt(offer.variables[j])));
+        roles.extend(self.ineq.iter().map(|&r| StageRole::Slack { row: n + r }));
+        roles.extend(offer.rows.iter().map(|&r| to_kkt(r)));
+        let mut factorization = offer.factorization;
+        factorization.set_roles(roles);
+        Ok(factorization)
     }
     fn m(&self) -> usize {
         self.m

@@ -193,9 +193,8 @@ fn prepare(
     }
     match kkt {
         Ok(k) => {
-            if let Some(why) = k.fallback() {
-                let line = format!("linear_solver = banded: falling back to faer ({why})");
-                sh.observer.message(&line);
+            if let Some(line) = k.fallback() {
+                sh.observer.message(line);
             }
             if !s.restoration {
                 sh.linear_solver = k.linear_solver();

@@ -282,7 +282,10 @@ pub struct Settings {
     /// `L D L^T` with the dense rows (the gain `W`) last for KKT matrices of at least
     /// [`AUTO_BAND_MIN_DIM`](crate::linalg::AUTO_BAND_MIN_DIM) rows with a usable band, and
     /// faer's sparse `L D L^T` otherwise; `banded` asks for the band at any size (falling back
-    /// to faer, with a message, when the pattern has none); `faer` always takes faer's. On the
+    /// to faer, with a message, when the pattern has none); `faer` always takes faer's;
+    /// `structured` the stage-structured `L D L^T` the problem offers
+    /// ([`NlpProblem::structured_kkt`](crate::nlp::NlpProblem::structured_kkt)), falling back
+    /// to `banded`, with a message, for problems and forms without one. On the
     /// band path [`Ordering::Amd`] means the band ordering. The solution's
     /// [`SolveStats::linear_solver`](crate::ipm::SolveStats::linear_solver) says which ran.
     pub linear_solver: LinearSolver,

@@ -47,6 +47,9 @@ pub enum LinsolveError {
     /// The band factorisation refuses a pattern without a usable band structure.
     #[error("no usable band structure: {0}")]
     NoBandStructure(String),
+    /// The stage factorisation refuses a matrix (or a problem offers none): why.
+    #[error("no stage structure: {0}")]
+    NoStageStructure(String),
 }
 
 /// KKT matrices from this dimension on go to the band factorisation under
@@ -69,6 +72,12 @@ pub enum LinearSolver {
     /// ([`BandLdlt`](crate::linalg::BandLdlt)); falls back to faer when the pattern has no
     /// usable band.
     Banded,
+    /// The stage-structured `L D L^T` a trajectory program offers
+    /// ([`StageLdlt`](crate::linalg::StageLdlt), through
+    /// [`NlpProblem::structured_kkt`](crate::nlp::NlpProblem::structured_kkt)); falls back to
+    /// [`LinearSolver::Banded`] (the reason in the log) for problems and forms it does not
+    /// cover.
+    Structured,
 }
 
 /// Signs of the pivots of `D`: equal to the inertia of the matrix when the factorisation exists.

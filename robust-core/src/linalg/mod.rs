@@ -11,7 +11,9 @@
 //! * [`pattern`]: [`SymmetricPattern`], its products, the pattern builders;
 //! * [`ordering`]: [`Ordering`] and the band ordering;
 //! * one file per backend: [`faer`] ([`FaerLdlt`], faer's `L D L^T`) and [`band`]
-//!   ([`BandLdlt`], the blocked band `L D L^T` with a dense border);
+//!   ([`BandLdlt`], the blocked band `L D L^T` with a dense border); one folder, [`stage`]
+//!   ([`StageLdlt`], the stage-structured `L D L^T` with compile-time stage sizes, which a
+//!   trajectory program offers through [`StructuredKkt`]);
 //! * [`vector`]: the dot products, norms and finiteness test of the solver and the backends.
 //!
 //! Nothing here knows the solver or the problem: the KKT system that assembles the matrix is
@@ -22,6 +24,7 @@ pub mod factor;
 pub mod faer;
 pub mod ordering;
 pub mod pattern;
+pub mod stage;
 #[cfg(test)]
 mod profile;
 #[cfg(test)]
@@ -33,4 +36,5 @@ pub use factor::{AUTO_BAND_MIN_DIM, Inertia, LinearSolver, LinsolveError, Symmet
 pub use faer::{FaerLdlt, Variant};
 pub use ordering::{Ordering, band_ordering};
 pub use pattern::{RowMatvec, SymmetricPattern, pattern_from_entries};
+pub use stage::{StageFactorization, StageLdlt, StageRole, StructuredKkt};
 pub use vector::{all_finite, max_abs};

@@ -488,6 +488,10 @@ where
         self.lay.m
     }
 
+    fn structured_kkt(&self) -> Result<crate::linalg::StructuredKkt, crate::linalg::LinsolveError> {
+        super::stage_kkt::offer::<NX, NU>(&self.lay)
+    }
+
     fn variable_bounds(&self, lower: &mut [f64], upper: &mut [f64]) {
         lower.fill(f64::NEG_INFINITY);
         upper.fill(f64::INFINITY);

@@ -14,6 +14,7 @@ mod layout;
 mod parallel;
 mod problem;
 mod scenario;
+mod stage_kkt;
 mod user_terms;
 
 /// The propagated form and the input margins, now part of the robust term.

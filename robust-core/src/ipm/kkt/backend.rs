@@ -1,13 +1,14 @@
 //! The choice and the handle of the factorisation behind a KKT system.
 //!
-//! In: the KKT matrix's pattern and the [`KktOptions`]. Out: the analysed backend, faer's
-//! `L D L^T` or the band `L D L^T` (the one place where the choice is made), and why a band
-//! asked for by name was refused.
+//! In: the KKT matrix's pattern, the [`KktOptions`] and the problem's offer of a stage
+//! factorisation. Out: the analysed backend, faer's `L D L^T`, the band `L D L^T` or the
+//! stage-structured one (the one place where the choice is made), and why a backend asked
+//! for by name was refused.
 
 use super::KktOptions;
 use crate::linalg::{
-    AUTO_BAND_MIN_DIM, BandLdlt, FaerLdlt, LinearSolver, LinsolveError, SymmetricFactorization,
-    SymmetricPattern,
+    AUTO_BAND_MIN_DIM, BandLdlt, FaerLdlt, LinearSolver, LinsolveError, StageFactorization,
+    SymmetricFactorization, SymmetricPattern,
 };
 
 /// The factorisation behind a [`KktSystem`].
@@ -15,6 +16,7 @@ use crate::linalg::{
 pub(super) enum Backend {
     Faer(Box<FaerLdlt>),
     Banded(Box<BandLdlt>),
+    Structured(Box<dyn StageFactorization>),
 }
 
 impl Backend {
@@ -22,6 +24,7 @@ impl Backend {
         match self {
             Backend::Faer(f) => f.as_mut(),
             Backend::Banded(b) => b.as_mut(),
+            Backend::Structured(s) => s.as_mut(),
         }
     }
 
@@ -29,6 +32,7 @@ impl Backend {
         match self {
             Backend::Faer(f) => f.factor_nnz(),
             Backend::Banded(b) => b.factor_nnz(),
+            Backend::Structured(s) => s.factor_nnz(),
         }
     }
 }
@@ -37,20 +41,38 @@ impl Backend {
     /// The backend for the KKT matrix of `pattern` (`n` variables, a low-rank block of size
     /// `low_rank`), analysed: the band factorisation where `options` ask for it (by name, or
     /// under [`LinearSolver::Auto`] from [`AUTO_BAND_MIN_DIM`] rows on) and the pattern has a
-    /// usable band, faer's otherwise. The second value is why a band asked for by name was
-    /// refused.
+    /// usable band, faer's otherwise; the stage factorisation `structured` (the problem's
+    /// offer) under [`LinearSolver::Structured`] when it accepts the matrix, the band's
+    /// choice otherwise. The second value is the log's line when a backend asked for by name
+    /// was refused.
     pub(super) fn choose(
         pattern: &SymmetricPattern,
         n: usize,
         low_rank: usize,
         options: &KktOptions,
+        structured: impl FnOnce() -> Result<Box<dyn StageFactorization>, LinsolveError>,
     ) -> Result<(Self, Option<String>), LinsolveError> {
         let (ordering, choice, variant) =
             (&options.ordering, options.linear_solver, options.variant);
         let dim = pattern.n;
         let mut fallback = None;
+        let mut refused = None;
+        if choice == LinearSolver::Structured {
+            let offer = if low_rank > 0 {
+                Err(LinsolveError::NoStageStructure(
+                    "the limited-memory Hessian's low-rank block".into(),
+                ))
+            } else {
+                structured()
+            };
+            match offer.and_then(|mut s| s.analyze(pattern, ordering).map(|()| s)) {
+                Ok(s) => return Ok((Backend::Structured(s), None)),
+                Err(LinsolveError::NoStageStructure(why)) => refused = Some(why),
+                Err(e) => return Err(e),
+            }
+        }
         let try_band = match choice {
-            LinearSolver::Banded => true,
+            LinearSolver::Banded | LinearSolver::Structured => true,
             LinearSolver::Auto => dim >= AUTO_BAND_MIN_DIM,
             LinearSolver::Faer => false,
         };
@@ -69,7 +91,14 @@ impl Backend {
                 // Asked for by name, the refusal is reported; under `Auto` it is the choice.
                 Err(LinsolveError::NoBandStructure(why)) => {
                     if choice == LinearSolver::Banded {
-                        fallback = Some(why);
+                        fallback = Some(format!(
+                            "linear_solver = banded: falling back to faer ({why})"
+                        ));
+                    } else if let Some(stage) = &refused {
+                        fallback = Some(format!(
+                            "linear_solver = structured: falling back to faer ({stage}; {why})"
+                        ));
+                        refused = None;
                     }
                     None
                 }
@@ -86,6 +115,11 @@ impl Backend {
                 Backend::Faer(Box::new(faer))
             }
         };
+        if let Some(why) = refused {
+            fallback = Some(format!(
+                "linear_solver = structured: falling back to the band L D L^T ({why})"
+            ));
+        }
         Ok((solver, fallback))
     }
 }

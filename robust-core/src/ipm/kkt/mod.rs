@@ -28,7 +28,8 @@ use crate::linalg::AUTO_BAND_MIN_DIM;
 use crate::linalg::pattern::{Grouping, group_by_key, pattern_from_fn};
 use crate::linalg::vector;
 use crate::linalg::{
-    Inertia, LinearSolver, LinsolveError, Ordering, RowMatvec, SymmetricPattern, Variant,
+    Inertia, LinearSolver, LinsolveError, Ordering, RowMatvec, StageFactorization,
+    SymmetricPattern, Variant,
 };
 
 /// The values of one KKT matrix, borrowed from the solver's state.
@@ -304,6 +305,22 @@ impl KktSystem {
     /// [`KktSystem::fallback`] then says why. [`LinearSolver::Auto`] tries the band from
     /// [`AUTO_BAND_MIN_DIM`] rows on and takes faer otherwise, silently.
     pub fn new(shape: &KktShape<'_>, options: &KktOptions) -> Result<Self, LinsolveError> {
+        let none = || {
+            Err(LinsolveError::NoStageStructure(
+                "no stage factorisation was given".into(),
+            ))
+        };
+        Self::with_structure(shape, options, none)
+    }
+
+    /// [`KktSystem::new`] with the problem's offer of a stage factorisation, which
+    /// [`LinearSolver::Structured`] takes (asked for only then); where the offer is refused,
+    /// the band backend factors and [`KktSystem::fallback`] says why.
+    pub fn with_structure(
+        shape: &KktShape<'_>,
+        options: &KktOptions,
+        structured: impl FnOnce() -> Result<Box<dyn StageFactorization>, LinsolveError>,
+    ) -> Result<Self, LinsolveError> {
         let KktShape {
             n,
             m,
@@ -355,7 +372,7 @@ impl KktSystem {
         let gather = Gather::new(pattern.nnz(), &slot, gathered, n + m)?;
         let v_slot = slot[j_end..v_end].to_vec();
         let k_slot = slot[v_end..].to_vec();
-        let (solver, fallback) = Backend::choose(&pattern, n, low_rank, options)?;
+        let (solver, fallback) = Backend::choose(&pattern, n, low_rank, options, structured)?;
         let nnz = pattern.nnz();
         Ok(KktSystem {
             n,
@@ -459,10 +476,12 @@ impl KktSystem {
         match self.solver {
             Backend::Faer(_) => LinearSolver::Faer,
             Backend::Banded(_) => LinearSolver::Banded,
+            Backend::Structured(_) => LinearSolver::Structured,
         }
     }
 
-    /// Why the band factorisation was not used, when it was asked for and refused the pattern.
+    /// The log's line saying which backend factors instead of the one asked for by name, and
+    /// why (the band refused the pattern, the stage factorisation the problem or its form).
     pub fn fallback(&self) -> Option<&str> {
         self.fallback.as_deref()
     }
@@ -475,12 +494,15 @@ impl KktSystem {
                 border: b.border(),
                 segments: b.segments(),
             }),
-            Backend::Faer(_) => None,
+            Backend::Faer(_) | Backend::Structured(_) => None,
         }
     }
 
     /// One line for the solver's log: the backend, its shape and the entries of its factor.
     pub fn describe(&self) -> String {
+        if let Backend::Structured(s) = &self.solver {
+            return s.describe();
+        }
         let (_, lnz) = self.fill();
         match self.band_shape() {
             Some(shape) => format!(

@@ -1,0 +1,330 @@
+//! The stage factorisation against the dense matrix: inertia from the eigenvalues, solutions
+//! by their residual, on random stage-structured KKT matrices with shuffled indices.
+
+use super::*;
+use crate::linalg::testing::setup;
+use nalgebra::DMatrix;
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// How a random case is built.
+#[derive(Debug, Clone, Copy)]
+struct Shape {
+    horizon: usize,
+    border: usize,
+    /// Path rows per stage (besides the initial and terminal rows).
+    rows: usize,
+    /// Whether every path row has a slack.
+    slacks: bool,
+    /// `delta_c` on the stage rows.
+    dc: f64,
+    /// `delta_c` on the dynamics rows.
+    dc_dynamics: f64,
+    /// Positive definite Hessian blocks (else random signs).
+    definite: bool,
+    /// A stage whose control is decoupled from everything: the matrix is singular.
+    decoupled: Option<usize>,
+}
+
+/// A stage-structured KKT matrix as `(row, col, value)` entries and the roles of its indices,
+/// which are shuffled.
+fn case<const NX: usize, const NU: usize>(
+    rng: &mut ChaCha8Rng,
+    s: Shape,
+) -> (usize, Vec<(usize, usize, f64)>, Vec<StageRole>) {
+    use StageRole::*;
+    let n_st = s.horizon;
+    let mut roles = Vec::new();
+    for k in 0..=n_st {
+        roles.extend((0..NX).map(|i| State { stage: k, i }));
+        if k < n_st {
+            roles.extend((0..NU).map(|i| Control { stage: k, i }));
+        }
+    }
+    roles.extend((0..s.border).map(|i| Border { i }));
+    let n_rows_stage = |k: usize| s.rows + if k == 0 || k == n_st { NX } else { 0 };
+    let n_path: usize = (0..=n_st).map(n_rows_stage).sum();
+    let n_slack = if s.slacks { (n_st + 1) * s.rows } else { 0 };
+    let slack0 = roles.len();
+    let rows0 = slack0 + n_slack;
+    for k in 0..n_st {
+        roles.extend((0..NX).map(|i| Dynamics { stage: k, i }));
+    }
+    let path0 = rows0 + n_st * NX;
+    for k in 0..=n_st {
+        roles.extend((0..n_rows_stage(k)).map(|_| StageRow { stage: k }));
+    }
+    let dim = path0 + n_path;
+    roles.splice(slack0..slack0, (0..n_slack).map(|_| Slack { row: 0 }));
+    let mut perm: Vec<usize> = (0..dim).collect();
+    for i in (1..dim).rev() {
+        perm.swap(i, rng.random_range(0..=i));
+    }
+    let at = |k: usize, i: usize, u: bool| {
+        let before: usize = k * (NX + NU);
+        before + if u { NX + i } else { i }
+    };
+    let w = |g: usize| (n_st + 1) * NX + n_st * NU + g;
+    let mut e = Vec::new();
+    let sym = |e: &mut Vec<(usize, usize, f64)>, i: usize, j: usize, v: f64| {
+        e.push((perm[i], perm[j], v));
+    };
+    let mut r = |lo: f64, hi: f64| rng.random_range(lo..hi);
+    // Hessian blocks of each stage, x_N's, the border's, their coupling.
+    for k in 0..=n_st {
+        let nz = if k < n_st { NX + NU } else { NX };
+        let idx = |a: usize| if a < NX { at(k, a, false) } else { at(k, a - NX, true) };
+        for a in 0..nz {
+            let dead = s.decoupled == Some(k) && a >= NX;
+            for b in 0..a {
+                if !dead && !(s.decoupled == Some(k) && b >= NX) {
+                    sym(&mut e, idx(a), idx(b), r(-1.0, 1.0));
+                }
+            }
+            let d = if s.definite { r(3.0, 5.0) } else { r(-2.0, 2.0) };
+            if !dead {
+                sym(&mut e, idx(a), idx(a), d);
+            } else {
+                sym(&mut e, idx(a), idx(a), 0.0);
+            }
+            for g in 0..s.border {
+                if !dead {
+                    sym(&mut e, w(g), idx(a), r(-0.5, 0.5));
+                }
+            }
+        }
+    }
+    for g in 0..s.border {
+        for h in 0..g {
+            sym(&mut e, w(g), w(h), r(-0.5, 0.5));
+        }
+        let d = if s.definite { r(8.0, 10.0) } else { r(-2.0, 2.0) };
+        sym(&mut e, w(g), w(g), d);
+    }
+    // Dynamics rows: C_k near the identity, A_k, B_k random.
+    for k in 0..n_st {
+        for i in 0..NX {
+            let row = rows0 + k * NX + i;
+            sym(&mut e, row, row, -s.dc_dynamics);
+            for j in 0..NX {
+                let c = if i == j { r(0.8, 1.2) } else { r(-0.1, 0.1) };
+                sym(&mut e, row, at(k + 1, j, false), c);
+                sym(&mut e, row, at(k, j, false), r(-1.0, 1.0));
+            }
+            for j in 0..NU {
+                if s.decoupled != Some(k) {
+                    sym(&mut e, row, at(k, j, true), r(-1.0, 1.0));
+                }
+            }
+        }
+    }
+    // Stage rows: the initial rows on x_0, the terminal rows on x_N, path rows with slacks.
+    let mut row = path0;
+    let mut slack = slack0;
+    for k in 0..=n_st {
+        for q in 0..n_rows_stage(k) {
+            let boundary = (k == 0 || k == n_st) && q < NX;
+            sym(&mut e, row, row, -s.dc);
+            if boundary {
+                sym(&mut e, row, at(k, q, false), 1.0);
+            } else {
+                for j in 0..NX {
+                    sym(&mut e, row, at(k, j, false), r(-1.0, 1.0));
+                }
+                if k < n_st && s.decoupled != Some(k) {
+                    for j in 0..NU {
+                        sym(&mut e, row, at(k, j, true), r(-1.0, 1.0));
+                    }
+                }
+                for g in 0..s.border {
+                    sym(&mut e, row, w(g), r(-0.3, 0.3));
+                }
+                if s.slacks {
+                    sym(&mut e, slack, slack, r(0.1, 10.0));
+                    sym(&mut e, row, slack, -1.0);
+                    roles[slack] = Slack { row: perm[row] };
+                    slack += 1;
+                }
+            }
+            row += 1;
+        }
+    }
+    let mut shuffled = vec![Other; dim];
+    for (i, role) in roles.into_iter().enumerate() {
+        shuffled[perm[i]] = role;
+    }
+    (dim, e, shuffled)
+}
+
+/// The dense matrix of `(row, col, value)` entries of either triangle.
+fn dense(dim: usize, e: &[(usize, usize, f64)]) -> DMatrix<f64> {
+    let mut m = DMatrix::<f64>::zeros(dim, dim);
+    for &(i, j, v) in e {
+        m[(i, j)] += v;
+        if i != j {
+            m[(j, i)] += v;
+        }
+    }
+    m
+}
+
+/// Positive, negative and zero eigenvalues (zero: below `1e-10` of the largest).
+fn eigen_inertia(m: &DMatrix<f64>) -> Inertia {
+    let eig = m.clone().symmetric_eigen();
+    let tol = 1e-10 * eig.eigenvalues.amax().max(1.0);
+    let mut inertia = Inertia::default();
+    for &v in eig.eigenvalues.iter() {
+        if v > tol {
+            inertia.positive += 1;
+        } else if v < -tol {
+            inertia.negative += 1;
+        } else {
+            inertia.zero += 1;
+        }
+    }
+    inertia
+}
+
+/// Factors the case and checks inertia and solution against the dense matrix; returns the
+/// inertia the factorisation reported, the dense matrix's and the number of rows.
+fn check<const NX: usize, const NU: usize>(seed: u64, s: Shape) -> (Inertia, Inertia, usize) {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let (dim, e, roles) = case::<NX, NU>(&mut rng, s);
+    let (pattern, values) = setup(dim, &e);
+    let mut f = StageLdlt::<NX, NU>::new(s.horizon, s.border);
+    f.set_roles(roles);
+    f.analyze(&pattern, &Ordering::default()).expect("a stage structure");
+    let inertia = f.factor(&values).unwrap();
+    let m = dense(dim, &e);
+    let truth = eigen_inertia(&m);
+    let rows = roles_rows(&f.roles);
+    if inertia.zero == 0 {
+        assert_eq!(inertia, truth, "seed {seed}, {s:?}");
+        let x: Vec<f64> = (0..dim).map(|i| (0.3 * i as f64 + 0.1).sin()).collect();
+        let b = &m * DMatrix::from_column_slice(dim, 1, &x);
+        let mut y = b.as_slice().to_vec();
+        f.solve_in_place(&mut y).unwrap();
+        let y = DMatrix::from_column_slice(dim, 1, &y);
+        let residual = (&m * &y - &b).amax();
+        let ratio = residual / (m.amax() * y.amax() + b.amax());
+        assert!(ratio < 1e-12, "seed {seed}, {s:?}: residual ratio {ratio:e}");
+    } else {
+        let mut y = vec![0.0; dim];
+        assert_eq!(f.solve_in_place(&mut y), Err(LinsolveError::NotFactored));
+    }
+    (inertia, truth, rows)
+}
+
+/// The constraint rows among the roles.
+fn roles_rows(roles: &[StageRole]) -> usize {
+    roles
+        .iter()
+        .filter(|r| matches!(r, StageRole::Dynamics { .. } | StageRole::StageRow { .. }))
+        .count()
+}
+
+const BASE: Shape = Shape {
+    horizon: 5,
+    border: 2,
+    rows: 1,
+    slacks: true,
+    dc: 1e-6,
+    dc_dynamics: 1e-6,
+    definite: true,
+    decoupled: None,
+};
+
+#[test]
+fn definite_stages_give_the_dense_inertia_and_solution() {
+    for seed in 0..20 {
+        for (got, truth, rows) in [
+            check::<2, 1>(seed, BASE),
+            check::<3, 2>(seed, Shape { border: 6, ..BASE }),
+            check::<2, 1>(seed, Shape { border: 0, ..BASE }),
+        ] {
+            assert_eq!((got, got.negative), (truth, rows), "seed {seed}");
+        }
+    }
+}
+
+#[test]
+fn indefinite_stages_give_the_dense_inertia_and_solution() {
+    // Random signs in the Hessian blocks move the inertia away from the KKT's (n, m, 0), what
+    // the interior-point method's correction reacts to: the count must be the true one.
+    let mut moved = 0;
+    for seed in 0..60 {
+        let s = Shape {
+            definite: false,
+            rows: 2,
+            ..BASE
+        };
+        for (got, truth, rows) in [
+            check::<2, 1>(seed, s),
+            check::<3, 2>(seed, Shape { border: 6, ..s }),
+        ] {
+            assert_eq!(got, truth, "seed {seed}");
+            moved += usize::from(got.negative != rows);
+        }
+    }
+    assert!(moved > 60, "only {moved} of 120 cases had a wrong KKT inertia");
+}
+
+#[test]
+fn a_zero_delta_c_on_the_dynamics_is_factored() {
+    // The pair blocks take delta_c = 0 on the dynamics rows; rows of one stage without a
+    // slack (the initial and terminal rows) need it, and report a zero pivot without it, so
+    // that the interior-point method regularises with delta_c.
+    for seed in 0..20 {
+        let s = Shape {
+            dc_dynamics: 0.0,
+            ..BASE
+        };
+        let (got, truth, _) = check::<2, 1>(seed, s);
+        assert_eq!((got, got.zero), (truth, 0), "seed {seed}");
+        let s = Shape { dc: 0.0, ..s };
+        let (got, _, _) = check::<2, 1>(seed, s);
+        assert_eq!(got.zero, 1, "seed {seed}");
+    }
+}
+
+#[test]
+fn a_singular_stage_stops_at_a_zero_pivot() {
+    for seed in 0..10 {
+        let s = Shape {
+            decoupled: Some(2),
+            ..BASE
+        };
+        let (got, truth, _) = check::<2, 1>(seed, s);
+        assert!(truth.zero >= 1, "seed {seed}: the case is singular");
+        assert_eq!(got.zero, 1, "seed {seed}");
+    }
+}
+
+#[test]
+fn an_entry_across_two_stages_is_refused() {
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let (dim, mut e, roles) = case::<2, 1>(&mut rng, BASE);
+    let x0 = roles
+        .iter()
+        .position(|r| *r == StageRole::State { stage: 0, i: 0 })
+        .unwrap();
+    let x2 = roles
+        .iter()
+        .position(|r| *r == StageRole::State { stage: 2, i: 1 })
+        .unwrap();
+    e.push((x2, x0, 0.5));
+    let (pattern, _) = setup(dim, &e);
+    let mut f = StageLdlt::<2, 1>::new(BASE.horizon, BASE.border);
+    f.set_roles(roles.clone());
+    let err = f.analyze(&pattern, &Ordering::default()).unwrap_err();
+    assert!(matches!(err, LinsolveError::NoStageStructure(_)), "{err}");
+    // A missing control entry (a fixed variable) is refused too.
+    let mut short = roles;
+    let u = short
+        .iter()
+        .position(|r| *r == StageRole::Control { stage: 1, i: 0 })
+        .unwrap();
+    short[u] = StageRole::Other;
+    f.set_roles(short);
+    assert!(f.analyze(&pattern, &Ordering::default()).is_err());
+}
