@@ -1,7 +1,7 @@
 //! No allocation on the linear-algebra path of an iteration: KKT assembly, factorisation and
 //! solves with iterative refinement reuse the buffers allocated at analysis.
 //!
-//! In: the robust pendulum's KKT pattern (both backends). Out: the number of heap allocations
+//! In: the robust pendulum's KKT pattern (the band, faer and the stage-structured backend). Out: the number of heap allocations
 //! made during repeated assemble / factor / solve cycles, counted by dhat's global allocator,
 //! must be zero.
 
@@ -50,8 +50,19 @@ fn assembly_factorisation_and_solves_do_not_allocate() {
         max_steps: 10,
         residual_ratio_max: 1e-30,
     };
-    for solver in [LinearSolver::Banded, LinearSolver::Faer] {
-        let mut k = KktSystem::new(
+    for solver in [
+        LinearSolver::Banded,
+        LinearSolver::Faer,
+        LinearSolver::Structured,
+    ] {
+        // The stage factorisation's roles: the variables, then the rows (no inequalities).
+        let offer = || {
+            let s = nlp.structured_kkt()?;
+            let mut f = s.factorization;
+            f.set_roles(s.variables.iter().chain(&s.rows).copied().collect());
+            Ok(f)
+        };
+        let mut k = KktSystem::with_structure(
             &KktShape {
                 n,
                 m,
@@ -63,6 +74,7 @@ fn assembly_factorisation_and_solves_do_not_allocate() {
                 linear_solver: solver,
                 ..KktOptions::default()
             },
+            offer,
         )
         .expect("analysis");
         assert_eq!(k.linear_solver(), solver);

@@ -24,9 +24,9 @@ pub mod factor;
 pub mod faer;
 pub mod ordering;
 pub mod pattern;
-pub mod stage;
 #[cfg(test)]
 mod profile;
+pub mod stage;
 #[cfg(test)]
 mod testing;
 pub mod vector;

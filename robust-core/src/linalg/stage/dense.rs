@@ -247,7 +247,7 @@ mod tests {
                     m[(j, i)] = v;
                 }
             }
-            if trial % 5 == 0 {
+            if trial % 5 == 0 && n > 1 {
                 m[(0, 0)] = 0.0;
             }
             let mut a = m.as_slice().to_vec();
@@ -255,14 +255,19 @@ mod tests {
             let inertia = factor(&mut a, n, &mut swap).expect("nonsingular");
             assert_eq!(inertia, eigen_inertia(&m), "trial {trial}: {m}");
             let x: Vec<f64> = (0..n).map(|i| (i as f64 * 0.37).cos()).collect();
-            let mut b = (&m * DMatrix::from_column_slice(n, 1, &x)).as_slice().to_vec();
+            let mut b = (&m * DMatrix::from_column_slice(n, 1, &x))
+                .as_slice()
+                .to_vec();
             solve(&a, n, &swap, &mut b);
             let cond = {
                 let s = m.clone().svd(false, false).singular_values;
                 s.max() / s.min()
             };
             for (p, q) in b.iter().zip(&x) {
-                assert!((p - q).abs() <= 1e-12 * cond.max(1.0), "trial {trial}: {p} vs {q}");
+                assert!(
+                    (p - q).abs() <= 1e-12 * cond.max(1.0),
+                    "trial {trial}: {p} vs {q}"
+                );
             }
         }
     }

@@ -305,7 +305,9 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
                 }
                 StageRole::StageRow { stage } if stage <= n_st => row_stage.push((stage, p)),
                 StageRole::Slack { row } => slack_rows.push((p, row)),
-                other => return refuse(format!("index {p} has no place in the stages ({other:?})")),
+                other => {
+                    return refuse(format!("index {p} has no place in the stages ({other:?})"));
+                }
             }
         }
         for (what, v) in [
@@ -469,7 +471,11 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
     fn eliminate_rows(
         &mut self,
         k: usize,
-        h: &mut (SMatrix<f64, NX, NX>, SMatrix<f64, NU, NX>, SMatrix<f64, NU, NU>),
+        h: &mut (
+            SMatrix<f64, NX, NX>,
+            SMatrix<f64, NU, NX>,
+            SMatrix<f64, NU, NU>,
+        ),
         inertia: &mut Inertia,
     ) -> bool {
         let (nz, nw) = (NX + NU, self.nw);
@@ -599,7 +605,11 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
         &mut self,
         k: usize,
         p: &SMatrix<f64, NX, NX>,
-        h: &mut (SMatrix<f64, NX, NX>, SMatrix<f64, NU, NX>, SMatrix<f64, NU, NU>),
+        h: &mut (
+            SMatrix<f64, NX, NX>,
+            SMatrix<f64, NU, NX>,
+            SMatrix<f64, NU, NU>,
+        ),
     ) -> Option<Inertia> {
         let (nw, nz, n2) = (self.nw, NX + NU, 2 * NX);
         let o = self.off;
@@ -627,7 +637,11 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
         for j in 0..nz + nw {
             let y = &mut self.y[j * n2..(j + 1) * n2];
             for i in 0..NX {
-                y[i] = if j < nz { 0.0 } else { self.pw_cur[i + (j - nz) * NX] };
+                y[i] = if j < nz {
+                    0.0
+                } else {
+                    self.pw_cur[i + (j - nz) * NX]
+                };
                 y[NX + i] = if j < nz { d(i, j) } else { 0.0 };
             }
             dense::solve(m, n2, swap, y);
@@ -663,7 +677,11 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
     fn eliminate_control(
         &mut self,
         k: usize,
-        h: &mut (SMatrix<f64, NX, NX>, SMatrix<f64, NU, NX>, SMatrix<f64, NU, NU>),
+        h: &mut (
+            SMatrix<f64, NX, NX>,
+            SMatrix<f64, NU, NX>,
+            SMatrix<f64, NU, NU>,
+        ),
     ) -> Option<Inertia> {
         let (nw, nz) = (self.nw, NX + NU);
         let mut ru = symmetric(h.2);
@@ -745,7 +763,12 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
             }
             // u_k: t = R~^-1 b_u.
             let mut tu: SVector<f64, NU> = Self::gather(b, &self.u_at[k * NU..(k + 1) * NU]);
-            dense::solve(self.ru[k].as_slice(), NU, &self.ru_swap[k], tu.as_mut_slice());
+            dense::solve(
+                self.ru[k].as_slice(),
+                NU,
+                &self.ru_swap[k],
+                tu.as_mut_slice(),
+            );
             let dx = self.su[k].transpose() * tu;
             for i in 0..NX {
                 b[self.x_at[k * NX + i]] -= dx[i];
@@ -842,7 +865,12 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
                     vu[i] -= rw[i + g * NU] * w(b, g);
                 }
             }
-            dense::solve(self.ru[k].as_slice(), NU, &self.ru_swap[k], vu.as_mut_slice());
+            dense::solve(
+                self.ru[k].as_slice(),
+                NU,
+                &self.ru_swap[k],
+                vu.as_mut_slice(),
+            );
             for i in 0..NU {
                 b[self.u_at[k * NU + i]] = vu[i];
             }
@@ -914,7 +942,11 @@ fn symmetrise(m: &mut [f64], n: usize) {
 
 /// Subtracts `v` from entry `(i, j)` of the stage block `[[Q, S^T], [S, R]]`.
 fn sub_z<const NX: usize, const NU: usize>(
-    h: &mut (SMatrix<f64, NX, NX>, SMatrix<f64, NU, NX>, SMatrix<f64, NU, NU>),
+    h: &mut (
+        SMatrix<f64, NX, NX>,
+        SMatrix<f64, NU, NX>,
+        SMatrix<f64, NU, NU>,
+    ),
     i: usize,
     j: usize,
     v: f64,

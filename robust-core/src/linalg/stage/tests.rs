@@ -73,7 +73,13 @@ fn case<const NX: usize, const NU: usize>(
     // Hessian blocks of each stage, x_N's, the border's, their coupling.
     for k in 0..=n_st {
         let nz = if k < n_st { NX + NU } else { NX };
-        let idx = |a: usize| if a < NX { at(k, a, false) } else { at(k, a - NX, true) };
+        let idx = |a: usize| {
+            if a < NX {
+                at(k, a, false)
+            } else {
+                at(k, a - NX, true)
+            }
+        };
         for a in 0..nz {
             let dead = s.decoupled == Some(k) && a >= NX;
             for b in 0..a {
@@ -81,7 +87,11 @@ fn case<const NX: usize, const NU: usize>(
                     sym(&mut e, idx(a), idx(b), r(-1.0, 1.0));
                 }
             }
-            let d = if s.definite { r(3.0, 5.0) } else { r(-2.0, 2.0) };
+            let d = if s.definite {
+                r(3.0, 5.0)
+            } else {
+                r(-2.0, 2.0)
+            };
             if !dead {
                 sym(&mut e, idx(a), idx(a), d);
             } else {
@@ -98,7 +108,11 @@ fn case<const NX: usize, const NU: usize>(
         for h in 0..g {
             sym(&mut e, w(g), w(h), r(-0.5, 0.5));
         }
-        let d = if s.definite { r(8.0, 10.0) } else { r(-2.0, 2.0) };
+        let d = if s.definite {
+            r(8.0, 10.0)
+        } else {
+            r(-2.0, 2.0)
+        };
         sym(&mut e, w(g), w(g), d);
     }
     // Dynamics rows: C_k near the identity, A_k, B_k random.
@@ -193,7 +207,8 @@ fn check<const NX: usize, const NU: usize>(seed: u64, s: Shape) -> (Inertia, Ine
     let (pattern, values) = setup(dim, &e);
     let mut f = StageLdlt::<NX, NU>::new(s.horizon, s.border);
     f.set_roles(roles);
-    f.analyze(&pattern, &Ordering::default()).expect("a stage structure");
+    f.analyze(&pattern, &Ordering::default())
+        .expect("a stage structure");
     let inertia = f.factor(&values).unwrap();
     let m = dense(dim, &e);
     let truth = eigen_inertia(&m);
@@ -204,10 +219,25 @@ fn check<const NX: usize, const NU: usize>(seed: u64, s: Shape) -> (Inertia, Ine
         let b = &m * DMatrix::from_column_slice(dim, 1, &x);
         let mut y = b.as_slice().to_vec();
         f.solve_in_place(&mut y).unwrap();
-        let y = DMatrix::from_column_slice(dim, 1, &y);
-        let residual = (&m * &y - &b).amax();
-        let ratio = residual / (m.amax() * y.amax() + b.amax());
-        assert!(ratio < 1e-12, "seed {seed}, {s:?}: residual ratio {ratio:e}");
+        let mut y = DMatrix::from_column_slice(dim, 1, &y);
+        let ratio = |y: &DMatrix<f64>| (&m * y - &b).amax() / (m.amax() * y.amax() + b.amax());
+        // Eliminating a row without a slack takes its pivot -delta_c: the elimination grows
+        // by 1 / delta_c, and so may the backward error of one solve; one step of the
+        // refinement the KKT system does brings it to rounding.
+        let growth = 1.0 / s.dc.clamp(1e-6, 1.0);
+        let first = ratio(&y);
+        assert!(
+            first < 1e-15 * growth,
+            "seed {seed}, {s:?}: residual ratio {first:e}"
+        );
+        let mut r = (&b - &m * &y).as_slice().to_vec();
+        f.solve_in_place(&mut r).unwrap();
+        y += DMatrix::from_column_slice(dim, 1, &r);
+        let refined = ratio(&y);
+        assert!(
+            refined < 1e-15,
+            "seed {seed}, {s:?}: residual ratio {refined:e} after one refinement"
+        );
     } else {
         let mut y = vec![0.0; dim];
         assert_eq!(f.solve_in_place(&mut y), Err(LinsolveError::NotFactored));
@@ -266,7 +296,10 @@ fn indefinite_stages_give_the_dense_inertia_and_solution() {
             moved += usize::from(got.negative != rows);
         }
     }
-    assert!(moved > 60, "only {moved} of 120 cases had a wrong KKT inertia");
+    assert!(
+        moved > 60,
+        "only {moved} of 120 cases had a wrong KKT inertia"
+    );
 }
 
 #[test]
