@@ -108,6 +108,10 @@ pub struct SolveReport {
     pub policy: Option<PolicyParameters>,
     /// Wall-clock time of the solve in seconds.
     pub solve_seconds: f64,
+    /// The KKT factorisation that ran (`faer`, `banded` or `structured`; empty in reports
+    /// written before it was recorded).
+    #[serde(default)]
+    pub linear_solver: String,
 }
 
 /// A policy class and its optimised parameters, in a report.
@@ -270,6 +274,7 @@ impl SolveReport {
                 .map(|m| m.iter().map(|r| r.to_vec()).collect()),
             policy: solution.policy.as_ref().map(Into::into),
             solve_seconds: solution.solve_seconds,
+            linear_solver: variant_name(&solution.ipm.stats.linear_solver),
         }
     }
 

@@ -1,4 +1,5 @@
-//! Benchmark: the phases of one band KKT solve on the robust pendulum's own KKT matrix.
+//! Benchmark: the phases of one KKT solve on the robust pendulum's own KKT matrix, band or
+//! stage-structured backend.
 //!
 //! In: the default pendulum scenario at the horizons given (second argument, comma-separated,
 //! default `1000,10000,100000`), its KKT matrix at a perturbed start with fixed multipliers,
@@ -7,8 +8,9 @@
 //! argument, default 20). Out: per horizon the fastest round of each phase in milliseconds:
 //! assembly, factorisation (loading the band included), one solve without refinement, one
 //! residual (`KktSystem::improve` with no refinement step: the matrix-vector product and the
-//! norms), and a checksum of the solution that changes with any change of its bits. Run it
-//! optimised: `cargo run -p robust-tests --release --example kkt_phases -- 150 1000`.
+//! norms), and a checksum of the solution that changes with any change of its bits. The third
+//! argument is the backend, `banded` (the default) or `structured`. Run it optimised:
+//! `cargo run -p robust-tests --release --example kkt_phases -- 150 1000 structured`.
 
 use robust_core::Model;
 use robust_core::ipm::kkt::{KktOptions, KktShape, KktSystem, KktValues, Refinement};
@@ -20,9 +22,20 @@ use robust_models::scenarios::default_scenario;
 use robust_tests::bench::{rounds_and_horizons, time_min};
 
 fn main() {
-    let (rounds, horizons) = rounds_and_horizons("kkt_phases [rounds > 0] [N,N,...]");
-    println!("| N | assemble (ms) | factor (ms) | solve (ms) | residual (ms) | checksum |");
-    println!("|---:|---:|---:|---:|---:|---|");
+    let usage = "kkt_phases [rounds > 0] [N,N,...] [banded|structured]";
+    let (rounds, horizons) = rounds_and_horizons(usage);
+    let solver = match std::env::args().nth(3).as_deref() {
+        None | Some("banded") => LinearSolver::Banded,
+        Some("structured") => LinearSolver::Structured,
+        Some(other) => {
+            eprintln!("kkt_phases: unknown backend {other}; usage: {usage}");
+            std::process::exit(2);
+        }
+    };
+    println!(
+        "| N | backend | assemble (ms) | factor (ms) | solve (ms) | residual (ms) | checksum |"
+    );
+    println!("|---:|---|---:|---:|---:|---:|---|");
     for horizon in horizons {
         let mut scenario = default_scenario("pendulum").expect("registered");
         scenario.horizon = horizon;
@@ -61,7 +74,14 @@ fn main() {
             delta_c: 1e-8,
             low_rank: None,
         };
-        let mut kkt = KktSystem::new(
+        // The stage factorisation's roles: the variables, then the rows (no inequalities).
+        let offer = || {
+            let s = nlp.structured_kkt()?;
+            let mut f = s.factorization;
+            f.set_roles(s.variables.iter().chain(&s.rows).copied().collect());
+            Ok(f)
+        };
+        let mut kkt = KktSystem::with_structure(
             &KktShape {
                 n,
                 m,
@@ -70,11 +90,13 @@ fn main() {
                 low_rank: 0,
             },
             &KktOptions {
-                linear_solver: LinearSolver::Banded,
+                linear_solver: solver,
                 ..KktOptions::default()
             },
+            offer,
         )
         .expect("analysis");
+        assert_eq!(kkt.linear_solver(), solver, "{:?}", kkt.fallback());
         let b: Vec<f64> = (0..kkt.dim()).map(|i| (0.37 * i as f64).sin()).collect();
         let mut sol = b.clone();
         let no_step = Refinement {
@@ -100,8 +122,12 @@ fn main() {
         let checksum: f64 = sol.iter().sum();
         let ms = best.map(|s| s * 1e3);
         println!(
-            "| {horizon} | {:.3} | {:.3} | {:.3} | {:.3} | {checksum:.17e} |",
-            ms[0], ms[1], ms[2], ms[3]
+            "| {horizon} | {} | {:.3} | {:.3} | {:.3} | {:.3} | {checksum:.17e} |",
+            robust_core::report::variant_name(&solver),
+            ms[0],
+            ms[1],
+            ms[2],
+            ms[3]
         );
     }
 }

@@ -352,6 +352,7 @@ fn solve_report(eps: Option<Vec<f64>>, s: StageMatrices) -> SolveReport {
         controls: rows(&controls),
         d_max: vec![0.5; N],
         solve_seconds: 0.05,
+        linear_solver: "faer".into(),
     }
 }
 

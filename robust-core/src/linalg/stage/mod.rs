@@ -420,10 +420,10 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
                             return Ok(one(self.slacks[t].at + 1));
                         }
                         _ => {
-                            if let Some((l, at)) = z(other) {
-                                if l == k {
-                                    return Ok(one(row.at + at));
-                                }
+                            if let Some((l, at)) = z(other)
+                                && l == k
+                            {
+                                return Ok(one(row.at + at));
                             }
                         }
                     }

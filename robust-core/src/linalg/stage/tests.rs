@@ -80,10 +80,12 @@ fn case<const NX: usize, const NU: usize>(
                 at(k, a - NX, true)
             }
         };
+        // The decoupled stage's control entries have no entries at all.
+        let live = |c: usize| !(s.decoupled == Some(k) && c >= NX);
         for a in 0..nz {
-            let dead = s.decoupled == Some(k) && a >= NX;
+            let dead = !live(a);
             for b in 0..a {
-                if !dead && !(s.decoupled == Some(k) && b >= NX) {
+                if live(a) && live(b) {
                     sym(&mut e, idx(a), idx(b), r(-1.0, 1.0));
                 }
             }
