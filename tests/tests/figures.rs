@@ -389,7 +389,8 @@ fn solve_report_has_the_documented_fields() {
             "states",
             "controls",
             "d_max",
-            "solve_seconds"
+            "solve_seconds",
+            "linear_solver"
         ])
     );
     assert_eq!(keys(&v["robust"]), set(&["form", "S", "P"]));

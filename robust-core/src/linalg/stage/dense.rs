@@ -105,14 +105,15 @@ fn exchange(a: &mut [f64], n: usize, p: usize, q: usize) {
 /// The 1x1 pivot `d` at `k`: the trailing block's update (the lower triangle, mirrored, so
 /// that the block stays exactly symmetric) and `L`'s column.
 fn eliminate_one(a: &mut [f64], n: usize, k: usize, d: f64) {
+    let inv = 1.0 / d;
     for j in k + 1..n {
         for i in j..n {
-            a[i + j * n] -= a[i + k * n] * a[j + k * n] / d;
+            a[i + j * n] -= a[i + k * n] * a[j + k * n] * inv;
             a[j + i * n] = a[i + j * n];
         }
     }
     for i in k + 1..n {
-        a[i + k * n] /= d;
+        a[i + k * n] *= inv;
         a[k + i * n] = 0.0;
     }
 }
@@ -120,11 +121,12 @@ fn eliminate_one(a: &mut [f64], n: usize, k: usize, d: f64) {
 /// The 2x2 pivot `[[d11, d21], [d21, d22]]` (determinant `det`) at `k, k + 1`.
 fn eliminate_two(a: &mut [f64], n: usize, k: usize, d: [f64; 3], det: f64) {
     let [d11, d21, d22] = d;
+    let inv = 1.0 / det;
     // L's two columns: [a_ik, a_ik1] D^-1, with D^-1 = [[d22, -d21], [-d21, d11]] / det.
     for j in k + 2..n {
         let (ajk, ajk1) = (a[j + k * n], a[j + (k + 1) * n]);
-        let l1 = (ajk * d22 - ajk1 * d21) / det;
-        let l2 = (ajk1 * d11 - ajk * d21) / det;
+        let l1 = (ajk * d22 - ajk1 * d21) * inv;
+        let l2 = (ajk1 * d11 - ajk * d21) * inv;
         for i in j..n {
             a[i + j * n] -= a[i + k * n] * l1 + a[i + (k + 1) * n] * l2;
             a[j + i * n] = a[i + j * n];
@@ -132,8 +134,8 @@ fn eliminate_two(a: &mut [f64], n: usize, k: usize, d: [f64; 3], det: f64) {
     }
     for i in k + 2..n {
         let (aik, aik1) = (a[i + k * n], a[i + (k + 1) * n]);
-        a[i + k * n] = (aik * d22 - aik1 * d21) / det;
-        a[i + (k + 1) * n] = (aik1 * d11 - aik * d21) / det;
+        a[i + k * n] = (aik * d22 - aik1 * d21) * inv;
+        a[i + (k + 1) * n] = (aik1 * d11 - aik * d21) * inv;
         a[k + i * n] = 0.0;
         a[k + 1 + i * n] = 0.0;
     }

@@ -487,19 +487,22 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
             }
             self.row_pivot[r] = e;
             count(inertia, e);
+            let inv = 1.0 / e;
             let cx: SVector<f64, NX> = self.vec_at(at);
             let cu: SVector<f64, NU> = self.vec_at(at + NX);
-            h.0 -= cx * cx.transpose() / e;
-            h.1 -= cu * cx.transpose() / e;
-            h.2 -= cu * cu.transpose() / e;
+            let (sx, su) = (cx * inv, cu * inv);
+            h.0 -= sx * cx.transpose();
+            h.1 -= su * cx.transpose();
+            h.2 -= su * cu.transpose();
             let cz = &self.blocks[at..at + nz];
             let cw = &self.blocks[at + nz..at + nz + nw];
             for g in 0..nw {
+                let sg = cw[g] * inv;
                 for i in 0..nz {
-                    self.zw_cur[i + g * nz] -= cz[i] * cw[g] / e;
+                    self.zw_cur[i + g * nz] -= cz[i] * sg;
                 }
                 for h2 in 0..nw {
-                    self.sww[h2 + g * nw] -= cw[h2] * cw[g] / e;
+                    self.sww[h2 + g * nw] -= cw[h2] * sg;
                 }
             }
         }
