@@ -104,6 +104,37 @@ pub struct StructuredKkt {
     pub factorization: Box<dyn StageFactorization>,
 }
 
+/// The inverse of a pair block `[[P, C^T], [C, E]]` in closed form: its `x`-`x`,
+/// `lambda`-`x` and `lambda`-`lambda` blocks (the `x`-`lambda` block is the transpose of the
+/// second).
+#[derive(Debug, Clone, Copy)]
+struct PairInverse<const NX: usize> {
+    xx: SMatrix<f64, NX, NX>,
+    lx: SMatrix<f64, NX, NX>,
+    ll: SMatrix<f64, NX, NX>,
+}
+
+/// `t = M^-1 t` for a pair block: by its closed-form inverse, or its Bunch-Kaufman factors
+/// `m`, `swap`.
+fn pair_solve<const NX: usize>(
+    fast: &Option<PairInverse<NX>>,
+    m: &[f64],
+    swap: &[usize],
+    t: &mut [f64],
+) {
+    match fast {
+        Some(inv) => {
+            let vx = SVector::<f64, NX>::from_column_slice(&t[..NX]);
+            let vl = SVector::<f64, NX>::from_column_slice(&t[NX..2 * NX]);
+            let tx = inv.xx * vx + inv.lx.tr_mul(&vl);
+            let tl = inv.lx * vx + inv.ll * vl;
+            t[..NX].copy_from_slice(tx.as_slice());
+            t[NX..2 * NX].copy_from_slice(tl.as_slice());
+        }
+        None => dense::solve(m, 2 * NX, swap, t),
+    }
+}
+
 /// No destination in the block storage.
 const NONE: u32 = u32::MAX;
 
@@ -190,6 +221,9 @@ pub struct StageLdlt<const NX: usize, const NU: usize> {
     /// coupling of `x_{k+1}` it used, `R~`'s factorisation and exchanges, `S~`, `R_w`.
     pair: Vec<f64>,
     pair_swap: Vec<usize>,
+    /// Per stage, the pair block's inverse where it was eliminated in closed form (its
+    /// dynamics rows share one `-delta_c` and `C_k` is invertible), else `None`.
+    fast: Vec<Option<PairInverse<NX>>>,
     pw: Vec<f64>,
     ru: Vec<SMatrix<f64, NU, NU>>,
     ru_swap: Vec<[usize; NU]>,
@@ -251,6 +285,7 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
             ww_at: 0,
             pair: Vec::new(),
             pair_swap: Vec::new(),
+            fast: Vec::new(),
             pw: Vec::new(),
             ru: Vec::new(),
             ru_swap: Vec::new(),
@@ -442,6 +477,7 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
         let (n_st, nw, nz) = (self.horizon, self.nw, NX + NU);
         self.pair = vec![0.0; n_st * 4 * NX * NX];
         self.pair_swap = vec![0; n_st * 2 * NX];
+        self.fast = vec![None; n_st];
         self.pw = vec![0.0; n_st * NX * nw];
         self.ru = vec![SMatrix::zeros(); n_st];
         self.ru_swap = vec![[0; NU]; n_st];
@@ -621,6 +657,13 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
         let a: SMatrix<f64, NX, NX> = self.mat(base + o.a);
         let b: SMatrix<f64, NX, NU> = self.mat(base + o.b);
         let e: SVector<f64, NX> = self.vec_at(base + o.e);
+        self.fast[k] = None;
+        let delta = -e[0];
+        if delta >= 0.0 && e.iter().all(|&v| v == e[0]) {
+            if let Some(g) = c.try_inverse() {
+                return self.eliminate_pair_fast(k, p, h, (a, b, g), delta);
+            }
+        }
         let m = &mut self.pair[k * n2 * n2..(k + 1) * n2 * n2];
         for j in 0..NX {
             for i in 0..NX {
@@ -669,6 +712,68 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
             for h2 in 0..nw {
                 let v: f64 = (0..NX).map(|r| self.pw_cur[r + h2 * NX] * y[r]).sum();
                 self.sww[h2 + g * nw] -= v;
+            }
+        }
+        Some(inertia)
+    }
+
+    /// [`Self::eliminate_pair`] where the dynamics rows' diagonal is `-delta I` and `C_k` has
+    /// the inverse `G`: with `y = C_k x_{k+1}` the pair block is congruent to
+    /// `[[P~, I], [I, -delta I]]`, `P~ = G^T P G`, whose inverse has the blocks `delta F^-1`,
+    /// `F^-1`, `-F^-1 P~` with `F = I + delta P~`, and whose inertia is `nx` negative pivots
+    /// and `F`'s (Schur complement on `-delta I`, scaled by `delta`; at `delta = 0` `F = I`).
+    /// Static `nx x nx` blocks only, and no `1 / delta`.
+    #[allow(clippy::type_complexity)]
+    fn eliminate_pair_fast(
+        &mut self,
+        k: usize,
+        p: &SMatrix<f64, NX, NX>,
+        h: &mut (
+            SMatrix<f64, NX, NX>,
+            SMatrix<f64, NU, NX>,
+            SMatrix<f64, NU, NU>,
+        ),
+        (a, b, g): (
+            SMatrix<f64, NX, NX>,
+            SMatrix<f64, NX, NU>,
+            SMatrix<f64, NX, NX>,
+        ),
+        delta: f64,
+    ) -> Option<Inertia> {
+        let (nw, nz) = (self.nw, NX + NU);
+        let pt = symmetric(g.tr_mul(&(p * g)));
+        let f = SMatrix::<f64, NX, NX>::identity() + pt * delta;
+        let (fi, finv) = invert(f)?;
+        let inertia = Inertia {
+            positive: fi.positive,
+            negative: fi.negative + NX,
+            zero: 0,
+        };
+        let inv = PairInverse {
+            xx: symmetric(g * (finv * delta) * g.transpose()),
+            lx: finv * g.transpose(),
+            ll: symmetric(-(finv * pt)),
+        };
+        self.fast[k] = Some(inv);
+        self.pw[k * NX * nw..(k + 1) * NX * nw].copy_from_slice(&self.pw_cur);
+        // [H Zw; Zw^T Sww] -= N^T M^-1 N, N = [[0, Pw], [D, 0]] with D = [A B].
+        let (lla, llb) = (inv.ll * a, inv.ll * b);
+        h.0 -= a.tr_mul(&lla);
+        h.1 -= b.tr_mul(&lla);
+        h.2 -= b.tr_mul(&llb);
+        for gi in 0..nw {
+            let pwg = column::<NX>(&self.pw_cur, gi);
+            let lam = inv.lx * pwg;
+            let (dx, du) = (a.tr_mul(&lam), b.tr_mul(&lam));
+            for i in 0..NX {
+                self.zw_cur[i + gi * nz] -= dx[i];
+            }
+            for i in 0..NU {
+                self.zw_cur[NX + i + gi * nz] -= du[i];
+            }
+            let v = inv.xx * pwg;
+            for h2 in 0..nw {
+                self.sww[h2 + gi * nw] -= column::<NX>(&self.pw_cur, h2).dot(&v);
             }
         }
         Some(inertia)
@@ -747,7 +852,7 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
                 t[NX + i] = b[self.dyn_at[k * NX + i]];
             }
             let m = &self.pair[k * n2 * n2..(k + 1) * n2 * n2];
-            dense::solve(m, n2, &self.pair_swap[k * n2..(k + 1) * n2], t);
+            pair_solve(&self.fast[k], m, &self.pair_swap[k * n2..(k + 1) * n2], t);
             let base = k * o.len;
             let a: SMatrix<f64, NX, NX> = self.mat(base + o.a);
             let bm: SMatrix<f64, NX, NU> = self.mat(base + o.b);
@@ -893,7 +998,7 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
                 t[NX + i] = b[self.dyn_at[k * NX + i]] - dz[i];
             }
             let m = &self.pair[k * n2 * n2..(k + 1) * n2 * n2];
-            dense::solve(m, n2, &self.pair_swap[k * n2..(k + 1) * n2], t);
+            pair_solve(&self.fast[k], m, &self.pair_swap[k * n2..(k + 1) * n2], t);
             for i in 0..NX {
                 b[self.x_at[(k + 1) * NX + i]] = t[i];
                 b[self.dyn_at[k * NX + i]] = t[NX + i];
@@ -906,6 +1011,29 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
             b[s.index] = (b[s.index] - a * b[self.rows[s.row].index]) / d;
         }
     }
+}
+
+/// Column `g` of the column-major `R x nw` block `m`.
+fn column<const R: usize>(m: &[f64], g: usize) -> SVector<f64, R> {
+    SVector::from_column_slice(&m[g * R..(g + 1) * R])
+}
+
+/// The inertia and the inverse of the symmetric block `m` (its lower triangle), by the
+/// Bunch-Kaufman factorisation; `None` when it is singular.
+fn invert<const R: usize>(m: SMatrix<f64, R, R>) -> Option<(Inertia, SMatrix<f64, R, R>)> {
+    let mut f = symmetric(m);
+    let mut swap = [0; R];
+    let inertia = dense::factor(f.as_mut_slice(), R, &mut swap)?;
+    let mut inv = SMatrix::<f64, R, R>::identity();
+    for j in 0..R {
+        dense::solve(
+            f.as_slice(),
+            R,
+            &swap,
+            &mut inv.as_mut_slice()[j * R..(j + 1) * R],
+        );
+    }
+    Some((inertia, symmetric(inv)))
 }
 
 /// Adds the sign of the pivot `d` (nonzero) to `inertia`.

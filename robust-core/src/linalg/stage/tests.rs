@@ -20,6 +20,9 @@ struct Shape {
     dc: f64,
     /// `delta_c` on the dynamics rows.
     dc_dynamics: f64,
+    /// Different diagonals on one stage's dynamics rows (as the restoration's condensed
+    /// slack pairs make them): the general pair block.
+    uneven: bool,
     /// Positive definite Hessian blocks (else random signs).
     definite: bool,
     /// A stage whose control is decoupled from everything: the matrix is singular.
@@ -121,7 +124,8 @@ fn case<const NX: usize, const NU: usize>(
     for k in 0..n_st {
         for i in 0..NX {
             let row = rows0 + k * NX + i;
-            sym(&mut e, row, row, -s.dc_dynamics);
+            let spread = if s.uneven { 1.0 + i as f64 } else { 1.0 };
+            sym(&mut e, row, row, -s.dc_dynamics * spread);
             for j in 0..NX {
                 let c = if i == j { r(0.8, 1.2) } else { r(-0.1, 0.1) };
                 sym(&mut e, row, at(k + 1, j, false), c);
@@ -262,6 +266,7 @@ const BASE: Shape = Shape {
     slacks: true,
     dc: 1e-6,
     dc_dynamics: 1e-6,
+    uneven: false,
     definite: true,
     decoupled: None,
 };
@@ -362,4 +367,21 @@ fn an_entry_across_two_stages_is_refused() {
     short[u] = StageRole::Other;
     f.set_roles(short);
     assert!(f.analyze(&pattern, &Ordering::default()).is_err());
+}
+
+#[test]
+fn uneven_dynamics_diagonals_take_the_general_pair_block() {
+    for seed in 0..20 {
+        for definite in [true, false] {
+            let s = Shape {
+                uneven: true,
+                definite,
+                ..BASE
+            };
+            let (got, truth, _) = check::<2, 1>(seed, s);
+            assert_eq!(got, truth, "seed {seed}");
+            let (got, truth, _) = check::<3, 2>(seed, Shape { border: 6, ..s });
+            assert_eq!(got, truth, "seed {seed}");
+        }
+    }
 }
