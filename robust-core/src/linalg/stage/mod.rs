@@ -659,10 +659,11 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
         let e: SVector<f64, NX> = self.vec_at(base + o.e);
         self.fast[k] = None;
         let delta = -e[0];
-        if delta >= 0.0 && e.iter().all(|&v| v == e[0]) {
-            if let Some(g) = c.try_inverse() {
-                return self.eliminate_pair_fast(k, p, h, (a, b, g), delta);
-            }
+        if delta >= 0.0
+            && e.iter().all(|&v| v == e[0])
+            && let Some(g) = c.try_inverse()
+        {
+            return self.eliminate_pair_fast(k, p, h, (a, b, g), delta);
         }
         let m = &mut self.pair[k * n2 * n2..(k + 1) * n2 * n2];
         for j in 0..NX {
