@@ -84,6 +84,9 @@ pub enum LinearSolverArg {
     /// The band `L D L^T` with the dense rows of the gain last (falls back to faer when the
     /// pattern has no band).
     Banded,
+    /// The stage-structured `L D L^T` of the trajectory program (falls back to `banded` for
+    /// the forms it does not cover yet, with the reason in the log).
+    Structured,
 }
 
 impl LinearSolverArg {
@@ -93,6 +96,7 @@ impl LinearSolverArg {
             LinearSolverArg::Auto => robust_core::linsolve::LinearSolver::Auto,
             LinearSolverArg::Faer => robust_core::linsolve::LinearSolver::Faer,
             LinearSolverArg::Banded => robust_core::linsolve::LinearSolver::Banded,
+            LinearSolverArg::Structured => robust_core::linsolve::LinearSolver::Structured,
         }
     }
 
@@ -102,6 +106,7 @@ impl LinearSolverArg {
             LinearSolverArg::Auto => "auto",
             LinearSolverArg::Faer => "faer",
             LinearSolverArg::Banded => "banded",
+            LinearSolverArg::Structured => "structured",
         }
     }
 }

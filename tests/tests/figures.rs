@@ -352,6 +352,7 @@ fn solve_report(eps: Option<Vec<f64>>, s: StageMatrices) -> SolveReport {
         controls: rows(&controls),
         d_max: vec![0.5; N],
         solve_seconds: 0.05,
+        linear_solver: "faer".into(),
     }
 }
 
@@ -388,7 +389,8 @@ fn solve_report_has_the_documented_fields() {
             "states",
             "controls",
             "d_max",
-            "solve_seconds"
+            "solve_seconds",
+            "linear_solver"
         ])
     );
     assert_eq!(keys(&v["robust"]), set(&["form", "S", "P"]));
