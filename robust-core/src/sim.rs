@@ -513,23 +513,14 @@ impl<M: Model<NX, NU>, const NX: usize, const NU: usize> Plant<NX, NU> for Model
     }
 }
 
-/// [`ModelPlant`] borrowing its model: the plant of the functions that take a model.
-struct Borrowed<'a, M> {
-    model: &'a M,
-    disc: &'a Discretization,
-}
-
-impl<M: Model<NX, NU>, const NX: usize, const NU: usize> Plant<NX, NU> for Borrowed<'_, M> {
-    type Memory = ();
-
-    fn info(&self) -> &'static ModelInfo {
-        self.model.model_info()
-    }
-
-    fn start(&self, _x0: &[f64; NX]) {}
-
-    fn step(&self, _memory: &mut (), x: &[f64; NX], u: &[f64; NU]) -> [f64; NX] {
-        self.disc.step(self.model, x, u)
+impl<M: Clone> ModelPlant<M> {
+    /// The plant of the functions that take a model and its discretisation (a model is a
+    /// handful of parameters, cheap to copy).
+    fn of(model: &M, disc: &Discretization) -> Self {
+        ModelPlant {
+            model: model.clone(),
+            disc: *disc,
+        }
     }
 }
 
@@ -546,7 +537,7 @@ pub fn rollout<M: Model<NX, NU>, const NX: usize, const NU: usize>(
     draw: &NoiseDraw<NX>,
     saturation: &Saturation,
 ) -> Result<Rollout<NX, NU>, SimError> {
-    let plant = Borrowed { model, disc };
+    let plant = ModelPlant::of(model, disc);
     rollout_on(&plant, states, controls, policy, draw, saturation)
 }
 
@@ -786,7 +777,7 @@ pub fn monte_carlo_with_progress<M: Model<NX, NU>, const NX: usize, const NU: us
     settings: &MonteCarloSettings,
     progress: &(dyn Fn() + Sync),
 ) -> Result<Vec<MonteCarlo<NX, NU>>, SimError> {
-    let plant = Borrowed { model, disc };
+    let plant = ModelPlant::of(model, disc);
     monte_carlo_on(&plant, states, controls, policies, settings, progress)
 }
 
@@ -921,7 +912,7 @@ pub fn compare_policy<M: Model<NX, NU>, const NX: usize, const NU: usize>(
     settings: &MonteCarloSettings,
     progress: &(dyn Fn() + Sync),
 ) -> Result<Comparison<NX, NU>, SimError> {
-    let plant = Borrowed { model, disc };
+    let plant = ModelPlant::of(model, disc);
     compare_on(
         &plant,
         states,

@@ -241,7 +241,7 @@ const HESSIAN_CHUNK: usize = 4;
 ///
 /// Row `a` of `c` is a direction in `dx`, so `sum_b c_ab dK_ab` is the derivative of `pi_a`
 /// along it: the inner dual direction of a [`ChunkHyper`], whose hyper-dual directions take the
-/// entries of `y` [`HESSIAN_CHUNK`] at a time. One pass per control and pair of chunks (the
+/// entries of `y` four at a time. One pass per control and pair of chunks (the
 /// lower triangle of blocks), instead of one per pair of entries: the class is evaluated
 /// `ceil(ny / 4) (ceil(ny / 4) + 1) / 2` times per control rather than `ny (ny + 1) / 2`.
 pub fn gain_hessian<C: PolicyClass<NX, NU>, const NX: usize, const NU: usize>(

@@ -17,7 +17,7 @@
 //! 4. `u_k` is eliminated (its reduced Hessian `R~`), which leaves `P_k` on `x_k`;
 //! 5. `x_0` and then the border's Schur complement (dense, `nw x nw`) are factored last.
 //!
-//! Every pivot block is factored by a Bunch-Kaufman `L D L^T` ([`dense`]), so the signs of
+//! Every pivot block is factored by a Bunch-Kaufman `L D L^T` (`dense`), so the signs of
 //! the pivots are the matrix's inertia (Sylvester's law for the block `L D L^T`). A singular
 //! pivot block stops the factorisation with a zero pivot, as the band backend does; the
 //! interior-point method then regularises. Stage blocks are `SMatrix` of the model's sizes;
