@@ -6,7 +6,7 @@
 //! factorisations and of 10 refined solves, residual), the figures of docs/benchmarks.md. Run
 //! it optimised: `cargo run -p robust-tests --profile ci --example kkt_backend_figures`.
 
-use robust_core::ipm::kkt::{KktOptions, KktShape, KktSystem, KktValues, Refinement};
+use robust_core::ipm::kkt::{KktValues, Refinement};
 use robust_core::linalg::LinearSolver;
 use robust_tests::kkt::real_kkt;
 
@@ -45,20 +45,7 @@ fn main() {
         let mut inertias = Vec::new();
         for solver in [LinearSolver::Faer, LinearSolver::Banded] {
             let t = Instant::now();
-            let mut k = KktSystem::new(
-                &KktShape {
-                    n: kkt.n,
-                    m: kkt.m,
-                    hessian: &kkt.hess,
-                    jacobian: &kkt.jac,
-                    low_rank: 0,
-                },
-                &KktOptions {
-                    linear_solver: solver,
-                    ..KktOptions::default()
-                },
-            )
-            .expect("analysis");
+            let mut k = kkt.system(solver).expect("analysis");
             let analyse = t.elapsed().as_secs_f64();
             k.assemble(&values).expect("assembly");
             // The fastest of 10 factorisations: the machine is shared, the minimum is the cost.

@@ -13,13 +13,14 @@
 //! `cargo run -p robust-tests --release --example kkt_phases -- 150 1000 structured`.
 
 use robust_core::Model;
-use robust_core::ipm::kkt::{KktOptions, KktShape, KktSystem, KktValues, Refinement};
+use robust_core::ipm::kkt::{KktValues, Refinement};
 use robust_core::linalg::LinearSolver;
 use robust_core::nlp::NlpProblem;
 use robust_core::transcription::TrajectoryProblem;
 use robust_models::Pendulum;
 use robust_models::scenarios::default_scenario;
 use robust_tests::bench::{rounds_and_horizons, time_min};
+use robust_tests::kkt::kkt_system;
 
 fn main() {
     let usage = "kkt_phases [rounds > 0] [N,N,...] [banded|structured]";
@@ -74,28 +75,7 @@ fn main() {
             delta_c: 1e-8,
             low_rank: None,
         };
-        // The stage factorisation's roles: the variables, then the rows (no inequalities).
-        let offer = || {
-            let s = nlp.structured_kkt()?;
-            let mut f = s.factorization;
-            f.set_roles(s.variables.iter().chain(&s.rows).copied().collect());
-            Ok(f)
-        };
-        let mut kkt = KktSystem::with_structure(
-            &KktShape {
-                n,
-                m,
-                hessian: &hess,
-                jacobian: &jac,
-                low_rank: 0,
-            },
-            &KktOptions {
-                linear_solver: solver,
-                ..KktOptions::default()
-            },
-            offer,
-        )
-        .expect("analysis");
+        let mut kkt = kkt_system(&nlp, &hess, &jac, solver).expect("analysis");
         assert_eq!(kkt.linear_solver(), solver, "{:?}", kkt.fallback());
         let b: Vec<f64> = (0..kkt.dim()).map(|i| (0.37 * i as f64).sin()).collect();
         let mut sol = b.clone();

@@ -37,6 +37,31 @@ pub struct RealKkt {
     pub jv: Vec<f64>,
 }
 
+impl RealKkt {
+    /// Its dimensions and patterns.
+    pub fn shape(&self) -> robust_core::ipm::kkt::KktShape<'_> {
+        robust_core::ipm::kkt::KktShape {
+            n: self.n,
+            m: self.m,
+            hessian: &self.hess,
+            jacobian: &self.jac,
+            low_rank: 0,
+        }
+    }
+
+    /// Its KKT system, analysed for `solver`.
+    pub fn system(
+        &self,
+        solver: robust_core::linalg::LinearSolver,
+    ) -> Result<robust_core::ipm::kkt::KktSystem, robust_core::linalg::LinsolveError> {
+        let options = robust_core::ipm::kkt::KktOptions {
+            linear_solver: solver,
+            ..Default::default()
+        };
+        robust_core::ipm::kkt::KktSystem::new(&self.shape(), &options)
+    }
+}
+
 /// The KKT data of `nlp` near its initial point (perturbed by `seed`), with random
 /// multipliers for a rich Hessian and one slack per inequality row.
 pub fn real_kkt<P: robust_core::nlp::NlpProblem>(nlp: &mut P, seed: u64) -> RealKkt {
@@ -117,4 +142,36 @@ pub fn trajectory_pattern(stages: usize) -> TrajectoryPattern {
         }
     }
     (n, m, hess, jac)
+}
+
+/// The KKT system of `nlp`'s patterns (an NLP without inequality rows, whose variables and
+/// rows are the KKT matrix's) factored by `solver`, offered the problem's stage structure: the
+/// roles of its variables, then of its rows.
+pub fn kkt_system<P: robust_core::nlp::NlpProblem>(
+    nlp: &P,
+    hessian: &[(usize, usize)],
+    jacobian: &[(usize, usize)],
+    solver: robust_core::linalg::LinearSolver,
+) -> Result<robust_core::ipm::kkt::KktSystem, robust_core::linalg::LinsolveError> {
+    use robust_core::ipm::kkt::{KktOptions, KktShape, KktSystem};
+    let offer = || {
+        let s = nlp.structured_kkt()?;
+        let mut f = s.factorization;
+        f.set_roles(s.variables.iter().chain(&s.rows).copied().collect());
+        Ok(f)
+    };
+    KktSystem::with_structure(
+        &KktShape {
+            n: nlp.num_variables(),
+            m: nlp.num_constraints(),
+            hessian,
+            jacobian,
+            low_rank: 0,
+        },
+        &KktOptions {
+            linear_solver: solver,
+            ..KktOptions::default()
+        },
+        offer,
+    )
 }

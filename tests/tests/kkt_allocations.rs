@@ -6,9 +6,10 @@
 //! must be zero.
 
 use robust_core::Model;
-use robust_core::ipm::kkt::{KktOptions, KktShape, KktSystem, KktValues, Refinement};
+use robust_core::ipm::kkt::{KktValues, Refinement};
 use robust_core::linalg::LinearSolver;
 use robust_core::nlp::NlpProblem;
+use robust_tests::kkt::kkt_system;
 
 // dhat's allocator counts every heap block of every thread, so this binary runs without the
 // test harness (`harness = false`): libtest's main thread allocates while a test runs (its
@@ -55,28 +56,7 @@ fn assembly_factorisation_and_solves_do_not_allocate() {
         LinearSolver::Faer,
         LinearSolver::Structured,
     ] {
-        // The stage factorisation's roles: the variables, then the rows (no inequalities).
-        let offer = || {
-            let s = nlp.structured_kkt()?;
-            let mut f = s.factorization;
-            f.set_roles(s.variables.iter().chain(&s.rows).copied().collect());
-            Ok(f)
-        };
-        let mut k = KktSystem::with_structure(
-            &KktShape {
-                n,
-                m,
-                hessian: &hess,
-                jacobian: &jac,
-                low_rank: 0,
-            },
-            &KktOptions {
-                linear_solver: solver,
-                ..KktOptions::default()
-            },
-            offer,
-        )
-        .expect("analysis");
+        let mut k = kkt_system(&nlp, &hess, &jac, solver).expect("analysis");
         assert_eq!(k.linear_solver(), solver);
         let mut rhs = vec![0.0; k.dim()];
         let before = allocations();

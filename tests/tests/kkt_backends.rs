@@ -85,20 +85,7 @@ fn band_backend_matches_faer_on_transcription_kkt_matrices() {
             };
             let mut results = Vec::new();
             for solver in [LinearSolver::Faer, LinearSolver::Banded] {
-                let mut k = KktSystem::new(
-                    &KktShape {
-                        n: kkt.n,
-                        m: kkt.m,
-                        hessian: &kkt.hess,
-                        jacobian: &kkt.jac,
-                        low_rank: 0,
-                    },
-                    &KktOptions {
-                        linear_solver: solver,
-                        ..KktOptions::default()
-                    },
-                )
-                .expect("analysis");
+                let mut k = kkt.system(solver).expect("analysis");
                 assert_eq!(k.linear_solver(), solver, "{name}: {:?}", k.fallback());
                 k.assemble(&values).expect("assembly");
                 let inertia = k.factor().expect("factor");
@@ -130,17 +117,7 @@ fn band_backend_matches_faer_on_transcription_kkt_matrices() {
                 );
             }
             // The oracle: eigenvalues of the dense matrix.
-            let k = KktSystem::new(
-                &KktShape {
-                    n: kkt.n,
-                    m: kkt.m,
-                    hessian: &kkt.hess,
-                    jacobian: &kkt.jac,
-                    low_rank: 0,
-                },
-                &KktOptions::default(),
-            )
-            .expect("analysis");
+            let k = kkt.system(LinearSolver::Auto).expect("analysis");
             let dim = k.dim();
             let mut dense = nalgebra::DMatrix::<f64>::zeros(dim, dim);
             let mut k = k;

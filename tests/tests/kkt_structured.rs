@@ -8,7 +8,7 @@
 //! as faer's, refined solutions equal to faer's, and solves with the same status and optimum as
 //! the band backend's; the forms it does not cover go to the band with the reason in the log.
 
-use robust_core::ipm::kkt::{KktOptions, KktShape, KktSystem, KktValues, Refinement};
+use robust_core::ipm::kkt::{KktOptions, KktSystem, KktValues, Refinement};
 use robust_core::ipm::{Observer, Settings, Status};
 use robust_core::linalg::{LinearSolver, LinsolveError, StageFactorization, StageRole};
 use robust_core::nlp::NlpProblem;
@@ -86,13 +86,7 @@ fn compare(
         delta_c: 1e-8,
         low_rank: None,
     };
-    let shape = KktShape {
-        n: kkt.n,
-        m: kkt.m,
-        hessian: &kkt.hess,
-        jacobian: &kkt.jac,
-        low_rank: 0,
-    };
+    let shape = kkt.shape();
     let options = |linear_solver| KktOptions {
         linear_solver,
         ..KktOptions::default()
