@@ -255,6 +255,15 @@ pub fn gain_hessian<C: PolicyClass<NX, NU>, const NX: usize, const NU: usize>(
     let ny = NX + theta_k.len() + theta.len();
     let chunks = ny.div_ceil(W);
     let mut h = DMatrix::zeros(ny, ny);
+    // `y = (x, theta_k, theta)` as constants, built once; each pass seeds two chunks of it.
+    let values: Vec<f64> = nominal
+        .iter()
+        .chain(theta_k)
+        .chain(theta)
+        .copied()
+        .collect();
+    let constant = |p: usize| chunk_hyper::<W>(values[p], 0.0, None, None);
+    let mut y: Vec<ChunkHyper<W>> = (0..ny).map(constant).collect();
     for a in 0..NU {
         if c.row(a).iter().all(|v| *v == 0.0) {
             continue;
@@ -263,11 +272,20 @@ pub fn gain_hessian<C: PolicyClass<NX, NU>, const NX: usize, const NU: usize>(
             std::array::from_fn(|b| chunk_hyper(0.0, c[(a, b)], None, None));
         for bi in 0..chunks {
             for bj in 0..=bi {
+                // Only the two chunks' entries are seeded; the others stay constants.
                 let within = |p: usize, chunk: usize| (p / W == chunk).then_some(p % W);
-                let (x, tk, th) = seeded(theta, theta_k, nominal, |p, v| {
-                    chunk_hyper(v, 0.0, within(p, bi), within(p, bj))
-                });
-                let out = class.feedback(&th, &tk, &x, &dx)[a].eps1eps2;
+                let chunk = |b: usize| b * W..((b + 1) * W).min(ny);
+                let seeded_entries = || chunk(bi).chain(chunk(bj));
+                for p in seeded_entries() {
+                    y[p] = chunk_hyper(values[p], 0.0, within(p, bi), within(p, bj));
+                }
+                let (x, rest) = y.split_at(NX);
+                let (tk, th) = rest.split_at(theta_k.len());
+                let x: &[ChunkHyper<W>; NX] = x.try_into().expect("NX entries");
+                let out = class.feedback(th, tk, x, &dx)[a].eps1eps2;
+                for p in seeded_entries() {
+                    y[p] = constant(p);
+                }
                 let block = out.unwrap_generic(Const::<W>, Const::<W>);
                 for p in 0..W {
                     for q in 0..W {
