@@ -5,7 +5,7 @@ use crate::error::CliError;
 use indicatif::{ProgressBar, ProgressStyle};
 use robust_core::Model;
 use robust_core::plot::{self, FigureData};
-use robust_core::sim::{MonteCarlo, MonteCarloSettings};
+use robust_core::sim::{ErrorSummary, MonteCarlo, MonteCarloSettings};
 use robust_core::transcription::{Scenario, TrajectorySolution};
 use std::path::{Path, PathBuf};
 
@@ -94,10 +94,8 @@ pub fn print_comparison<M: Model<NX, NU>, const NX: usize, const NU: usize>(
         "policy", "final |dx| mean", "final |dx| std", &first_col, "mean |dx| (all)", "diverged"
     )?;
     for &(name, mc) in rows {
-        let norm = &mc.statistics.norm;
-        let last = norm.mean.len().saturating_sub(1);
-        let final_mean = norm.mean.get(last).copied().unwrap_or(f64::NAN);
-        let final_std = norm.std.get(last).copied().unwrap_or(f64::NAN);
+        let e = ErrorSummary::of(mc);
+        let last = mc.statistics.norm.mean.len().saturating_sub(1);
         let final_first = mc
             .statistics
             .states
@@ -105,17 +103,10 @@ pub fn print_comparison<M: Model<NX, NU>, const NX: usize, const NU: usize>(
             .and_then(|s| s.mean.get(last))
             .copied()
             .unwrap_or(f64::NAN);
-        let finite: Vec<f64> = norm
-            .mean
-            .iter()
-            .copied()
-            .filter(|v| v.is_finite())
-            .collect();
-        let average = finite.iter().sum::<f64>() / finite.len().max(1) as f64;
         writeln!(
             out,
-            "{name:<14} {final_mean:>16.4} {final_std:>16.4} {final_first:>16.4} {average:>16.4} {:>9}",
-            mc.diverged
+            "{name:<14} {:>16.4} {:>16.4} {final_first:>16.4} {:>16.4} {:>9}",
+            e.final_mean, e.final_std, e.mean, e.diverged
         )?;
     }
     Ok(())

@@ -865,6 +865,40 @@ pub fn monte_carlo_on<P: Plant<NX, NU>, const NX: usize, const NU: usize>(
     }
 }
 
+/// The tracking error of one policy's Monte Carlo in four numbers (a table row of `robust
+/// simulate` and of a sweep's points).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ErrorSummary {
+    /// Mean over the samples of `|x_hat_N - x_N|`.
+    pub final_mean: f64,
+    /// Its standard deviation.
+    pub final_std: f64,
+    /// The mean `|x_hat_k - x_k|` averaged over the steps.
+    pub mean: f64,
+    /// Rollouts that diverged.
+    pub diverged: usize,
+}
+
+impl ErrorSummary {
+    /// The summary of a Monte Carlo (NaN where no sample reached a step).
+    pub fn of<const NX: usize, const NU: usize>(mc: &MonteCarlo<NX, NU>) -> Self {
+        let norm = &mc.statistics.norm;
+        let last = norm.mean.len().saturating_sub(1);
+        let finite: Vec<f64> = norm
+            .mean
+            .iter()
+            .copied()
+            .filter(|v| v.is_finite())
+            .collect();
+        ErrorSummary {
+            final_mean: norm.mean.get(last).copied().unwrap_or(f64::NAN),
+            final_std: norm.std.get(last).copied().unwrap_or(f64::NAN),
+            mean: finite.iter().sum::<f64>() / finite.len().max(1) as f64,
+            diverged: mc.diverged,
+        }
+    }
+}
+
 /// The paper's comparison: the optimised gain against open loop and TVLQR on the same noise.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Comparison<const NX: usize, const NU: usize> {

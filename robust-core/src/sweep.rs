@@ -29,7 +29,8 @@ use crate::Model;
 use crate::evaluate;
 use crate::ipm::{Settings, Silent};
 use crate::report::{matrix_rows, status_name};
-use crate::sim::{MonteCarlo, MonteCarloSettings, SimError};
+pub use crate::sim::ErrorSummary;
+use crate::sim::{MonteCarloSettings, SimError};
 use crate::transcription::{Scenario, TrajectorySolution, solve_trajectory};
 use rayon::prelude::*;
 use serde::de::{self, DeserializeOwned, Deserializer, MapAccess, Visitor};
@@ -317,39 +318,6 @@ pub struct SweepOptions {
     /// Threads of a dedicated pool; 0 runs on the current rayon pool (the global one, sized to
     /// the machine, unless called inside another).
     pub threads: usize,
-}
-
-/// The tracking error of one policy in a point's Monte Carlo.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct ErrorSummary {
-    /// Mean over the samples of `|x_hat_N - x_N|`.
-    pub final_mean: f64,
-    /// Its standard deviation.
-    pub final_std: f64,
-    /// The mean `|x_hat_k - x_k|` averaged over the steps.
-    pub mean: f64,
-    /// Rollouts that diverged.
-    pub diverged: usize,
-}
-
-impl ErrorSummary {
-    /// The summary of a Monte Carlo (NaN where no sample reached a step).
-    pub fn of<const NX: usize, const NU: usize>(mc: &MonteCarlo<NX, NU>) -> Self {
-        let norm = &mc.statistics.norm;
-        let last = norm.mean.len().saturating_sub(1);
-        let finite: Vec<f64> = norm
-            .mean
-            .iter()
-            .copied()
-            .filter(|v| v.is_finite())
-            .collect();
-        ErrorSummary {
-            final_mean: norm.mean.get(last).copied().unwrap_or(f64::NAN),
-            final_std: norm.std.get(last).copied().unwrap_or(f64::NAN),
-            mean: finite.iter().sum::<f64>() / finite.len().max(1) as f64,
-            diverged: mc.diverged,
-        }
-    }
 }
 
 /// A point's Monte Carlo: the optimised policy against open loop and TVLQR on the same draws.
