@@ -21,6 +21,7 @@ const SECOND: usize = usize::MAX;
 /// (`SECOND` for the second column of a 2x2 block, whose exchange is at the first one).
 /// Returns the inertia of `a`, or `None` at a zero (or non-finite) pivot: the matrix is
 /// singular and cannot be solved with.
+#[inline(always)]
 pub(crate) fn factor(a: &mut [f64], n: usize, swap: &mut [usize]) -> Option<Inertia> {
     debug_assert!(a.len() >= n * n && swap.len() >= n);
     let at = |i: usize, j: usize| i + j * n;
@@ -90,6 +91,7 @@ pub(crate) fn factor(a: &mut [f64], n: usize, swap: &mut [usize]) -> Option<Iner
 
 /// Exchanges rows and columns `p` and `q` of the symmetric `a` (the rows of the columns of
 /// `L` already computed move with them, so that `L` is that of `P A P^T`).
+#[inline(always)]
 fn exchange(a: &mut [f64], n: usize, p: usize, q: usize) {
     if p == q {
         return;
@@ -104,6 +106,7 @@ fn exchange(a: &mut [f64], n: usize, p: usize, q: usize) {
 
 /// The 1x1 pivot `d` at `k`: the trailing block's update (the lower triangle, mirrored, so
 /// that the block stays exactly symmetric) and `L`'s column.
+#[inline(always)]
 fn eliminate_one(a: &mut [f64], n: usize, k: usize, d: f64) {
     let inv = 1.0 / d;
     for j in k + 1..n {
@@ -119,6 +122,7 @@ fn eliminate_one(a: &mut [f64], n: usize, k: usize, d: f64) {
 }
 
 /// The 2x2 pivot `[[d11, d21], [d21, d22]]` (determinant `det`) at `k, k + 1`.
+#[inline(always)]
 fn eliminate_two(a: &mut [f64], n: usize, k: usize, d: [f64; 3], det: f64) {
     let [d11, d21, d22] = d;
     let inv = 1.0 / det;
@@ -142,6 +146,7 @@ fn eliminate_two(a: &mut [f64], n: usize, k: usize, d: [f64; 3], det: f64) {
 }
 
 /// Overwrites `b` with `A^-1 b` for the factorisation [`factor`] left in `a` and `swap`.
+#[inline(always)]
 pub(crate) fn solve(a: &[f64], n: usize, swap: &[usize], b: &mut [f64]) {
     let at = |i: usize, j: usize| i + j * n;
     for k in 0..n {
@@ -193,6 +198,7 @@ pub(crate) fn solve(a: &[f64], n: usize, swap: &[usize], b: &mut [f64]) {
 }
 
 /// The length of the pivot block starting at column `k`.
+#[inline(always)]
 fn block_len(swap: &[usize], k: usize, n: usize) -> usize {
     if k + 1 < n && swap[k + 1] == SECOND {
         2
@@ -202,6 +208,7 @@ fn block_len(swap: &[usize], k: usize, n: usize) -> usize {
 }
 
 /// The exchange of step `k` (of `n`) applied to a vector.
+#[inline(always)]
 fn exchange_entries(b: &mut [f64], swap: &[usize], k: usize, n: usize) {
     let p = swap[k];
     if p == SECOND {
