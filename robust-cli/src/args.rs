@@ -76,8 +76,9 @@ pub enum HessianArg {
 /// The KKT factorisation (the solver's `linear_solver`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum LinearSolverArg {
-    /// The band `L D L^T` for KKT matrices of 2000 rows or more that have a band, faer's
-    /// otherwise.
+    /// The trajectory program's stage-structured `L D L^T` below 20,000 KKT rows where it
+    /// applies; else the band `L D L^T` for KKT matrices of 2000 rows or more that have a band,
+    /// faer's otherwise.
     Auto,
     /// faer's general sparse `L D L^T`.
     Faer,

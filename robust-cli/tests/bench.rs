@@ -38,8 +38,8 @@ fn bench_runs_each_case_in_a_child_and_writes_the_rows() {
     for r in &rows {
         assert!(r["iterations"].as_u64().is_some_and(|i| i > 0));
         assert_eq!(r["hessian"], "exact");
-        // The default `auto` keeps these short horizons on faer.
-        assert_eq!(r["linear_solver"], "faer");
+        // The default `auto` takes the transcription's stage factorisation at these horizons.
+        assert_eq!(r["linear_solver"], "structured");
         assert!(r["peak_memory_bytes"].as_u64().is_some_and(|b| b > 0));
     }
     // The header and one line per run.

@@ -278,7 +278,9 @@ pub struct Settings {
     /// one slack per inequality in constraint order); one of another length ends the solve
     /// with `InvalidOption`. The restoration phase's larger matrix uses AMD.
     pub ordering: Ordering,
-    /// The KKT factorisation (IPOPT's `linear_solver`): `auto` (the default) takes the band
+    /// The KKT factorisation (IPOPT's `linear_solver`): `auto` (the default) takes the
+    /// stage-structured `L D L^T` the problem offers for KKT matrices below
+    /// [`AUTO_STRUCTURED_MAX_DIM`](crate::linalg::AUTO_STRUCTURED_MAX_DIM) rows, else the band
     /// `L D L^T` with the dense rows (the gain `W`) last for KKT matrices of at least
     /// [`AUTO_BAND_MIN_DIM`](crate::linalg::AUTO_BAND_MIN_DIM) rows with a usable band, and
     /// faer's sparse `L D L^T` otherwise; `banded` asks for the band at any size (falling back

@@ -61,7 +61,7 @@ const MAX_FILL: usize = 12;
 
 /// Band rows from which the factorisation runs in two segments, one per thread (below, one
 /// segment: the second thread would cost more than it saves).
-const SPLIT_MIN_ROWS: usize = 20_000;
+pub const SPLIT_MIN_ROWS: usize = 20_000;
 
 /// A separator wider than this and the two-segment split is not used.
 const MAX_SEPARATOR: usize = 64;

@@ -58,12 +58,21 @@ pub enum LinsolveError {
 /// trajectory of 400 pendulum stages is about this size.
 pub const AUTO_BAND_MIN_DIM: usize = 2000;
 
+/// KKT matrices below this dimension go to the stage-structured factorisation under
+/// [`LinearSolver::Auto`] when the problem offers one: there the band factors on one core
+/// ([`band::SPLIT_MIN_ROWS`](super::band::SPLIT_MIN_ROWS)), and the stage recursion does the
+/// same elimination with fewer operations; from it on the band's two segments use both cores
+/// (docs/decisions/stage-kkt-backend.md).
+pub const AUTO_STRUCTURED_MAX_DIM: usize = super::band::SPLIT_MIN_ROWS;
+
 /// Which factorisation the KKT system uses (IPOPT's `linear_solver`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum LinearSolver {
-    /// The band factorisation for long banded matrices (dimension at least
-    /// [`AUTO_BAND_MIN_DIM`] and a pattern the band analysis accepts), faer's otherwise.
+    /// The stage-structured factorisation the problem offers below
+    /// [`AUTO_STRUCTURED_MAX_DIM`]; otherwise the band factorisation for long banded matrices
+    /// (dimension at least [`AUTO_BAND_MIN_DIM`] and a pattern the band analysis accepts),
+    /// faer's otherwise.
     #[default]
     Auto,
     /// faer's general sparse `L D L^T` ([`FaerLdlt`](super::FaerLdlt)) with the chosen ordering.

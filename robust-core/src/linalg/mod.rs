@@ -32,7 +32,10 @@ mod testing;
 pub mod vector;
 
 pub use band::BandLdlt;
-pub use factor::{AUTO_BAND_MIN_DIM, Inertia, LinearSolver, LinsolveError, SymmetricFactorization};
+pub use factor::{
+    AUTO_BAND_MIN_DIM, AUTO_STRUCTURED_MAX_DIM, Inertia, LinearSolver, LinsolveError,
+    SymmetricFactorization,
+};
 pub use faer::{FaerLdlt, Variant};
 pub use ordering::{Ordering, band_ordering};
 pub use pattern::{RowMatvec, SymmetricPattern, pattern_from_entries};

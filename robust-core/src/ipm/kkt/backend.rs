@@ -7,8 +7,8 @@
 
 use super::KktOptions;
 use crate::linalg::{
-    AUTO_BAND_MIN_DIM, BandLdlt, FaerLdlt, LinearSolver, LinsolveError, StageFactorization,
-    SymmetricFactorization, SymmetricPattern,
+    AUTO_BAND_MIN_DIM, AUTO_STRUCTURED_MAX_DIM, BandLdlt, FaerLdlt, LinearSolver, LinsolveError,
+    StageFactorization, SymmetricFactorization, SymmetricPattern,
 };
 
 /// The factorisation behind a [`KktSystem`].
@@ -39,12 +39,12 @@ impl Backend {
 
 impl Backend {
     /// The backend for the KKT matrix of `pattern` (`n` variables, a low-rank block of size
-    /// `low_rank`), analysed: the band factorisation where `options` ask for it (by name, or
-    /// under [`LinearSolver::Auto`] from [`AUTO_BAND_MIN_DIM`] rows on) and the pattern has a
-    /// usable band, faer's otherwise; the stage factorisation `structured` (the problem's
-    /// offer) under [`LinearSolver::Structured`] when it accepts the matrix, the band's
-    /// choice otherwise. The second value is the log's line when a backend asked for by name
-    /// was refused.
+    /// `low_rank`), analysed: the stage factorisation `structured` (the problem's offer) when
+    /// it accepts the matrix, under [`LinearSolver::Structured`] and under
+    /// [`LinearSolver::Auto`] below [`AUTO_STRUCTURED_MAX_DIM`] rows; otherwise the band
+    /// factorisation where `options` ask for it (by name, under `Structured`, or under `Auto`
+    /// from [`AUTO_BAND_MIN_DIM`] rows on) and the pattern has a usable band, faer's otherwise.
+    /// The second value is the log's line when a backend asked for by name was refused.
     pub(super) fn choose(
         pattern: &SymmetricPattern,
         n: usize,
@@ -57,7 +57,8 @@ impl Backend {
         let dim = pattern.n;
         let mut fallback = None;
         let mut refused = None;
-        if choice == LinearSolver::Structured {
+        let auto_structured = choice == LinearSolver::Auto && dim < AUTO_STRUCTURED_MAX_DIM;
+        if choice == LinearSolver::Structured || auto_structured {
             let offer = if low_rank > 0 {
                 Err(LinsolveError::NoStageStructure(
                     "the limited-memory Hessian's low-rank block".into(),
@@ -67,6 +68,8 @@ impl Backend {
             };
             match offer.and_then(|mut s| s.analyze(pattern, ordering).map(|()| s)) {
                 Ok(s) => return Ok((Backend::Structured(s), None)),
+                // Under `Auto` a refusal is the choice of another backend, not news.
+                Err(_) if auto_structured => {}
                 Err(LinsolveError::NoStageStructure(why)) => refused = Some(why),
                 Err(e) => return Err(e),
             }

@@ -302,8 +302,10 @@ impl KktSystem {
     /// Builds the pattern of `shape` (with every diagonal entry), chooses the backend by
     /// `options`, orders the pattern and analyses it symbolically. [`LinearSolver::Banded`]
     /// falls back to faer (with the ordering) when the pattern has no usable band;
-    /// [`KktSystem::fallback`] then says why. [`LinearSolver::Auto`] tries the band from
-    /// [`AUTO_BAND_MIN_DIM`] rows on and takes faer otherwise, silently.
+    /// [`KktSystem::fallback`] then says why. [`LinearSolver::Auto`] takes the problem's stage
+    /// factorisation below [`AUTO_STRUCTURED_MAX_DIM`](crate::linalg::AUTO_STRUCTURED_MAX_DIM)
+    /// rows where it accepts the matrix, else tries the band from [`AUTO_BAND_MIN_DIM`] rows on
+    /// and takes faer otherwise, silently.
     pub fn new(shape: &KktShape<'_>, options: &KktOptions) -> Result<Self, LinsolveError> {
         let none = || {
             Err(LinsolveError::NoStageStructure(
