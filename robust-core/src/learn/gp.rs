@@ -8,10 +8,11 @@
 //! The kernel is `k(a, b) = sf^2 exp(-1/2 sum_i (a_i - b_i)^2 / l_i^2)` with one length scale
 //! `l_i` per input and observation noise `sn^2`. The outputs are centred and scaled to unit
 //! variance first. The hyperparameters `(l, sf, sn)` maximise the exact log marginal likelihood
-//! on at most [`GpSettings::hyper_points`] points (evenly strided through the data), by Rprop on
-//! their logarithms with the analytic gradient. The predictor is the deterministic training
-//! conditional (DTC, "projected process") on at most [`GpSettings::inducing`] inducing points
-//! taken from the data, strided the same way, and every data point:
+//! on at most [`GpSettings::hyper_points`] points (spread through the data by the golden-ratio
+//! sequence), by Rprop on their logarithms with the analytic gradient. The predictor is the
+//! deterministic training conditional (DTC, "projected process") on at most
+//! [`GpSettings::inducing`] inducing points taken from the data as a greedy farthest-point cover
+//! of the scaled inputs, and every data point:
 //!
 //! `A = sn^2 K_mm + K_mn K_nm`, `mean(z) = k_m(z)^T A^-1 K_mn y`,
 //! `var(z) = k(z, z) - k_m^T K_mm^-1 k_m + sn^2 k_m^T A^-1 k_m`,
@@ -176,10 +177,10 @@ impl Gp {
             return Ok(Self::constant(offset, dim, input_scales, n));
         }
         let yn: Vec<f64> = y.iter().map(|v| (v - offset) / scale).collect();
-        let hyper = strided(n, settings.hyper_points);
+        let hyper = spread(n, settings.hyper_points);
         let (kernel, log_likelihood) =
             fit_hyperparameters(z, &yn, &hyper, &input_scales, settings)?;
-        let inducing = strided(n, settings.inducing);
+        let inducing = covering(z, settings.inducing, &input_scales);
         Self::condition(z, &yn, &inducing, kernel, offset, scale, log_likelihood)
     }
 
@@ -215,10 +216,11 @@ impl Gp {
             return Ok(Self::constant(offset, dim, kernel.length_scales, n));
         }
         let yn: Vec<f64> = y.iter().map(|v| (v - offset) / scale).collect();
+        let scales = input_scales(z, dim);
         Self::condition(
             z,
             &yn,
-            &strided(n, inducing),
+            &covering(z, inducing, &scales),
             kernel,
             offset,
             scale,
@@ -315,6 +317,31 @@ impl Gp {
             sum += (s * -0.5).exp() * *weight;
         }
         sum + self.offset
+    }
+
+    /// The posterior mean at `z` and its gradient in `z`, in `f64` (one pass over the centres).
+    pub fn mean_and_gradient(&self, z: &[f64]) -> (f64, Vec<f64>) {
+        let mut value = self.offset;
+        let mut gradient = vec![0.0; z.len()];
+        for (c, weight) in self
+            .centres
+            .chunks_exact(self.dim.max(1))
+            .zip(&self.weights)
+        {
+            let s: f64 = z
+                .iter()
+                .zip(c)
+                .zip(&self.inv_sq)
+                .map(|((a, b), w)| (a - b) * (a - b) * w)
+                .sum();
+            let term = weight * (-0.5 * s).exp();
+            value += term;
+            // d/dz_i of w exp(-s/2) = -w exp(-s/2) (z_i - c_i) / l_i^2.
+            for (((g, a), b), w) in gradient.iter_mut().zip(z).zip(c).zip(&self.inv_sq) {
+                *g -= term * (a - b) * w;
+            }
+        }
+        (value, gradient)
     }
 
     /// The predictive variance of the latent function at `z` (output units, noise excluded).
@@ -416,12 +443,56 @@ fn input_scales(z: &[Vec<f64>], dim: usize) -> Vec<f64> {
         .collect()
 }
 
-/// At most `m` indices evenly strided through `0..n` (all of them when `n <= m`).
-fn strided(n: usize, m: usize) -> Vec<usize> {
+/// At most `m` indices spread through `0..n` by the golden-ratio sequence (all of them when
+/// `n <= m`): unlike an even stride it does not fall on the same step of every rollout when
+/// the data are rollouts of one length.
+fn spread(n: usize, m: usize) -> Vec<usize> {
     if n <= m {
         return (0..n).collect();
     }
-    (0..m).map(|i| i * n / m).collect()
+    let golden = 0.5 * (5f64.sqrt() - 1.0);
+    let mut picked: Vec<usize> = (0..m)
+        .map(|i| (((i as f64 * golden).fract()) * n as f64) as usize)
+        .collect();
+    picked.sort_unstable();
+    picked.dedup();
+    picked
+}
+
+/// At most `m` indices of points that cover the data (all of them when `n <= m`): greedy
+/// farthest points in the inputs scaled by `scales`, from the first point. Rollouts along one
+/// trajectory put many points close together; the cover spends the inducing points along the
+/// whole of it instead.
+fn covering(z: &[Vec<f64>], m: usize, scales: &[f64]) -> Vec<usize> {
+    let n = z.len();
+    if n <= m {
+        return (0..n).collect();
+    }
+    let distance = |a: &[f64], b: &[f64]| -> f64 {
+        a.iter()
+            .zip(b)
+            .zip(scales)
+            .map(|((x, y), s)| ((x - y) / s).powi(2))
+            .sum()
+    };
+    let mut picked = vec![0];
+    let mut nearest: Vec<f64> = z.iter().map(|p| distance(p, &z[0])).collect();
+    while picked.len() < m {
+        let (far, gap) =
+            nearest.iter().enumerate().fold(
+                (0, -1.0),
+                |best, (j, d)| if *d > best.1 { (j, *d) } else { best },
+            );
+        if gap <= 0.0 {
+            break;
+        }
+        picked.push(far);
+        for (d, p) in nearest.iter_mut().zip(z) {
+            *d = d.min(distance(p, &z[far]));
+        }
+    }
+    picked.sort_unstable();
+    picked
 }
 
 /// The Cholesky factor of `m + jitter I`, with the jitter grown from `1e-10 scale` until it
@@ -560,9 +631,19 @@ mod tests {
     use super::*;
 
     #[test]
-    fn strided_subsets_are_spread_and_complete_when_small() {
-        assert_eq!(strided(4, 10), vec![0, 1, 2, 3]);
-        assert_eq!(strided(10, 5), vec![0, 2, 4, 6, 8]);
+    fn subsets_are_spread_and_complete_when_small() {
+        assert_eq!(spread(4, 10), vec![0, 1, 2, 3]);
+        // 20 rollouts of 100 steps: an even stride of 20 would see 5 steps of each.
+        let steps: std::collections::BTreeSet<usize> =
+            spread(2000, 100).iter().map(|i| i % 100).collect();
+        assert!(steps.len() > 50, "{} distinct steps", steps.len());
+        // Points on a line in three clusters: the cover takes one of each first.
+        let z: Vec<Vec<f64>> = [0.0, 0.1, 5.0, 10.0, 10.1]
+            .iter()
+            .map(|v| vec![*v])
+            .collect();
+        assert_eq!(covering(&z, 3, &[1.0]), vec![0, 2, 4]);
+        assert_eq!(covering(&z, 10, &[1.0]).len(), 5);
     }
 
     #[test]
