@@ -56,6 +56,40 @@ pub struct LearnArgs {
     /// Clip the applied controls to the control bounds.
     #[arg(long)]
     pub saturate: bool,
+    /// The learned mean's derivatives in the solves: `exact` (every order, through the kernel
+    /// sum) or `first-order` (the mean linearised at each point: exact Jacobians, no curvature).
+    #[arg(long, value_enum, default_value_t = MeanDerivativesArg::Exact)]
+    pub mean_derivatives: MeanDerivativesArg,
+    /// Take the learned covariance from processes that also see the previous command
+    /// `u_{k-1}` (for plants whose actuator delays or lags).
+    #[arg(long)]
+    pub history_covariance: bool,
+    /// Weight of the trust region around the previous trajectory in the re-solves, in the
+    /// learned kernel's length scales (0: none).
+    #[arg(long, default_value_t = 0.0, value_name = "RHO")]
+    pub trust_region: f64,
+    /// Data rollouts count while their deviation stays within TUBE times the scenario's
+    /// deviation ellipsoid.
+    #[arg(long, default_value_t = 10.0, value_name = "TUBE")]
+    pub tube: f64,
+}
+
+/// `--mean-derivatives`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum MeanDerivativesArg {
+    /// Every order, through the kernel sum over dual numbers.
+    Exact,
+    /// The mean's value and gradient at each point (exact Jacobians, no curvature of the mean).
+    FirstOrder,
+}
+
+impl From<MeanDerivativesArg> for learn::MeanDerivatives {
+    fn from(a: MeanDerivativesArg) -> Self {
+        match a {
+            MeanDerivativesArg::Exact => learn::MeanDerivatives::Exact,
+            MeanDerivativesArg::FirstOrder => learn::MeanDerivatives::FirstOrder,
+        }
+    }
 }
 
 /// The JSON report of `robust learn`.
@@ -117,6 +151,10 @@ impl ModelVisitor for Learn<'_> {
         settings.rollouts = args.rollouts;
         settings.confidence = args.confidence;
         settings.gp.inducing = args.inducing;
+        settings.mean_derivatives = args.mean_derivatives.into();
+        settings.history_covariance = args.history_covariance;
+        settings.trust_region = args.trust_region;
+        settings.tube = args.tube;
         let lqr = crate::evaluate::lqr_weights(&model, &scenario);
         println!("model        {}", args.problem.model_name());
         let described = plant.describe();
@@ -249,6 +287,17 @@ fn print_row(e: &learn::Episode) {
         e.fit_seconds,
         e.solve_seconds,
         gain.join(" ")
+    );
+    let list = |v: &[f64]| {
+        let v: Vec<String> = v.iter().map(|e| format!("{e:.4}")).collect();
+        format!("[{}]", v.join(", "))
+    };
+    println!(
+        "{:>7} final |dx_i|: closed {}  open {}  TVLQR {}",
+        "",
+        list(&e.closed_loop_final_state_errors),
+        list(&e.open_loop_final_state_errors),
+        list(&e.tvlqr_final_state_errors)
     );
     let _ = std::io::stdout().flush();
 }

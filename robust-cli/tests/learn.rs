@@ -60,11 +60,24 @@ fn learn_writes_one_record_per_episode_and_the_figures() {
         "closed_loop_final_error",
         "open_loop_final_error",
         "tvlqr_final_error",
+        "closed_loop_final_state_errors",
+        "open_loop_final_state_errors",
+        "tvlqr_final_state_errors",
         "data_points",
         "fit_seconds",
     ] {
         assert!(episodes[1].get(key).is_some(), "missing {key}");
     }
+    // One mean final error per state; their sum bounds the mean of the norm (triangle
+    // inequality).
+    let per_state = episodes[1]["closed_loop_final_state_errors"]
+        .as_array()
+        .unwrap();
+    assert_eq!(per_state.len(), 2);
+    let sum: f64 = per_state.iter().map(|v| v.as_f64().unwrap()).sum();
+    let norm = episodes[1]["closed_loop_final_error"].as_f64().unwrap();
+    assert!(norm <= sum + 1e-12, "{norm} > {sum}");
+    assert!(out.contains("final |dx_i|: closed ["), "{out}");
     for figure in ["learn_errors.svg", "learn_ellipsoids.png"] {
         assert!(dir.join(figure).is_file(), "no {figure}");
     }

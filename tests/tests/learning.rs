@@ -2,11 +2,11 @@
 //! mean's derivatives against differences, plants, bad data, and the loop on a short horizon.
 
 use nalgebra::{DMatrix, DVector};
-use robust_core::derivatives::{Discretization, Integrator, jacobians};
+use robust_core::derivatives::{Discretization, Integrator, jacobians, second_derivatives};
 use robust_core::ipm::{Settings, Silent};
 use robust_core::learn::{
-    self, Gp, GpError, GpSettings, Kernel, LearnError, LearnObserver, LearnSettings, ModelPlant,
-    ResidualModel, SimulatedPlant, Transitions,
+    self, Gp, GpError, GpSettings, Kernel, LearnError, LearnObserver, LearnSettings,
+    MeanDerivatives, ModelPlant, ResidualModel, SimulatedPlant, Transitions, TrustRegion,
 };
 use robust_core::lqr::LqrWeights;
 use robust_core::sim::{self, MonteCarloSettings, NoiseModel, Policy};
@@ -205,6 +205,133 @@ fn the_residual_model_learns_a_parameter_change_and_its_derivatives_are_exact() 
 }
 
 #[test]
+fn the_first_order_mean_keeps_the_step_and_the_jacobians_and_drops_the_curvature() {
+    let disc = Discretization::new(Integrator::Euler, 0.05).unwrap();
+    // A residual curved in theta: 0.02 sin(2 theta) on the rate.
+    let model = Pendulum::default();
+    let mut data = Transitions::new();
+    for i in 0..150 {
+        let x = [(i as f64 * 0.61).sin() * 2.0, (i as f64 * 0.23).cos() * 2.0];
+        let u = [(i as f64 * 0.37).sin()];
+        let mut next = disc.step(&model, &x, &u);
+        next[1] += 0.02 * (2.0 * x[0]).sin();
+        data.push(x, u, next);
+    }
+    let exact = ResidualModel::fit(model, &disc, &data, &GpSettings::default()).unwrap();
+    let linear = exact
+        .clone()
+        .with_mean_derivatives(MeanDerivatives::FirstOrder);
+    let (x, u) = ([0.4, -0.3], [0.2]);
+    let (a, b): ([f64; 2], [f64; 2]) = (disc.step(&exact, &x, &u), disc.step(&linear, &x, &u));
+    for i in 0..2 {
+        assert!(
+            (a[i] - b[i]).abs() < 1e-12,
+            "step {i}: {} vs {}",
+            a[i],
+            b[i]
+        );
+    }
+    let (ja, jb) = (
+        jacobians(&exact, &disc, &x, &u),
+        jacobians(&linear, &disc, &x, &u),
+    );
+    assert!((ja.a - jb.a).abs().max() < 1e-10, "{} vs {}", ja.a, jb.a);
+    assert!((ja.b - jb.b).abs().max() < 1e-10, "{} vs {}", ja.b, jb.b);
+    // Second derivatives: the base model's alone (the pendulum's -g/l sin(theta) term) with
+    // the first-order mean, the mean's curvature added with the exact one.
+    let base = second_derivatives(&Pendulum::default(), &disc, &x, &u);
+    let (sa, sb) = (
+        second_derivatives(&exact, &disc, &x, &u),
+        second_derivatives(&linear, &disc, &x, &u),
+    );
+    assert!((sb.fxx[1] - base.fxx[1]).abs().max() < 1e-12);
+    // d2/dtheta2 of 0.02 sin(2 theta) at 0.4: -0.08 sin(0.8) = -0.057.
+    let curvature = (sa.fxx[1] - base.fxx[1])[(0, 0)];
+    assert!((curvature + 0.057).abs() < 0.01, "{curvature}");
+}
+
+#[test]
+fn a_covariance_that_sees_the_previous_command_explains_a_delay() {
+    // A pendulum whose actuator applies the previous command: x_{k+1} = F(x_k, u_{k-1}). The
+    // residual on (x_k, u_k) is dt B (u_{k-1} - u_k), noise to processes that do not see
+    // u_{k-1} and a smooth function to those that do.
+    let disc = Discretization::new(Integrator::Euler, 0.05).unwrap();
+    let model = Pendulum::default();
+    let mut data = Transitions::new();
+    let mut previous = [0.0];
+    for i in 0..150 {
+        let x = [(i as f64 * 0.61).sin(), (i as f64 * 0.23).cos()];
+        let u = [(i as f64 * 2.9).sin()];
+        data.push_after(previous, x, u, disc.step(&model, &x, &previous));
+        previous = u;
+    }
+    let settings = GpSettings::default();
+    let current = ResidualModel::fit(model, &disc, &data, &settings).unwrap();
+    let history = current
+        .clone()
+        .with_history_covariance(&disc, &data, &settings)
+        .unwrap();
+    assert!(history.has_history_covariance() && !current.has_history_covariance());
+    let (x, u, u_prev) = (data.states[70], data.controls[70], data.previous[70]);
+    let blind = current.covariance(&x, &u)[(1, 1)];
+    let seeing = history.covariance_after(&u_prev, &x, &u)[(1, 1)];
+    assert!(
+        seeing < 0.01 * blind,
+        "with u_k-1 {seeing}, without {blind}"
+    );
+    // S_k along a sequence takes u_{k-1} from it.
+    let s = history
+        .s_stages(&data.states[69..71], &data.controls[69..71], 2.0, 1e-12)
+        .unwrap();
+    match &s[1] {
+        robust_core::transcription::Weight::Diagonal(d) => {
+            assert!((d[1] - 1.0 / (4.0 * seeing + 1e-12)).abs() < 1e-9 * d[1]);
+        }
+        other => panic!("expected a diagonal S_k, got {other:?}"),
+    }
+    // Previous controls of another length are refused.
+    data.previous.pop();
+    assert!(matches!(
+        ResidualModel::fit(model, &disc, &data, &settings).unwrap_err(),
+        LearnError::PreviousMismatch {
+            controls: 150,
+            previous: 149
+        }
+    ));
+}
+
+#[test]
+fn the_trust_region_weighs_the_step_from_the_data_in_length_scales() {
+    use robust_core::transcription::StageCost;
+    let disc = Discretization::new(Integrator::Euler, 0.05).unwrap();
+    let data = heavier_pendulum_data(&disc);
+    let learned =
+        ResidualModel::fit(Pendulum::default(), &disc, &data, &GpSettings::default()).unwrap();
+    let states = vec![[0.1, 0.2], [0.3, 0.4]];
+    let controls = vec![[0.5]];
+    let region = TrustRegion::new(&states, &controls, learned.gps(), 2.0);
+    let shortest = |i: usize| {
+        learned
+            .gps()
+            .iter()
+            .map(|g| g.kernel().length_scales[i])
+            .fold(f64::INFINITY, f64::min)
+    };
+    let (ws, wu) = region.weights();
+    assert!((ws[1] - 2.0 / shortest(1).powi(2)).abs() < 1e-12 * ws[1]);
+    assert!((wu[0] - 2.0 / shortest(2).powi(2)).abs() < 1e-12 * wu[0]);
+    // Zero on the previous trajectory, the weighted squares off it, nothing past its stages.
+    assert_eq!(region.cost(0, &[0.1, 0.2], &[0.5]), 0.0);
+    let off = region.cost(0, &[0.1, 0.5], &[0.4]);
+    let expected = ws[1] * 0.09 + wu[0] * 0.01;
+    assert!(
+        (off - expected).abs() < 1e-12 * expected,
+        "{off} vs {expected}"
+    );
+    assert_eq!(region.cost(1, &[9.0, 9.0], &[9.0]), 0.0);
+}
+
+#[test]
 fn the_model_as_a_plant_reproduces_the_model_monte_carlo_bit_for_bit() {
     let disc = Discretization::new(Integrator::Euler, 0.05).unwrap();
     let model = Pendulum::default();
@@ -369,4 +496,21 @@ fn the_loop_learns_a_heavier_pendulum_on_a_short_horizon() {
     )
     .unwrap_err();
     assert_eq!(e, LearnError::NoRollouts);
+    // Nor can a negative trust region or an empty tube.
+    settings.rollouts = 8;
+    for (trust_region, tube) in [(-1.0, 10.0), (1.0, 0.0), (f64::NAN, 10.0)] {
+        settings.trust_region = trust_region;
+        settings.tube = tube;
+        let e = learn::run(
+            &Pendulum::default(),
+            &plant,
+            &scenario,
+            &Settings::default(),
+            &settings,
+            &LqrWeights::default(),
+            &mut Quiet(Silent),
+        )
+        .unwrap_err();
+        assert!(matches!(e, LearnError::Region { .. }), "{e}");
+    }
 }

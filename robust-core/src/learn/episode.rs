@@ -20,15 +20,17 @@
 use super::LearnError;
 use super::gp::GpSettings;
 use super::plant::{self, Plant};
-use super::residual::{ResidualModel, Transitions};
+use super::residual::{MeanDerivatives, ResidualModel, Transitions};
+use super::trust::TrustRegion;
 use crate::derivatives::Discretization;
 use crate::ipm::{Observer, Settings};
 use crate::lqr::{self, LqrWeights};
 use crate::model::Model;
-use crate::sim::{Comparison, MonteCarloSettings, NoiseModel, Policy};
+use crate::sim::{Comparison, MonteCarloSettings, NoiseModel, Policy, Rollout};
 use crate::transcription::{
-    self, RobustForm, Scenario, TrajectoryGuess, TrajectorySolution, Weight,
+    self, NoConstraints, RobustForm, Scenario, TrajectoryGuess, TrajectorySolution, Weight,
 };
+use nalgebra::{SMatrix, SVector};
 use serde::{Deserialize, Serialize};
 use std::time::Instant;
 
@@ -52,6 +54,19 @@ pub struct LearnSettings {
     pub evaluation: MonteCarloSettings,
     /// Seed of the data rollouts: episode `e` uses `data_seed + e`. Default 1000.
     pub data_seed: u64,
+    /// The learned mean's derivatives in the solves. Default [`MeanDerivatives::Exact`].
+    pub mean_derivatives: MeanDerivatives,
+    /// Take `Sigma_k` from processes that also see the previous command `u_{k-1}`
+    /// ([`ResidualModel::with_history_covariance`]). Default `false`.
+    pub history_covariance: bool,
+    /// Weight `rho` of the [`TrustRegion`] around the previous trajectory in the re-solves
+    /// (0: none). Not applied to scenarios with expression costs or path constraints.
+    /// Default 0.
+    pub trust_region: f64,
+    /// A rollout's transitions enter the data while its deviation stays within `tube` times
+    /// the scenario's deviation ellipsoid (`dx^T S dx <= tube^2`): the steps of a policy
+    /// that is losing the trajectory would set the processes' scales. Default 10.
+    pub tube: f64,
 }
 
 /// What the loop does between solves, for progress displays.
@@ -100,6 +115,12 @@ pub struct Episode {
     pub open_loop_final_error: f64,
     /// The same for TVLQR on the episode's model.
     pub tvlqr_final_error: f64,
+    /// Mean final error `|x_hat_N,i - x_N,i|` of each state `i` for the optimised policy.
+    pub closed_loop_final_state_errors: Vec<f64>,
+    /// The same for open loop.
+    pub open_loop_final_state_errors: Vec<f64>,
+    /// The same for TVLQR.
+    pub tvlqr_final_state_errors: Vec<f64>,
     /// Transitions the residual was fitted on (0 in episode 0).
     pub data_points: usize,
     /// Seconds of the Gaussian-process fit (0 in episode 0).
@@ -143,6 +164,10 @@ impl LearnSettings {
             gp: GpSettings::default(),
             evaluation,
             data_seed: 1000,
+            mean_derivatives: MeanDerivatives::Exact,
+            history_covariance: false,
+            trust_region: 0.0,
+            tube: 10.0,
         }
     }
 
@@ -151,6 +176,13 @@ impl LearnSettings {
             return Err(LearnError::NoRollouts);
         }
         let positive = |v: f64| v.is_finite() && v > 0.0;
+        let region_ok = self.trust_region.is_finite() && self.trust_region >= 0.0;
+        if !(region_ok && positive(self.tube)) {
+            return Err(LearnError::Region {
+                trust_region: self.trust_region,
+                tube: self.tube,
+            });
+        }
         if !positive(self.confidence) || !positive(self.variance_floor) {
             return Err(LearnError::Scale {
                 confidence: self.confidence,
@@ -184,9 +216,14 @@ where
         solver,
         settings,
         lqr,
+        s: scenario
+            .robust
+            .s
+            .as_ref()
+            .map_or_else(SMatrix::identity, |w| w.matrix()),
     };
     observer.phase(0, Phase::Solve);
-    let mut current = step.episode(model, scenario, None, 0, 0.0, observer)?;
+    let mut current = step.episode(model, scenario, None, None, 0, 0.0, observer)?;
     observer.episode(&current);
     let mut episodes = vec![current.clone()];
     let mut data = Transitions::new();
@@ -196,7 +233,11 @@ where
         step.collect(&current, e, &mut data)?;
         observer.phase(e, Phase::Fit(data.len()));
         let start = Instant::now();
-        let residual = ResidualModel::fit(model.clone(), &disc, &data, &settings.gp)?;
+        let mut residual = ResidualModel::fit(model.clone(), &disc, &data, &settings.gp)?
+            .with_mean_derivatives(settings.mean_derivatives);
+        if settings.history_covariance {
+            residual = residual.with_history_covariance(&disc, &data, &settings.gp)?;
+        }
         let fit_seconds = start.elapsed().as_secs_f64();
         let prev = &current.solution;
         let s_stages = residual.s_stages(
@@ -207,7 +248,23 @@ where
         )?;
         let next = learned_scenario(scenario, prev, &s_stages);
         observer.phase(e, Phase::Solve);
-        current = step.episode(&residual, &next, Some(s_stages), e, fit_seconds, observer)?;
+        let trust = (settings.trust_region > 0.0).then(|| {
+            TrustRegion::new(
+                &prev.states,
+                &prev.controls,
+                residual.gps(),
+                settings.trust_region,
+            )
+        });
+        current = step.episode(
+            &residual,
+            &next,
+            trust,
+            Some(s_stages),
+            e,
+            fit_seconds,
+            observer,
+        )?;
         current.record.data_points = data.len();
         observer.episode(&current);
         episodes.push(current.clone());
@@ -256,21 +313,36 @@ struct Step<'a, P, const NX: usize, const NU: usize> {
     solver: &'a Settings,
     settings: &'a LearnSettings,
     lqr: &'a LqrWeights<NX, NU>,
+    /// The scenario's `S`, the metric of the data tube.
+    s: SMatrix<f64, NX, NX>,
 }
 
 impl<P: Plant<NX, NU>, const NX: usize, const NU: usize> Step<'_, P, NX, NU> {
     /// Solve `scenario` on `model` and evaluate the result on the plant.
+    #[allow(clippy::too_many_arguments)]
     fn episode<N: Model<NX, NU>>(
         &self,
         model: &N,
         scenario: &Scenario,
+        trust: Option<TrustRegion<NX, NU>>,
         s_stages: Option<Vec<Weight>>,
         episode: usize,
         fit_seconds: f64,
         observer: &mut dyn LearnObserver<NX, NU>,
     ) -> Result<EpisodeOutcome<NX, NU>, LearnError> {
-        let solution =
-            transcription::solve_trajectory(model, scenario, self.solver, observer.solver())?;
+        let solution = match trust {
+            Some(trust) if scenario.path.is_empty() && scenario.stage_cost.is_none() => {
+                transcription::solve_trajectory_with(
+                    model,
+                    scenario,
+                    trust,
+                    NoConstraints,
+                    self.solver,
+                    observer.solver(),
+                )?
+            }
+            _ => transcription::solve_trajectory(model, scenario, self.solver, observer.solver())?,
+        };
         observer.phase(episode, Phase::Evaluate);
         let disc = Discretization::new(scenario.integrator, scenario.dt)?;
         let tvlqr = lqr::tvlqr(model, &disc, &solution.states, &solution.controls, self.lqr)?;
@@ -292,6 +364,9 @@ impl<P: Plant<NX, NU>, const NX: usize, const NU: usize> Step<'_, P, NX, NU> {
             closed_loop_final_error: final_error(&comparison.closed_loop),
             open_loop_final_error: final_error(&comparison.open_loop),
             tvlqr_final_error: final_error(&comparison.tvlqr),
+            closed_loop_final_state_errors: final_state_errors(&comparison.closed_loop),
+            open_loop_final_state_errors: final_state_errors(&comparison.open_loop),
+            tvlqr_final_state_errors: final_state_errors(&comparison.tvlqr),
             data_points: 0,
             fit_seconds,
             solve_seconds: solution.solve_seconds,
@@ -326,14 +401,34 @@ impl<P: Plant<NX, NU>, const NX: usize, const NU: usize> Step<'_, P, NX, NU> {
             &settings,
             &|| {},
         )?;
-        // A diverged rollout's last steps are far outside the tube the policy tracks (states of
-        // 1e100 and more before the NaN); they would set the processes' output scale.
+        // A rollout that loses the trajectory ends far outside the tube the policy tracks
+        // (states of 1e100 and more before a NaN); its steps there would set the processes'
+        // output scales.
         for run in &runs {
-            for rollout in run.samples.iter().filter(|r| !r.diverged()) {
-                data.push_rollout(rollout);
+            for rollout in &run.samples {
+                data.push_rollout(&self.within_tube(rollout, &s.states));
             }
         }
         Ok(())
+    }
+
+    /// The rollout up to its first state outside the tube around `nominal`.
+    fn within_tube(&self, rollout: &Rollout<NX, NU>, nominal: &[[f64; NX]]) -> Rollout<NX, NU> {
+        let tube2 = self.settings.tube * self.settings.tube;
+        let inside = rollout
+            .states
+            .iter()
+            .zip(nominal)
+            .take_while(|(x, xn)| {
+                let dx = SVector::<f64, NX>::from_fn(|i, _| x[i] - xn[i]);
+                (dx.transpose() * self.s * dx)[0] <= tube2
+            })
+            .count();
+        Rollout {
+            states: rollout.states[..inside].to_vec(),
+            controls: rollout.controls[..inside.saturating_sub(1).min(rollout.controls.len())]
+                .to_vec(),
+        }
     }
 }
 
@@ -348,4 +443,15 @@ fn policy_of<const NX: usize, const NU: usize>(s: &TrajectorySolution<NX, NU>) -
 /// The mean of `|x_hat_N - x_N|` over the samples that reached the end (NaN if none did).
 pub fn final_error<const NX: usize, const NU: usize>(mc: &crate::sim::MonteCarlo<NX, NU>) -> f64 {
     mc.statistics.norm.mean.last().copied().unwrap_or(f64::NAN)
+}
+
+/// The mean of `|x_hat_N,i - x_N,i|` per state over the samples that reached the end.
+pub fn final_state_errors<const NX: usize, const NU: usize>(
+    mc: &crate::sim::MonteCarlo<NX, NU>,
+) -> Vec<f64> {
+    mc.statistics
+        .states
+        .iter()
+        .map(|s| s.mean.last().copied().unwrap_or(f64::NAN))
+        .collect()
 }

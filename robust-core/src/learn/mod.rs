@@ -15,6 +15,7 @@
 //! * [`gp`]: the Gaussian process (ARD squared-exponential kernel, marginal-likelihood fit, a
 //!   sparse predictor), its mean generic over the scalar;
 //! * [`residual`]: transitions, residuals and the semi-parametric model;
+//! * [`trust`]: the trust region that keeps a re-solve near the data;
 //! * [`episode`]: the loop.
 //!
 //! Data from a real system go in as [`Transitions`]; out come the residual model (a
@@ -52,13 +53,16 @@ pub mod episode;
 pub mod gp;
 pub mod plant;
 pub mod residual;
+pub mod trust;
 
 pub use episode::{
-    Episode, EpisodeOutcome, LearnObserver, LearnSettings, Learned, Phase, final_error, run,
+    Episode, EpisodeOutcome, LearnObserver, LearnSettings, Learned, Phase, final_error,
+    final_state_errors, run,
 };
 pub use gp::{Gp, GpError, GpSettings, Kernel};
 pub use plant::{Actuator, ModelPlant, Plant, SimulatedPlant, Unmodelled};
-pub use residual::{ResidualModel, Transitions};
+pub use residual::{MeanDerivatives, ResidualModel, Transitions};
+pub use trust::TrustRegion;
 
 use thiserror::Error;
 
@@ -74,6 +78,14 @@ pub enum LearnError {
         controls: usize,
         /// Next states `x_{k+1}`.
         next: usize,
+    },
+    /// Transitions whose previous controls differ in number from their controls.
+    #[error("the transitions have {controls} controls but {previous} previous controls")]
+    PreviousMismatch {
+        /// Controls `u_k`.
+        controls: usize,
+        /// Previous controls `u_{k-1}`.
+        previous: usize,
     },
     /// A NaN or infinite number in the transitions.
     #[error("{what} is not finite at transition {index}")]
@@ -122,6 +134,16 @@ pub enum LearnError {
         confidence: f64,
         /// The floor.
         floor: f64,
+    },
+    /// A trust-region weight that is negative or not finite, or a tube that is not positive.
+    #[error(
+        "the trust region's weight must be finite and >= 0 and the data tube positive, got {trust_region} and {tube}"
+    )]
+    Region {
+        /// The weight `rho`.
+        trust_region: f64,
+        /// The tube.
+        tube: f64,
     },
     /// Learning episodes with no rollouts to learn from.
     #[error("a learning episode needs at least one rollout")]

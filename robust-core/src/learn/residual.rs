@@ -20,6 +20,7 @@ use crate::sim::Rollout;
 use crate::transcription::Weight;
 use nalgebra::SMatrix;
 use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
 /// Observed transitions `(x_k, u_k) -> x_{k+1}`, in any order.
@@ -31,6 +32,8 @@ pub struct Transitions<const NX: usize, const NU: usize> {
     pub controls: Vec<[f64; NU]>,
     /// `x_{k+1}`.
     pub next: Vec<[f64; NX]>,
+    /// `u_{k-1}`, the command before `u_k` (`u_k` itself where there is none: a held command).
+    pub previous: Vec<[f64; NU]>,
 }
 
 impl<const NX: usize, const NU: usize> Transitions<NX, NU> {
@@ -40,21 +43,29 @@ impl<const NX: usize, const NU: usize> Transitions<NX, NU> {
             states: Vec::new(),
             controls: Vec::new(),
             next: Vec::new(),
+            previous: Vec::new(),
         }
     }
 
-    /// Add one transition.
+    /// Add one transition after a held command (`u_{k-1} = u_k`).
     pub fn push(&mut self, x: [f64; NX], u: [f64; NU], next: [f64; NX]) {
+        self.push_after(u, x, u, next);
+    }
+
+    /// Add one transition with the command `previous` that preceded `u`.
+    pub fn push_after(&mut self, previous: [f64; NU], x: [f64; NX], u: [f64; NU], next: [f64; NX]) {
         self.states.push(x);
         self.controls.push(u);
         self.next.push(next);
+        self.previous.push(previous);
     }
 
     /// Add every step of a rollout (a diverged rollout contributes the steps it completed).
     pub fn push_rollout(&mut self, rollout: &Rollout<NX, NU>) {
         for (k, u) in rollout.controls.iter().enumerate() {
             if let (Some(x), Some(next)) = (rollout.states.get(k), rollout.states.get(k + 1)) {
-                self.push(*x, *u, *next);
+                let previous = rollout.controls[k.saturating_sub(1)];
+                self.push_after(previous, *x, *u, *next);
             }
         }
     }
@@ -69,7 +80,7 @@ impl<const NX: usize, const NU: usize> Transitions<NX, NU> {
         self.states.is_empty()
     }
 
-    /// Check that the three sequences have one length and finite entries.
+    /// Check that the sequences have one length and finite entries.
     pub fn validate(&self) -> Result<(), LearnError> {
         let (s, c, n) = (self.states.len(), self.controls.len(), self.next.len());
         if s != c || s != n {
@@ -77,6 +88,12 @@ impl<const NX: usize, const NU: usize> Transitions<NX, NU> {
                 states: s,
                 controls: c,
                 next: n,
+            });
+        }
+        if self.previous.len() != c {
+            return Err(LearnError::PreviousMismatch {
+                controls: c,
+                previous: self.previous.len(),
             });
         }
         let bad = |rows: &[&[f64]]| rows.iter().position(|r| r.iter().any(|v| !v.is_finite()));
@@ -95,6 +112,10 @@ impl<const NX: usize, const NU: usize> Transitions<NX, NU> {
         check(
             "the next states x_k+1",
             bad(&self.next.iter().map(|r| &r[..]).collect::<Vec<_>>()),
+        )?;
+        check(
+            "the previous controls u_k-1",
+            bad(&self.previous.iter().map(|r| &r[..]).collect::<Vec<_>>()),
         )
     }
 
@@ -119,6 +140,18 @@ impl<const NX: usize, const NU: usize> Transitions<NX, NU> {
             .map(|(x, u)| x.iter().chain(u).copied().collect())
             .collect()
     }
+
+    /// The GP inputs `(x_k, u_k, u_{k-1})`.
+    fn inputs_with_previous(&self) -> Vec<Vec<f64>> {
+        self.inputs()
+            .into_iter()
+            .zip(&self.previous)
+            .map(|(mut z, p)| {
+                z.extend_from_slice(p);
+                z
+            })
+            .collect()
+    }
 }
 
 /// The nominal model plus a learned residual: `xdot = f(x, u) + mean(x, u) / dt`.
@@ -130,6 +163,24 @@ pub struct ResidualModel<M> {
     base: M,
     dt: f64,
     gps: Arc<Vec<Gp>>,
+    derivatives: MeanDerivatives,
+    /// Processes on `(x, u, u_prev)` for the covariance, if fitted.
+    history: Option<Arc<Vec<Gp>>>,
+}
+
+/// Which derivatives of the learned mean the dynamics carry to the solver.
+///
+/// The base model's derivatives are exact either way; the choice is only about the mean's.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MeanDerivatives {
+    /// Every order, through the kernel sum over dual numbers (the default).
+    #[default]
+    Exact,
+    /// The value and the gradient at the point, the mean linearised there: exact Jacobians,
+    /// no curvature of the mean in the second and third derivatives (a Gauss-Newton model of
+    /// the residual). The kernel sum runs once in `f64` instead of over dual numbers.
+    FirstOrder,
 }
 
 impl<M> ResidualModel<M> {
@@ -147,6 +198,17 @@ impl<M> ResidualModel<M> {
     pub fn points(&self) -> usize {
         self.gps.first().map_or(0, Gp::points)
     }
+
+    /// The same model with the mean's derivatives taken as `derivatives`.
+    pub fn with_mean_derivatives(mut self, derivatives: MeanDerivatives) -> Self {
+        self.derivatives = derivatives;
+        self
+    }
+
+    /// Which derivatives of the mean the dynamics carry.
+    pub fn mean_derivatives(&self) -> MeanDerivatives {
+        self.derivatives
+    }
 }
 
 impl<M> ResidualModel<M> {
@@ -163,17 +225,35 @@ impl<M> ResidualModel<M> {
     {
         data.validate()?;
         settings.validate()?;
-        let inputs = data.inputs();
         let residuals = data.residuals(&base, disc);
-        let gps = (0..NX)
-            .into_par_iter()
-            .map(|i| {
-                let y: Vec<f64> = residuals.iter().map(|r| r[i]).collect();
-                Gp::fit(&inputs, &y, settings)
-                    .map_err(|source| LearnError::Fit { state: i, source })
-            })
-            .collect::<Result<Vec<_>, _>>()?;
+        let gps = fit_each_state(&data.inputs(), &residuals, settings)?;
         Self::from_gps::<NX, NU>(base, disc, gps)
+    }
+
+    /// The same model with its covariance from processes on `(x_k, u_k, u_{k-1})` fitted to
+    /// `data`'s residuals (the mean keeps `(x_k, u_k)`): the part of a residual that the
+    /// previous command explains (an actuator's delay or lag, which the controller sets itself)
+    /// is then not counted as noise in `Sigma_k`.
+    pub fn with_history_covariance<const NX: usize, const NU: usize>(
+        mut self,
+        disc: &Discretization,
+        data: &Transitions<NX, NU>,
+        settings: &GpSettings,
+    ) -> Result<Self, LearnError>
+    where
+        M: Model<NX, NU>,
+    {
+        data.validate()?;
+        settings.validate()?;
+        let residuals = data.residuals(&self.base, disc);
+        let gps = fit_each_state(&data.inputs_with_previous(), &residuals, settings)?;
+        self.history = Some(Arc::new(gps));
+        Ok(self)
+    }
+
+    /// Whether the covariance comes from processes that see the previous command.
+    pub fn has_history_covariance(&self) -> bool {
+        self.history.is_some()
     }
 
     /// The residual model of given processes (one per state, on the inputs `(x, u)`), e.g. fitted
@@ -200,6 +280,8 @@ impl<M> ResidualModel<M> {
             base,
             dt: disc.dt,
             gps: Arc::new(gps),
+            derivatives: MeanDerivatives::Exact,
+            history: None,
         })
     }
 
@@ -214,16 +296,36 @@ impl<M> ResidualModel<M> {
     }
 
     /// The predictive covariance `Sigma` of the next state at `(x, u)`: diagonal, the latent
-    /// variance of each state's residual plus its observation noise.
+    /// variance of each state's residual plus its observation noise (after a held command,
+    /// `u_prev = u`, when the covariance sees the previous command).
     pub fn covariance<const NX: usize, const NU: usize>(
         &self,
         x: &[f64; NX],
         u: &[f64; NU],
     ) -> SMatrix<f64, NX, NX> {
-        let z: Vec<f64> = x.iter().chain(u).copied().collect();
+        self.covariance_after(u, x, u)
+    }
+
+    /// The predictive covariance at `(x, u)` after the command `previous`: from the processes
+    /// on `(x, u, u_prev)` when fitted ([`ResidualModel::with_history_covariance`]), else from
+    /// the mean's (`previous` unused).
+    pub fn covariance_after<const NX: usize, const NU: usize>(
+        &self,
+        previous: &[f64; NU],
+        x: &[f64; NX],
+        u: &[f64; NU],
+    ) -> SMatrix<f64, NX, NX> {
+        let mut z: Vec<f64> = x.iter().chain(u).copied().collect();
+        let gps = match &self.history {
+            Some(history) => {
+                z.extend_from_slice(previous);
+                history
+            }
+            None => &self.gps,
+        };
         SMatrix::from_fn(|i, j| {
             if i == j {
-                self.gps[i].variance(&z) + self.gps[i].noise_variance()
+                gps[i].variance(&z) + gps[i].noise_variance()
             } else {
                 0.0
             }
@@ -233,7 +335,8 @@ impl<M> ResidualModel<M> {
     /// `S_k = (c^2 Sigma_k + floor I)^-1` at the stages `(x_k, u_k)`, `k = 0..N-1`, as the
     /// per-stage `S_stages` of a scenario's robust term: the ellipsoid holding a deviation of
     /// `c` predictive standard deviations. `floor > 0` keeps `S_k` finite where a residual has
-    /// no variance at all (a state the model predicts exactly).
+    /// no variance at all (a state the model predicts exactly). With the covariance on the
+    /// previous command, stage `k` sees `u_{k-1}` from `controls` (`u_0` at `k = 0`).
     pub fn s_stages<const NX: usize, const NU: usize>(
         &self,
         states: &[[f64; NX]],
@@ -247,8 +350,9 @@ impl<M> ResidualModel<M> {
         Ok(states
             .iter()
             .zip(controls)
-            .map(|(x, u)| {
-                let sigma = self.covariance(x, u);
+            .enumerate()
+            .map(|(k, (x, u))| {
+                let sigma = self.covariance_after(&controls[k.saturating_sub(1)], x, u);
                 Weight::Diagonal(
                     (0..NX)
                         .map(|i| 1.0 / (confidence * confidence * sigma[(i, i)] + floor))
@@ -280,6 +384,35 @@ impl<M: Model<NX, NU>, const NX: usize, const NU: usize> Model<NX, NU> for Resid
         let f = self.base.dynamics(x, u);
         let z: Vec<D> = x.iter().chain(u).copied().collect();
         let inv_dt = 1.0 / self.dt;
-        std::array::from_fn(|i| f[i] + self.gps[i].mean(&z) * inv_dt)
+        match self.derivatives {
+            MeanDerivatives::Exact => std::array::from_fn(|i| f[i] + self.gps[i].mean(&z) * inv_dt),
+            MeanDerivatives::FirstOrder => {
+                let at: Vec<f64> = z.iter().map(|v| v.re()).collect();
+                std::array::from_fn(|i| {
+                    let (value, gradient) = self.gps[i].mean_and_gradient(&at);
+                    let linear = z
+                        .iter()
+                        .zip(&at)
+                        .zip(&gradient)
+                        .fold(D::from(value), |acc, ((v, a), g)| acc + (*v - *a) * *g);
+                    f[i] + linear * inv_dt
+                })
+            }
+        }
     }
+}
+
+/// One Gaussian process per state, fitted to that state's residuals on `inputs` (in parallel).
+fn fit_each_state<const NX: usize>(
+    inputs: &[Vec<f64>],
+    residuals: &[[f64; NX]],
+    settings: &GpSettings,
+) -> Result<Vec<Gp>, LearnError> {
+    (0..NX)
+        .into_par_iter()
+        .map(|i| {
+            let y: Vec<f64> = residuals.iter().map(|r| r[i]).collect();
+            Gp::fit(inputs, &y, settings).map_err(|source| LearnError::Fit { state: i, source })
+        })
+        .collect()
 }
