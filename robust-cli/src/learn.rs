@@ -72,6 +72,9 @@ pub struct LearnArgs {
     /// deviation ellipsoid.
     #[arg(long, default_value_t = 10.0, value_name = "TUBE")]
     pub tube: f64,
+    /// Re-solve only the trajectory on the learned model and keep episode 0's gain.
+    #[arg(long)]
+    pub keep_gain: bool,
 }
 
 /// `--mean-derivatives`.
@@ -155,6 +158,7 @@ impl ModelVisitor for Learn<'_> {
         settings.history_covariance = args.history_covariance;
         settings.trust_region = args.trust_region;
         settings.tube = args.tube;
+        settings.keep_gain = args.keep_gain;
         let lqr = crate::evaluate::lqr_weights(&model, &scenario);
         println!("model        {}", args.problem.model_name());
         let described = plant.describe();

@@ -483,6 +483,38 @@ fn the_loop_learns_a_heavier_pendulum_on_a_short_horizon() {
         first.open_loop_final_error,
         last.open_loop_final_error
     );
+    // Keeping the gain re-solves the trajectory alone: episode 0's gain throughout.
+    settings.episodes = 1;
+    settings.keep_gain = true;
+    let kept = learn::run(
+        &Pendulum::default(),
+        &plant,
+        &scenario,
+        &Settings::default(),
+        &settings,
+        &LqrWeights::default(),
+        &mut Quiet(Silent),
+    )
+    .unwrap();
+    assert_eq!(
+        kept.episodes[1].solution.gain,
+        kept.episodes[0].solution.gain
+    );
+    assert!(kept.episodes[1].solution.status.is_success());
+    let mut with_policy = scenario.clone();
+    with_policy.policy = Some(robust_core::policy::Builtin::TimeVarying);
+    let e = learn::run(
+        &Pendulum::default(),
+        &plant,
+        &with_policy,
+        &Settings::default(),
+        &settings,
+        &LqrWeights::default(),
+        &mut Quiet(Silent),
+    )
+    .unwrap_err();
+    assert_eq!(e, LearnError::KeepGainWithPolicy);
+    settings.keep_gain = false;
     // Zero rollouts cannot learn.
     settings.rollouts = 0;
     let e = learn::run(

@@ -67,6 +67,10 @@ pub struct LearnSettings {
     /// the scenario's deviation ellipsoid (`dx^T S dx <= tube^2`): the steps of a policy
     /// that is losing the trajectory would set the processes' scales. Default 10.
     pub tube: f64,
+    /// Re-solve only the trajectory on the learned model and keep episode 0's gain (the
+    /// robust form off in the re-solves; `S_k` is still learned and recorded). For the
+    /// constant gain only. Default `false`.
+    pub keep_gain: bool,
 }
 
 /// What the loop does between solves, for progress displays.
@@ -168,6 +172,7 @@ impl LearnSettings {
             history_covariance: false,
             trust_region: 0.0,
             tube: 10.0,
+            keep_gain: false,
         }
     }
 
@@ -210,6 +215,9 @@ where
 {
     settings.validate::<NX>()?;
     scenario.validate(NX, NU)?;
+    if settings.keep_gain && scenario.has_policy_class() {
+        return Err(LearnError::KeepGainWithPolicy);
+    }
     let disc = Discretization::new(scenario.integrator, scenario.dt)?;
     let step = Step {
         plant,
@@ -246,7 +254,7 @@ where
             settings.confidence,
             settings.variance_floor,
         )?;
-        let next = learned_scenario(scenario, prev, &s_stages);
+        let next = learned_scenario(scenario, prev, &s_stages, settings.keep_gain);
         observer.phase(e, Phase::Solve);
         let trust = (settings.trust_region > 0.0).then(|| {
             TrustRegion::new(
@@ -283,6 +291,7 @@ fn learned_scenario<const NX: usize, const NU: usize>(
     scenario: &Scenario,
     prev: &TrajectorySolution<NX, NU>,
     s_stages: &[Weight],
+    keep_gain: bool,
 ) -> Scenario {
     let mut next = scenario.clone();
     next.initial_guess.trajectory = TrajectoryGuess::Given {
@@ -290,6 +299,11 @@ fn learned_scenario<const NX: usize, const NU: usize>(
         controls: prev.controls.iter().map(|u| u.to_vec()).collect(),
     };
     next.initial_guess.gain = Some(crate::report::matrix_rows(&prev.gain));
+    if keep_gain {
+        // Without a robust term the gain stays at its initial value, the previous one.
+        next.robust.form = RobustForm::Off;
+        return next;
+    }
     if next.robust.form == RobustForm::Propagated {
         // Sigma_w = mean_k c^2 Sigma_k, from S_k's inverse diagonal.
         let n = s_stages.len().max(1) as f64;

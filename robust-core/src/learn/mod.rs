@@ -145,6 +145,9 @@ pub enum LearnError {
         /// The tube.
         tube: f64,
     },
+    /// Keeping the gain asked of a policy class other than the constant gain.
+    #[error("keeping the gain in the re-solves needs the constant gain, not a policy class")]
+    KeepGainWithPolicy,
     /// Learning episodes with no rollouts to learn from.
     #[error("a learning episode needs at least one rollout")]
     NoRollouts,
