@@ -8,14 +8,15 @@
 //!
 //! Episode 0 solves the scenario on the nominal model with the scenario's `S`. Episode
 //! `e >= 1` runs [`LearnSettings::rollouts`] noisy rollouts of episode `e - 1`'s policy on the
-//! plant (noise seed `data_seed + e`), adds the transitions of those that did not diverge to
-//! the data, fits one Gaussian
-//! process per state to the residuals, and solves again on the [`ResidualModel`], starting from
-//! the previous trajectory and gain, with `S_k = (c^2 Sigma_k)^-1` along the previous trajectory
-//! in the robust term's `S_stages` (the propagated form takes `S_0` for `E_0` and the mean of
-//! `c^2 Sigma_k` as its `Sigma_w`). Every episode is evaluated on the plant on the same seeded
-//! draws ([`LearnSettings::evaluation`]): the optimised policy, open loop, and TVLQR on the
-//! episode's model.
+//! plant (noise seed `data_seed + e`), adds each rollout's transitions while it stays within
+//! [`LearnSettings::tube`] to the data, fits one Gaussian process per state to the residuals,
+//! and solves again on the [`ResidualModel`], starting from the previous trajectory and gain,
+//! with `S_k = (c^2 Sigma_k)^-1` along the previous trajectory in the robust term's `S_stages`
+//! (the propagated form takes `S_0` for `E_0` and the mean of `c^2 Sigma_k` as its `Sigma_w`),
+//! inside the [`TrustRegion`] when [`LearnSettings::trust_region`] is set, and with the gain
+//! kept when [`LearnSettings::keep_gain`] is. Every episode is evaluated on the plant on the
+//! same seeded draws ([`LearnSettings::evaluation`]): the optimised policy, open loop, and
+//! TVLQR on the episode's model.
 
 use super::LearnError;
 use super::gp::GpSettings;
