@@ -116,6 +116,7 @@ struct PairInverse<const NX: usize> {
 
 /// `t = M^-1 t` for a pair block: by its closed-form inverse, or its Bunch-Kaufman factors
 /// `m`, `swap`.
+#[inline(always)]
 fn pair_solve<const NX: usize>(
     fast: &Option<PairInverse<NX>>,
     m: &[f64],
@@ -1021,6 +1022,7 @@ fn column<const R: usize>(m: &[f64], g: usize) -> SVector<f64, R> {
 
 /// The inertia and the inverse of the symmetric block `m` (its lower triangle), by the
 /// Bunch-Kaufman factorisation; `None` when it is singular.
+#[inline(always)]
 fn invert<const R: usize>(m: SMatrix<f64, R, R>) -> Option<(Inertia, SMatrix<f64, R, R>)> {
     let mut f = symmetric(m);
     let mut swap = [0; R];
