@@ -173,7 +173,14 @@ pub fn print_summary<const NX: usize, const NU: usize>(
     writeln!(out)?;
     writeln!(out, "model        {name}")?;
     writeln!(out, "status       {}", status_name(solution.status))?;
-    writeln!(out, "iterations   {}", solution.iterations)?;
+    match solution.start_iterations {
+        0 => writeln!(out, "iterations   {}", solution.iterations)?,
+        n => writeln!(
+            out,
+            "iterations   {} (started at the constant gain's optimum, {n} iterations)",
+            solution.iterations
+        )?,
+    }
     writeln!(out, "objective    {:.10e}", solution.objective)?;
     if let Some(p) = &solution.policy {
         writeln!(

@@ -7,8 +7,9 @@ use robust_core::derivatives::Discretization;
 use robust_core::ipm::{Settings, Silent, Status};
 use robust_core::nlp::NlpProblem;
 use robust_core::policy::{
-    Builtin, ConstantGain, Mlp, ParametricPolicy, PolicyClass, PolicyError, PolicyProblem,
-    ScheduleFeatures, Scheduled, TimeVaryingGain, check_origin, gain, gain_hessian, gain_jacobian,
+    Builtin, ConstantGain, ConstantOptimum, Mlp, ParametricPolicy, PolicyClass, PolicyError,
+    PolicyProblem, ScheduleFeatures, Scheduled, TimeVaryingGain, check_origin, gain, gain_hessian,
+    gain_jacobian,
 };
 use robust_core::sim::{MonteCarloSettings, NoiseModel, Policy as SimPolicy, monte_carlo};
 use robust_core::transcription::{
@@ -148,12 +149,15 @@ fn initial_parameters_reproduce_the_starting_gain() {
     let w = SMatrix::<f64, 1, 2>::new(-2.0, -0.5);
     for class in classes() {
         let (th, tk) = class.initial_params(&w);
-        let k = gain::<_, 2, 1>(&class, &th, &tk, &[0.0, 0.0]);
-        assert!(
-            (k - w).amax() < 1e-12,
-            "{}: {k} vs {w}",
-            PolicyClass::<2, 1>::name(&class)
-        );
+        // At every nominal state: the built-in classes nest the constant gain.
+        for x in [[0.0, 0.0], [1.3, -0.7], [-2.9, 4.0]] {
+            let k = gain::<_, 2, 1>(&class, &th, &tk, &x);
+            assert!(
+                (k - w).amax() < 1e-12,
+                "{} at {x:?}: {k} vs {w}",
+                PolicyClass::<2, 1>::name(&class)
+            );
+        }
     }
 }
 
@@ -744,4 +748,75 @@ fn a_pendulum_solve_with_the_sampled_worst_case_ends_optimal() {
         solve_trajectory(&Pendulum::default(), &bad, &settings, &mut Silent),
         Err(TrajectoryError::Scenario(ScenarioError::InvalidPolicy(_)))
     ));
+}
+
+/// The pendulum's constant-gain program over per-stage gains, solved, with its optimum.
+fn solved_constant_gain(
+    scenario: &Scenario,
+) -> (
+    PolicyProblem<TrajectoryProblem<Pendulum, 2, 1>, ConstantGain, 2, 1>,
+    f64,
+    ConstantOptimum<2, 1>,
+) {
+    let res = scenario
+        .resolve::<2, 1>(Pendulum::info())
+        .expect("scenario");
+    let inner =
+        TrajectoryProblem::with_stage_gains(Pendulum::default(), res, NoCost, NoConstraints);
+    let mut constant = PolicyProblem::new(inner, ConstantGain);
+    if scenario.worst_case_samples.is_some() {
+        constant = constant.with_worst_case(worst_case_term(scenario, 4));
+    }
+    let first = robust_core::ipm::solve_with(&mut constant, &Settings::default(), &mut Silent)
+        .expect("constant gain");
+    assert_eq!(first.status, Status::Optimal);
+    let objective = constant.objective(&first.x).expect("objective");
+    let optimum = ConstantOptimum::new(&constant, &first);
+    (constant, objective, optimum)
+}
+
+#[test]
+fn the_nested_start_has_the_constant_gains_objective() {
+    let scenario = default_scenario("pendulum").expect("pendulum scenario");
+    let (constant, f0, optimum) = solved_constant_gain(&scenario);
+    let w = *optimum.gain();
+    let mut inner = constant.into_inner();
+    for class in classes().into_iter().skip(1) {
+        let name = PolicyClass::<2, 1>::name(&class);
+        let mut p = PolicyProblem::new(inner, class);
+        let x = optimum.point(&p).expect("nested point");
+        // The linearisation is W at every stage, and so is the objective.
+        let v = p.inner_point(&x);
+        for k in 0..120 {
+            let g = p.inner().stage_gain_index(k).expect("gain");
+            let kk = SMatrix::<f64, 1, 2>::new(v[g], v[g + 1]);
+            assert!(
+                (kk - w).amax() <= 1e-14 * w.amax(),
+                "{name}, stage {k}: {kk} vs {w}"
+            );
+        }
+        let f = p.objective(&x).expect("objective");
+        assert!(
+            (f - f0).abs() <= 1e-12 * f0.abs(),
+            "{name}: {f} vs the constant gain's {f0}"
+        );
+        inner = p.into_inner();
+    }
+}
+
+#[test]
+fn the_nested_start_of_a_gain_schedule_keeps_the_sampled_worst_case() {
+    // A schedule is linear in dx: at the nested start its closed loop is the constant gain's,
+    // so the sampled term (which sees the full feedback) is the same too.
+    let mut scenario = default_scenario("pendulum").expect("pendulum scenario");
+    scenario.worst_case_samples = Some(4);
+    let (constant, f0, optimum) = solved_constant_gain(&scenario);
+    let class = Builtin::Scheduled(Scheduled {
+        features: ScheduleFeatures::Affine,
+    });
+    let mut p = PolicyProblem::new(constant.into_inner(), class)
+        .with_worst_case(worst_case_term(&scenario, 4));
+    let x = optimum.point(&p).expect("nested point");
+    let f = p.objective(&x).expect("objective");
+    assert!((f - f0).abs() <= 1e-12 * f0.abs(), "{f} vs {f0}");
 }

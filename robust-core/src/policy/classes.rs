@@ -54,6 +54,10 @@ impl<const NX: usize, const NU: usize> PolicyClass<NX, NU> for ConstantGain {
     fn initial_params(&self, w: &SMatrix<f64, NU, NX>) -> (Vec<f64>, Vec<f64>) {
         (row_major(w), Vec::new())
     }
+
+    fn is_constant_gain(&self) -> bool {
+        true
+    }
 }
 
 /// One gain per stage: `pi = K_k dx`, `theta_k = vec(K_k)` (row-major), no shared parameters.
@@ -165,13 +169,13 @@ impl<const NX: usize, const NU: usize> PolicyClass<NX, NU> for Mlp {
 
     fn initial_params(&self, w: &SMatrix<f64, NU, NX>) -> (Vec<f64>, Vec<f64>) {
         let hn = self.hidden;
-        // Small, deterministic weights on the nominal state so that the schedule has a
-        // gradient from the start.
-        let w1x: Vec<f64> = (0..hn * NX)
-            .map(|p| if p % 2 == 0 { 0.1 } else { -0.1 })
-            .collect();
+        // No weight on the nominal state: K(x) = w at every nominal state, the constant gain
+        // nested exactly. The schedule still has a gradient there: that of
+        // `1 - tanh^2(W1x x + b)` in `W1x` is `-2 tanh(b) (1 - tanh^2 b) x`, nonzero where
+        // `b != 0` (the biases are spread).
+        let w1x = vec![0.0; hn * NX];
         let bias: Vec<f64> = (0..hn).map(|h| self.initial_bias(h)).collect();
-        // Unit h drives control h % nu; W2 W1d reproduces w at the nominal state 0.
+        // Unit h drives control h % nu; W2 diag(1 - tanh^2 b) W1d = w.
         let mut w2 = vec![0.0; NU * hn];
         let mut w1d = vec![0.0; hn * NX];
         for h in 0..hn {
@@ -380,5 +384,9 @@ impl<const NX: usize, const NU: usize> PolicyClass<NX, NU> for Builtin {
             Builtin::Mlp(m) => m.initial_params(w),
             Builtin::Scheduled(s) => s.initial_params(w),
         }
+    }
+
+    fn is_constant_gain(&self) -> bool {
+        matches!(self, Builtin::Constant)
     }
 }

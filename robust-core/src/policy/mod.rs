@@ -17,10 +17,12 @@
 //! path of [`crate::transcription::TrajectoryProblem`].
 
 mod classes;
+mod nested;
 mod problem;
 pub mod sampled;
 
 pub use classes::{Builtin, ConstantGain, Mlp, ScheduleFeatures, Scheduled, TimeVaryingGain};
+pub use nested::ConstantOptimum;
 pub use problem::{PolicyProblem, StageGainLayout};
 pub use sampled::WorstCaseTerm;
 
@@ -101,9 +103,17 @@ pub trait PolicyClass<const NX: usize, const NU: usize>: Send + Sync {
         dx: &[D; NX],
     ) -> [D; NU];
 
-    /// Starting parameters `(theta, theta_k)` whose linearisation is `w` (at the origin of the
-    /// nominal state, or as near as the class allows); `theta_k` is used at every stage.
+    /// Starting parameters `(theta, theta_k)` whose linearisation is `w`: at every nominal state
+    /// where the class can (then the class nests the constant gain, and its program started at
+    /// the constant gain's optimum has that optimum's objective), else at the origin of the
+    /// nominal state or as near as the class allows; `theta_k` is used at every stage.
     fn initial_params(&self, w: &SMatrix<f64, NU, NX>) -> (Vec<f64>, Vec<f64>);
+
+    /// Whether the class is the paper's constant gain itself: its solve then needs no
+    /// continuation from the constant gain's optimum ([`ConstantOptimum`]).
+    fn is_constant_gain(&self) -> bool {
+        false
+    }
 }
 
 /// Checks the lengths and finiteness of a parameter set for `class`.

@@ -396,6 +396,43 @@ where
         }
     }
 
+    /// The inner program, taking the composition apart (to compose it with another class).
+    pub fn into_inner(self) -> P {
+        self.inner
+    }
+
+    /// The outer point at inner point `v` (its gain entries are not read), with the shared
+    /// parameters `theta` and the same `theta_k` at every stage.
+    pub fn outer_point(&self, v: &[f64], theta: &[f64], theta_k: &[f64]) -> Vec<f64> {
+        let mut x = self.outer_values(v);
+        x[self.theta0..].copy_from_slice(theta);
+        for st in &self.stages {
+            x[st.theta_k..st.theta_k + theta_k.len()].copy_from_slice(theta_k);
+        }
+        x
+    }
+
+    /// A value per outer variable from one per inner variable (e.g. bound multipliers): the
+    /// inner value where the variable is an inner one, zero at the policy's parameters.
+    pub fn outer_values(&self, v: &[f64]) -> Vec<f64> {
+        let mut x = vec![0.0; self.n];
+        for (i, o) in self.outer_of.iter().enumerate() {
+            if let Some(o) = o {
+                x[*o] = v[i];
+            }
+        }
+        x
+    }
+
+    /// A value per inner variable from one per outer variable: the outer value where the
+    /// variable is an outer one, zero at the gains `K_k`.
+    pub fn inner_values(&self, x: &[f64]) -> Vec<f64> {
+        self.outer_of
+            .iter()
+            .map(|o| o.map_or(0.0, |o| x[o]))
+            .collect()
+    }
+
     /// The inner program.
     pub fn inner(&self) -> &P {
         &self.inner

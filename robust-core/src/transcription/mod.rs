@@ -30,7 +30,10 @@ pub use user_terms::{NoConstraints, NoCost, PathConstraints, StageCost};
 use crate::ipm::{self, Observer, Settings, Solution, SolveError, Status};
 use crate::model::Model;
 use crate::nlp::EvalError;
-use crate::policy::{ParametricPolicy, PolicyClass, PolicyError, PolicyProblem, StageGainLayout};
+use crate::policy::{
+    ConstantGain, ConstantOptimum, ParametricPolicy, PolicyClass, PolicyError, PolicyProblem,
+    StageGainLayout, WorstCaseTerm,
+};
 use nalgebra::SMatrix;
 use std::time::Instant;
 use thiserror::Error;
@@ -87,8 +90,12 @@ pub struct TrajectorySolution<const NX: usize, const NU: usize> {
     pub traces: Option<Vec<f64>>,
     /// `kappa * sqrt((W E_k W^T)_aa)` per stage `k = 0..N-1` and control (with a margin only).
     pub margins: Option<Vec<[f64; NU]>>,
-    /// Wall-clock seconds of the solve (transcription included).
+    /// Wall-clock seconds of the solve (transcription included; with a policy class, the
+    /// constant gain's solve that starts it too).
     pub solve_seconds: f64,
+    /// Iterations of the constant gain's solve that started a policy class's (the
+    /// continuation of [`solve_policy_with`]); zero without one. `iterations` are the class's.
+    pub start_iterations: usize,
     /// The solver's full result (final iterate, multipliers, per-iteration records).
     pub ipm: Solution,
 }
@@ -180,35 +187,33 @@ where
     crate::policy::check_params(&class, &theta0, std::slice::from_ref(&theta_k0))?;
     crate::policy::check_origin(&class, &theta0, &theta_k0, &resolved.x_init[0], 0)?;
     let n = resolved.horizon;
-    let worst_case = match scenario.worst_case_samples {
-        Some(m) => {
-            // The scenario's S_k and P at the robust stages (also for the propagated form).
-            let mut paper = scenario.clone();
-            paper.robust.form = RobustForm::Objective;
-            paper.robust.eps = None;
-            let w = paper.resolve::<NX, NU>(model.model_info())?;
-            let stages = w
-                .robust_stages
-                .clone()
-                .zip(&w.weights)
-                .map(|(k, sw)| (k, *sw.s_inv_sqrt()))
-                .collect();
-            Some(crate::policy::WorstCaseTerm::new(
-                model.clone(),
-                w.disc,
-                resolved.alpha,
-                w.p,
-                stages,
-                m,
-            ))
+    let alpha = resolved.alpha;
+    let worst_case = || worst_case_term(model, scenario, alpha);
+    let mut inner = TrajectoryProblem::with_stage_gains(model.clone(), resolved, cost, path);
+    let mut optimum = None;
+    let mut start_iterations = 0;
+    if !class.is_constant_gain() && settings.warm_start.is_none() {
+        // Continuation: the constant gain first, then the class from its optimum.
+        let mut constant = PolicyProblem::new(inner, ConstantGain);
+        if let Some(term) = worst_case()? {
+            constant = constant.with_worst_case(term);
         }
-        None => None,
-    };
-    let inner = TrajectoryProblem::with_stage_gains(model.clone(), resolved, cost, path);
+        let first = ipm::solve_with(&mut constant, settings, observer)?;
+        start_iterations = first.iterations;
+        if first.x.iter().all(|v| v.is_finite()) {
+            optimum = Some(ConstantOptimum::new(&constant, &first));
+        }
+        inner = constant.into_inner();
+    }
     let mut problem = PolicyProblem::new(inner, class.clone());
-    if let Some(term) = worst_case {
+    if let Some(term) = worst_case()? {
         problem = problem.with_worst_case(term);
     }
+    let warm_settings = match &optimum {
+        Some(o) => Some(o.warm_settings(&problem, settings)?),
+        None => None,
+    };
+    let settings = warm_settings.as_ref().unwrap_or(settings);
     let ipm = ipm::solve_with(&mut problem, settings, observer)?;
     let v = problem.inner_point(&ipm.x);
     let theta = problem.theta(&ipm.x).to_vec();
@@ -237,7 +242,41 @@ where
     } else {
         None
     };
-    finish(problem.inner_mut(), scenario, &v, ipm, start, policy)
+    let solution = finish(problem.inner_mut(), scenario, &v, ipm, start, policy)?;
+    Ok(TrajectorySolution {
+        start_iterations,
+        ..solution
+    })
+}
+
+/// The sampled worst-case term of `scenario` (`None` without `worst_case_samples`): the
+/// scenario's `S_k` and `P` at the robust stages (also for the propagated form), weight `alpha`.
+fn worst_case_term<M: Model<NX, NU>, const NX: usize, const NU: usize>(
+    model: &M,
+    scenario: &Scenario,
+    alpha: f64,
+) -> Result<Option<WorstCaseTerm<NX, NU>>, TrajectoryError> {
+    let Some(m) = scenario.worst_case_samples else {
+        return Ok(None);
+    };
+    let mut paper = scenario.clone();
+    paper.robust.form = RobustForm::Objective;
+    paper.robust.eps = None;
+    let w = paper.resolve::<NX, NU>(model.model_info())?;
+    let stages = w
+        .robust_stages
+        .clone()
+        .zip(&w.weights)
+        .map(|(k, sw)| (k, *sw.s_inv_sqrt()))
+        .collect();
+    Ok(Some(WorstCaseTerm::new(
+        model.clone(),
+        w.disc,
+        alpha,
+        w.p,
+        stages,
+        m,
+    )))
 }
 
 fn all_finite_rows<const NX: usize>(rows: &[[f64; NX]]) -> bool {
@@ -319,6 +358,7 @@ where
         eigengap,
         cluster,
         solve_seconds: start.elapsed().as_secs_f64(),
+        start_iterations: 0,
         ipm,
     })
 }
