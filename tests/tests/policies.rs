@@ -820,3 +820,50 @@ fn the_nested_start_of_a_gain_schedule_keeps_the_sampled_worst_case() {
     let f = p.objective(&x).expect("objective");
     assert!((f - f0).abs() <= 1e-12 * f0.abs(), "{f} vs {f0}");
 }
+
+/// The default scenario of `name` over `horizon` stages of `dt`, with the sampled worst case.
+fn short_sampled_task(name: &str, horizon: usize, dt: f64) -> Scenario {
+    let mut sc = default_scenario(name).expect("default scenario");
+    sc.set_horizon(horizon);
+    sc.dt = dt;
+    sc.worst_case_samples = Some(2);
+    sc
+}
+
+/// A gain schedule with the sampled worst case solves to `optimal` from the nested start, in at
+/// most 300 iterations, at an objective no worse than the constant gain's (it contains it and
+/// starts at its optimum).
+fn schedule_converges<M: Model<NX, NU>, const NX: usize, const NU: usize>(model: M, sc: Scenario) {
+    let settings = Settings {
+        max_iter: 300,
+        ..Settings::default()
+    };
+    let constant = solve_trajectory(&model, &sc, &settings, &mut Silent).expect("constant gain");
+    assert_eq!(constant.status, Status::Optimal);
+    let mut scheduled = sc.clone();
+    scheduled.policy = Some(Builtin::Scheduled(Scheduled {
+        features: ScheduleFeatures::Affine,
+    }));
+    let sol = solve_trajectory(&model, &scheduled, &settings, &mut Silent).expect("schedule");
+    assert_eq!(sol.status, Status::Optimal);
+    assert_eq!(sol.start_iterations, constant.iterations);
+    assert!(
+        sol.objective <= constant.objective * (1.0 + 1e-9),
+        "{} vs the constant gain's {}",
+        sol.objective,
+        constant.objective
+    );
+}
+
+#[test]
+fn a_gain_schedule_converges_with_the_sampled_worst_case_on_three_robots() {
+    schedule_converges(Pendulum::default(), short_sampled_task("pendulum", 40, 0.1));
+    schedule_converges(
+        robust_models::CartPole::default(),
+        short_sampled_task("cart-pole", 15, 0.2),
+    );
+    schedule_converges(
+        robust_models::BallAndBeam::default(),
+        short_sampled_task("ball-and-beam", 25, 0.08),
+    );
+}
