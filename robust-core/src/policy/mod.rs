@@ -22,7 +22,7 @@ mod problem;
 pub mod sampled;
 
 pub use classes::{Builtin, ConstantGain, Mlp, ScheduleFeatures, Scheduled, TimeVaryingGain};
-pub use nested::ConstantOptimum;
+pub use nested::{ConstantOptimum, warm_mu};
 pub use problem::{PolicyProblem, StageGainLayout};
 pub use sampled::WorstCaseTerm;
 

@@ -77,7 +77,8 @@ impl<const NX: usize, const NU: usize> ConstantOptimum<NX, NU> {
 
     /// `settings` with the warm start of `target` at this optimum, its variables and bound
     /// multipliers kept where they are (IPOPT's warm-start advice: a push of `1e-9` instead
-    /// of `1e-3`, which would move the controls at a bound off the optimum).
+    /// of `1e-3`, which would move the controls at a bound off the optimum), and the barrier
+    /// parameter of [`warm_mu`].
     pub fn warm_settings<P, C>(
         &self,
         target: &PolicyProblem<P, C, NX, NU>,
@@ -92,6 +93,7 @@ impl<const NX: usize, const NU: usize> ConstantOptimum<NX, NU> {
             warm_start_bound_push: WARM_PUSH,
             warm_start_bound_frac: WARM_PUSH,
             warm_start_mult_bound_push: WARM_PUSH,
+            mu_init: warm_mu(target.has_worst_case(), settings.mu_init),
             ..settings.clone()
         })
     }
@@ -99,3 +101,23 @@ impl<const NX: usize, const NU: usize> ConstantOptimum<NX, NU> {
 
 /// How far the warm start moves variables and bound multipliers from their bounds.
 const WARM_PUSH: f64 = 1e-9;
+
+/// The barrier parameter the class's solve starts at, given the settings' `mu_init`: that
+/// one with the sampled worst case, at most `1e-4` without it.
+///
+/// Measured (scheduled from the nested start, iterations of the class's solve, 300 at most;
+/// docs/policies.md): without the sampled term the propagated pendulum needs a small start
+/// (`mu_init` 0.1: iteration limit; 1e-2: 20; 1e-4: 18). With it the default 0.1 is the best
+/// or near it (pendulum 78 against 126, 233, 266 at 1e-2, 1e-4, 1e-6; propagated pendulum 222
+/// against 258 and the limit; propagated ball-and-beam 58 against the limit at 1e-2, 26 at
+/// 1e-4; cart-pole 22-24 at all four).
+pub fn warm_mu(with_worst_case: bool, mu_init: f64) -> f64 {
+    if with_worst_case {
+        mu_init
+    } else {
+        mu_init.min(LINEARISED_WARM_MU)
+    }
+}
+
+/// The largest barrier parameter a warm start of a program without the sampled term takes.
+const LINEARISED_WARM_MU: f64 = 1e-4;

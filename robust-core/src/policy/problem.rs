@@ -315,6 +315,11 @@ where
         self
     }
 
+    /// Whether the program carries the sampled worst case ([`Self::with_worst_case`]).
+    pub fn has_worst_case(&self) -> bool {
+        self.worst_case.is_some()
+    }
+
     /// The smoothed sampled worst case `smax_j g_j` per stage of the term (stage `k`, value),
     /// at an outer point; empty without the term.
     pub fn worst_case_values(&self, x: &[f64]) -> Vec<(usize, f64)> {
