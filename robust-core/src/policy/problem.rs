@@ -315,6 +315,11 @@ where
         self
     }
 
+    /// Whether the program carries the sampled worst case ([`Self::with_worst_case`]).
+    pub fn has_worst_case(&self) -> bool {
+        self.worst_case.is_some()
+    }
+
     /// The smoothed sampled worst case `smax_j g_j` per stage of the term (stage `k`, value),
     /// at an outer point; empty without the term.
     pub fn worst_case_values(&self, x: &[f64]) -> Vec<(usize, f64)> {
@@ -394,6 +399,43 @@ where
         for (o, h) in out.iter_mut().zip(per.into_iter().flatten()) {
             *o = scale * h;
         }
+    }
+
+    /// The inner program, taking the composition apart (to compose it with another class).
+    pub fn into_inner(self) -> P {
+        self.inner
+    }
+
+    /// The outer point at inner point `v` (its gain entries are not read), with the shared
+    /// parameters `theta` and the same `theta_k` at every stage.
+    pub fn outer_point(&self, v: &[f64], theta: &[f64], theta_k: &[f64]) -> Vec<f64> {
+        let mut x = self.outer_values(v);
+        x[self.theta0..].copy_from_slice(theta);
+        for st in &self.stages {
+            x[st.theta_k..st.theta_k + theta_k.len()].copy_from_slice(theta_k);
+        }
+        x
+    }
+
+    /// A value per outer variable from one per inner variable (e.g. bound multipliers): the
+    /// inner value where the variable is an inner one, zero at the policy's parameters.
+    pub fn outer_values(&self, v: &[f64]) -> Vec<f64> {
+        let mut x = vec![0.0; self.n];
+        for (i, o) in self.outer_of.iter().enumerate() {
+            if let Some(o) = o {
+                x[*o] = v[i];
+            }
+        }
+        x
+    }
+
+    /// A value per inner variable from one per outer variable: the outer value where the
+    /// variable is an outer one, zero at the gains `K_k`.
+    pub fn inner_values(&self, x: &[f64]) -> Vec<f64> {
+        self.outer_of
+            .iter()
+            .map(|o| o.map_or(0.0, |o| x[o]))
+            .collect()
     }
 
     /// The inner program.
