@@ -7,14 +7,13 @@ use robust_core::derivatives::Discretization;
 use robust_core::ipm::{Settings, Silent, Status};
 use robust_core::nlp::NlpProblem;
 use robust_core::policy::{
-    Builtin, ConstantGain, ConstantOptimum, Mlp, ParametricPolicy, PolicyClass, PolicyError,
-    PolicyProblem, ScheduleFeatures, Scheduled, TimeVaryingGain, check_origin, gain, gain_hessian,
-    gain_jacobian,
+    Builtin, ConstantGain, Mlp, ParametricPolicy, PolicyClass, PolicyError, PolicyProblem,
+    ScheduleFeatures, Scheduled, TimeVaryingGain, check_origin, gain, gain_hessian, gain_jacobian,
 };
 use robust_core::sim::{MonteCarloSettings, NoiseModel, Policy as SimPolicy, monte_carlo};
 use robust_core::transcription::{
-    HessianMode, NoConstraints, NoCost, RobustForm, Scenario, ScenarioError, TrajectoryError,
-    TrajectoryProblem, Weight, solve_policy_with, solve_trajectory,
+    ConstantOptimum, HessianMode, NoConstraints, NoCost, RobustForm, Scenario, ScenarioError,
+    TrajectoryError, TrajectoryProblem, Weight, solve_policy_with, solve_trajectory,
 };
 use robust_models::Pendulum;
 use robust_models::scenarios::default_scenario;

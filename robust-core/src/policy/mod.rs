@@ -17,12 +17,10 @@
 //! path of [`crate::transcription::TrajectoryProblem`].
 
 mod classes;
-mod nested;
 mod problem;
 pub mod sampled;
 
 pub use classes::{Builtin, ConstantGain, Mlp, ScheduleFeatures, Scheduled, TimeVaryingGain};
-pub use nested::{ConstantOptimum, warm_mu};
 pub use problem::{PolicyProblem, StageGainLayout};
 pub use sampled::WorstCaseTerm;
 
@@ -110,7 +108,7 @@ pub trait PolicyClass<const NX: usize, const NU: usize>: Send + Sync {
     fn initial_params(&self, w: &SMatrix<f64, NU, NX>) -> (Vec<f64>, Vec<f64>);
 
     /// Whether the class is the paper's constant gain itself: its solve then needs no
-    /// continuation from the constant gain's optimum ([`ConstantOptimum`]).
+    /// continuation from the constant gain's optimum ([`ConstantOptimum`](crate::transcription::ConstantOptimum)).
     fn is_constant_gain(&self) -> bool {
         false
     }

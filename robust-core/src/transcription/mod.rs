@@ -11,6 +11,7 @@
 mod blocks;
 mod evaluation;
 mod layout;
+mod nested;
 mod parallel;
 mod problem;
 mod scenario;
@@ -20,6 +21,7 @@ mod user_terms;
 /// The propagated form and the input margins, now part of the robust term.
 pub use crate::robust::propagated;
 
+pub use nested::{ConstantOptimum, warm_mu};
 pub use problem::TrajectoryProblem;
 pub use scenario::{
     Bounds, Costs, Eps, HessianMode, InitialGuess, MAX_HORIZON, Resolved, RobustForm, RobustSpec,
@@ -31,8 +33,8 @@ use crate::ipm::{self, Observer, Settings, Solution, SolveError, Status};
 use crate::model::Model;
 use crate::nlp::EvalError;
 use crate::policy::{
-    ConstantGain, ConstantOptimum, ParametricPolicy, PolicyClass, PolicyError, PolicyProblem,
-    StageGainLayout, WorstCaseTerm,
+    ConstantGain, ParametricPolicy, PolicyClass, PolicyError, PolicyProblem, StageGainLayout,
+    WorstCaseTerm,
 };
 use nalgebra::SMatrix;
 use std::time::Instant;

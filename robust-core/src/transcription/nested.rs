@@ -9,8 +9,10 @@
 //! the bound multipliers. This is the continuation of the policy classes: solve the constant
 //! gain, then free the nonlinear parameters.
 
-use super::{ConstantGain, PolicyClass, PolicyError, PolicyProblem, StageGainLayout, check_params};
 use crate::ipm::{Settings, Solution, WarmStart};
+use crate::policy::{
+    ConstantGain, PolicyClass, PolicyError, PolicyProblem, StageGainLayout, check_params,
+};
 use nalgebra::SMatrix;
 
 /// The constant gain's final iterate in terms of the inner program (which the constant
