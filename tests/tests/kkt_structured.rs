@@ -10,7 +10,9 @@
 
 use robust_core::ipm::kkt::{KktOptions, KktSystem, KktValues, Refinement};
 use robust_core::ipm::{Observer, Settings, Status};
-use robust_core::linalg::{LinearSolver, LinsolveError, StageFactorization, StageRole};
+use robust_core::linalg::{
+    AUTO_STRUCTURED_MAX_DIM, LinearSolver, LinsolveError, StageFactorization, StageRole,
+};
 use robust_core::nlp::NlpProblem;
 use robust_core::transcription::{RobustForm, solve_trajectory};
 use robust_core::{Model, ModelVisitor};
@@ -168,6 +170,33 @@ fn stage_backend_matches_faer_on_transcription_kkt_matrices() {
         wrong_inertia > 0 && wrong_inertia < cases,
         "{wrong_inertia} of {cases} with the wrong inertia"
     );
+}
+
+/// `auto` takes the offered stage factorisation below `AUTO_STRUCTURED_MAX_DIM` rows and the
+/// band from there on, silently either way.
+#[test]
+fn auto_takes_the_stage_factorisation_below_its_limit_and_the_band_above() {
+    for (horizon, expected) in [
+        (2000, LinearSolver::Structured),
+        (5000, LinearSolver::Banded),
+    ] {
+        let mut nlp = pendulum(RobustForm::Objective, horizon);
+        let kkt = real_kkt(&mut nlp, 0);
+        let stage = offer(&nlp, &kkt).expect("a covered form");
+        let below = kkt.n + kkt.m < AUTO_STRUCTURED_MAX_DIM;
+        assert_eq!(
+            below,
+            expected == LinearSolver::Structured,
+            "{horizon} stages"
+        );
+        let options = KktOptions {
+            linear_solver: LinearSolver::Auto,
+            ..KktOptions::default()
+        };
+        let k = KktSystem::with_structure(&kkt.shape(), &options, || Ok(stage)).expect("analysis");
+        assert_eq!(k.linear_solver(), expected, "{horizon} stages");
+        assert_eq!(k.fallback(), None, "{horizon} stages");
+    }
 }
 
 /// The forms the stage factorisation does not cover are refused, with the reason.
