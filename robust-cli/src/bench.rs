@@ -61,6 +61,9 @@ pub struct BenchRow {
     pub linear_algebra_seconds: f64,
     /// Numeric factorisations.
     pub factorizations: usize,
+    /// Solves with the factors, refinement steps included.
+    #[serde(default)]
+    pub linear_solves: usize,
     /// With `--repeat R`: the total seconds of every repeat, in order (the row is the fastest).
     #[serde(default)]
     pub repeat_totals: Vec<f64>,
@@ -240,6 +243,7 @@ pub fn run_one(case: &Case) -> Result<BenchRow, CliError> {
         function_seconds: stats.function_seconds,
         linear_algebra_seconds: stats.linear_algebra_seconds,
         factorizations: stats.factorizations,
+        linear_solves: stats.linear_solves,
         repeat_totals: Vec::new(),
         peak_memory_bytes: peak_memory_bytes(),
     })

@@ -37,6 +37,7 @@ fn bench_runs_each_case_in_a_child_and_writes_the_rows() {
     assert_eq!(cases, [(30, false), (30, true), (60, false), (60, true)]);
     for r in &rows {
         assert!(r["iterations"].as_u64().is_some_and(|i| i > 0));
+        assert!(r["linear_solves"].as_u64().is_some_and(|s| s > 0));
         assert_eq!(r["hessian"], "exact");
         // The default `auto` takes the transcription's stage factorisation at these horizons.
         assert_eq!(r["linear_solver"], "structured");
