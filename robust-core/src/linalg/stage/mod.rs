@@ -136,6 +136,13 @@ fn pair_solve<const NX: usize>(
     }
 }
 
+/// A stage's Hessian block `[[Q, S^T], [S, R]]` during the recursion, as `(Q, S, R)`.
+type StageBlock<const NX: usize, const NU: usize> = (
+    SMatrix<f64, NX, NX>,
+    SMatrix<f64, NU, NX>,
+    SMatrix<f64, NU, NU>,
+);
+
 /// No destination in the block storage.
 const NONE: u32 = u32::MAX;
 
@@ -508,11 +515,7 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
     fn eliminate_rows(
         &mut self,
         k: usize,
-        h: &mut (
-            SMatrix<f64, NX, NX>,
-            SMatrix<f64, NU, NX>,
-            SMatrix<f64, NU, NU>,
-        ),
+        h: &mut StageBlock<NX, NU>,
         inertia: &mut Inertia,
     ) -> bool {
         let (nz, nw) = (NX + NU, self.nw);
@@ -640,16 +643,11 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
     /// Eliminates the pair `(x_{k+1}, lambda_{k+1})` with `x_{k+1}`'s block `p` and border
     /// coupling `pw_cur` into stage `k`'s block `h`, `zw_cur` and `sww`; the pair block's
     /// inertia, `None` when it is singular.
-    #[allow(clippy::type_complexity)]
     fn eliminate_pair(
         &mut self,
         k: usize,
         p: &SMatrix<f64, NX, NX>,
-        h: &mut (
-            SMatrix<f64, NX, NX>,
-            SMatrix<f64, NU, NX>,
-            SMatrix<f64, NU, NU>,
-        ),
+        h: &mut StageBlock<NX, NU>,
     ) -> Option<Inertia> {
         let (nw, nz, n2) = (self.nw, NX + NU, 2 * NX);
         let o = self.off;
@@ -725,16 +723,11 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
     /// `F^-1`, `-F^-1 P~` with `F = I + delta P~`, and whose inertia is `nx` negative pivots
     /// and `F`'s (Schur complement on `-delta I`, scaled by `delta`; at `delta = 0` `F = I`).
     /// Static `nx x nx` blocks only, and no `1 / delta`.
-    #[allow(clippy::type_complexity)]
     fn eliminate_pair_fast(
         &mut self,
         k: usize,
         p: &SMatrix<f64, NX, NX>,
-        h: &mut (
-            SMatrix<f64, NX, NX>,
-            SMatrix<f64, NU, NX>,
-            SMatrix<f64, NU, NU>,
-        ),
+        h: &mut StageBlock<NX, NU>,
         (a, b, g): (
             SMatrix<f64, NX, NX>,
             SMatrix<f64, NX, NU>,
@@ -783,16 +776,7 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
 
     /// Eliminates `u_k` from stage `k`'s block `h` (then `h.0` is `P_k`) and the border
     /// coupling `zw_cur` (then `pw_cur` is `x_k`'s); `R~`'s inertia, `None` when singular.
-    #[allow(clippy::type_complexity)]
-    fn eliminate_control(
-        &mut self,
-        k: usize,
-        h: &mut (
-            SMatrix<f64, NX, NX>,
-            SMatrix<f64, NU, NX>,
-            SMatrix<f64, NU, NU>,
-        ),
-    ) -> Option<Inertia> {
+    fn eliminate_control(&mut self, k: usize, h: &mut StageBlock<NX, NU>) -> Option<Inertia> {
         let (nw, nz) = (self.nw, NX + NU);
         let mut ru = symmetric(h.2);
         let mut swap = [0; NU];
@@ -1075,16 +1059,7 @@ fn symmetrise(m: &mut [f64], n: usize) {
 }
 
 /// Subtracts `v` from entry `(i, j)` of the stage block `[[Q, S^T], [S, R]]`.
-fn sub_z<const NX: usize, const NU: usize>(
-    h: &mut (
-        SMatrix<f64, NX, NX>,
-        SMatrix<f64, NU, NX>,
-        SMatrix<f64, NU, NU>,
-    ),
-    i: usize,
-    j: usize,
-    v: f64,
-) {
+fn sub_z<const NX: usize, const NU: usize>(h: &mut StageBlock<NX, NU>, i: usize, j: usize, v: f64) {
     match (i < NX, j < NX) {
         (true, true) => h.0[(i, j)] -= v,
         (false, true) => h.1[(i - NX, j)] -= v,
