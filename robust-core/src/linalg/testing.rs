@@ -7,6 +7,7 @@
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 
+use super::factor::Inertia;
 use super::pattern::{SymmetricPattern, pattern_from_entries};
 
 /// A random symmetric band (half-bandwidth `b`) with `border` dense rows, scattered over
@@ -84,4 +85,19 @@ pub(crate) fn dense_inertia(dim: usize, e: &[(usize, usize, f64)]) -> (usize, us
     let eig = m.symmetric_eigen();
     let pos = eig.eigenvalues.iter().filter(|&&v| v > 0.0).count();
     (pos, dim - pos)
+}
+
+/// How many of `eigenvalues` are positive, negative and zero, zero meaning within `tol`.
+pub(crate) fn eigenvalue_inertia(eigenvalues: &[f64], tol: f64) -> Inertia {
+    let mut inertia = Inertia::default();
+    for &v in eigenvalues {
+        if v > tol {
+            inertia.positive += 1;
+        } else if v < -tol {
+            inertia.negative += 1;
+        } else {
+            inertia.zero += 1;
+        }
+    }
+    inertia
 }

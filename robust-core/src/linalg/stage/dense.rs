@@ -228,17 +228,7 @@ mod tests {
     fn eigen_inertia(m: &DMatrix<f64>) -> Inertia {
         let eig = m.clone().symmetric_eigen();
         let tol = 1e-12 * m.amax().max(1.0);
-        let mut inertia = Inertia::default();
-        for &v in eig.eigenvalues.iter() {
-            if v > tol {
-                inertia.positive += 1;
-            } else if v < -tol {
-                inertia.negative += 1;
-            } else {
-                inertia.zero += 1;
-            }
-        }
-        inertia
+        crate::linalg::testing::eigenvalue_inertia(eig.eigenvalues.as_slice(), tol)
     }
 
     #[test]

@@ -192,17 +192,7 @@ fn dense(dim: usize, e: &[(usize, usize, f64)]) -> DMatrix<f64> {
 fn eigen_inertia(m: &DMatrix<f64>) -> Inertia {
     let eig = m.clone().symmetric_eigen();
     let tol = 1e-10 * eig.eigenvalues.amax().max(1.0);
-    let mut inertia = Inertia::default();
-    for &v in eig.eigenvalues.iter() {
-        if v > tol {
-            inertia.positive += 1;
-        } else if v < -tol {
-            inertia.negative += 1;
-        } else {
-            inertia.zero += 1;
-        }
-    }
-    inertia
+    crate::linalg::testing::eigenvalue_inertia(eig.eigenvalues.as_slice(), tol)
 }
 
 /// Factors the case and checks inertia and solution against the dense matrix; returns the
