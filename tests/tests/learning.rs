@@ -451,16 +451,19 @@ fn the_loop_learns_a_heavier_pendulum_on_a_short_horizon() {
     settings.rollouts = 8;
     settings.gp.inducing = 60;
     settings.gp.hyper_points = 60;
-    let learned = learn::run(
-        &Pendulum::default(),
-        &plant,
-        &scenario,
-        &Settings::default(),
-        &settings,
-        &LqrWeights::default(),
-        &mut Quiet(Silent),
-    )
-    .unwrap();
+    // The loop from the nominal pendulum, with the solver's and TVLQR's defaults.
+    let run = |scenario: &robust_core::transcription::Scenario, settings: &LearnSettings| {
+        learn::run(
+            &Pendulum::default(),
+            &plant,
+            scenario,
+            &Settings::default(),
+            settings,
+            &LqrWeights::default(),
+            &mut Quiet(Silent),
+        )
+    };
+    let learned = run(&scenario, &settings).unwrap();
     assert_eq!(learned.episodes.len(), 3);
     let first = &learned.episodes[0].record;
     let last = &learned.episodes[2].record;
@@ -486,16 +489,7 @@ fn the_loop_learns_a_heavier_pendulum_on_a_short_horizon() {
     // Keeping the gain re-solves the trajectory alone: episode 0's gain throughout.
     settings.episodes = 1;
     settings.keep_gain = true;
-    let kept = learn::run(
-        &Pendulum::default(),
-        &plant,
-        &scenario,
-        &Settings::default(),
-        &settings,
-        &LqrWeights::default(),
-        &mut Quiet(Silent),
-    )
-    .unwrap();
+    let kept = run(&scenario, &settings).unwrap();
     assert_eq!(
         kept.episodes[1].solution.gain,
         kept.episodes[0].solution.gain
@@ -503,46 +497,19 @@ fn the_loop_learns_a_heavier_pendulum_on_a_short_horizon() {
     assert!(kept.episodes[1].solution.status.is_success());
     let mut with_policy = scenario.clone();
     with_policy.policy = Some(robust_core::policy::Builtin::TimeVarying);
-    let e = learn::run(
-        &Pendulum::default(),
-        &plant,
-        &with_policy,
-        &Settings::default(),
-        &settings,
-        &LqrWeights::default(),
-        &mut Quiet(Silent),
-    )
-    .unwrap_err();
+    let e = run(&with_policy, &settings).unwrap_err();
     assert_eq!(e, LearnError::KeepGainWithPolicy);
     settings.keep_gain = false;
     // Zero rollouts cannot learn.
     settings.rollouts = 0;
-    let e = learn::run(
-        &Pendulum::default(),
-        &plant,
-        &scenario,
-        &Settings::default(),
-        &settings,
-        &LqrWeights::default(),
-        &mut Quiet(Silent),
-    )
-    .unwrap_err();
+    let e = run(&scenario, &settings).unwrap_err();
     assert_eq!(e, LearnError::NoRollouts);
     // Nor can a negative trust region or an empty tube.
     settings.rollouts = 8;
     for (trust_region, tube) in [(-1.0, 10.0), (1.0, 0.0), (f64::NAN, 10.0)] {
         settings.trust_region = trust_region;
         settings.tube = tube;
-        let e = learn::run(
-            &Pendulum::default(),
-            &plant,
-            &scenario,
-            &Settings::default(),
-            &settings,
-            &LqrWeights::default(),
-            &mut Quiet(Silent),
-        )
-        .unwrap_err();
+        let e = run(&scenario, &settings).unwrap_err();
         assert!(matches!(e, LearnError::Region { .. }), "{e}");
     }
 }
