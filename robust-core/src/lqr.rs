@@ -302,8 +302,8 @@ pub fn tune<M: Model<NX, NU>, const NX: usize, const NU: usize>(
         .map(|c| Policy::TimeVarying(c.3.gains.clone()))
         .collect();
     let runs = sim::monte_carlo(model, disc, states, controls, &policies, settings)?;
-    let scores = runs.iter().map(|mc| match mc.statistics.norm.mean.last() {
-        Some(e) if mc.diverged == 0 && e.is_finite() => *e,
+    let scores = runs.iter().map(|mc| match mc.final_error() {
+        e if mc.diverged == 0 && e.is_finite() => e,
         _ => f64::INFINITY,
     });
     let (best, final_error) =

@@ -752,6 +752,28 @@ pub struct MonteCarlo<const NX: usize, const NU: usize> {
     pub diverged: usize,
 }
 
+impl<const NX: usize, const NU: usize> MonteCarlo<NX, NU> {
+    /// Mean over the samples of the final error norm `|x_hat_N - x_N|` (NaN when no sample
+    /// reached the end).
+    pub fn final_error(&self) -> f64 {
+        self.statistics
+            .norm
+            .mean
+            .last()
+            .copied()
+            .unwrap_or(f64::NAN)
+    }
+
+    /// Mean over the samples of `|x_hat_N,i - x_N,i|`, per state `i`.
+    pub fn final_state_errors(&self) -> Vec<f64> {
+        self.statistics
+            .states
+            .iter()
+            .map(|s| s.mean.last().copied().unwrap_or(f64::NAN))
+            .collect()
+    }
+}
+
 /// Run the Monte Carlo for every policy on the same noise draws.
 ///
 /// Returns one [`MonteCarlo`] per policy, in order. Deterministic for given settings, whatever
@@ -891,7 +913,7 @@ impl ErrorSummary {
             .filter(|v| v.is_finite())
             .collect();
         ErrorSummary {
-            final_mean: norm.mean.get(last).copied().unwrap_or(f64::NAN),
+            final_mean: mc.final_error(),
             final_std: norm.std.get(last).copied().unwrap_or(f64::NAN),
             mean: finite.iter().sum::<f64>() / finite.len().max(1) as f64,
             diverged: mc.diverged,

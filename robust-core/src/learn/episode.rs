@@ -376,12 +376,12 @@ impl<P: Plant<NX, NU>, const NX: usize, const NU: usize> Step<'_, P, NX, NU> {
             iterations: solution.iterations,
             objective: solution.objective,
             gain: crate::report::matrix_rows(&solution.gain),
-            closed_loop_final_error: final_error(&comparison.closed_loop),
-            open_loop_final_error: final_error(&comparison.open_loop),
-            tvlqr_final_error: final_error(&comparison.tvlqr),
-            closed_loop_final_state_errors: final_state_errors(&comparison.closed_loop),
-            open_loop_final_state_errors: final_state_errors(&comparison.open_loop),
-            tvlqr_final_state_errors: final_state_errors(&comparison.tvlqr),
+            closed_loop_final_error: comparison.closed_loop.final_error(),
+            open_loop_final_error: comparison.open_loop.final_error(),
+            tvlqr_final_error: comparison.tvlqr.final_error(),
+            closed_loop_final_state_errors: comparison.closed_loop.final_state_errors(),
+            open_loop_final_state_errors: comparison.open_loop.final_state_errors(),
+            tvlqr_final_state_errors: comparison.tvlqr.final_state_errors(),
             data_points: 0,
             fit_seconds,
             solve_seconds: solution.solve_seconds,
@@ -455,18 +455,7 @@ fn policy_of<const NX: usize, const NU: usize>(s: &TrajectorySolution<NX, NU>) -
     }
 }
 
-/// The mean of `|x_hat_N - x_N|` over the samples that reached the end (NaN if none did).
+/// The mean final error norm of `mc` (NaN when no sample reached the end): [`MonteCarlo::final_error`](crate::sim::MonteCarlo::final_error).
 pub fn final_error<const NX: usize, const NU: usize>(mc: &crate::sim::MonteCarlo<NX, NU>) -> f64 {
-    mc.statistics.norm.mean.last().copied().unwrap_or(f64::NAN)
-}
-
-/// The mean of `|x_hat_N,i - x_N,i|` per state over the samples that reached the end.
-pub fn final_state_errors<const NX: usize, const NU: usize>(
-    mc: &crate::sim::MonteCarlo<NX, NU>,
-) -> Vec<f64> {
-    mc.statistics
-        .states
-        .iter()
-        .map(|s| s.mean.last().copied().unwrap_or(f64::NAN))
-        .collect()
+    mc.final_error()
 }

@@ -56,8 +56,7 @@ pub mod residual;
 pub mod trust;
 
 pub use episode::{
-    Episode, EpisodeOutcome, LearnObserver, LearnSettings, Learned, Phase, final_error,
-    final_state_errors, run,
+    Episode, EpisodeOutcome, LearnObserver, LearnSettings, Learned, Phase, final_error, run,
 };
 pub use gp::{Gp, GpError, GpSettings, Kernel};
 pub use plant::{Actuator, ModelPlant, Plant, SimulatedPlant, Unmodelled};
