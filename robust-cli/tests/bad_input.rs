@@ -243,6 +243,34 @@ fn scenario_file_with_a_syntax_error_is_one_line() {
 }
 
 #[test]
+fn scenario_file_errors_name_line_column_and_key() {
+    // What was expected, in the words of a scenario file (`BASE` has four lines).
+    let expected = "expected the name of a robust form, one of \"objective\", \"constraint\", \
+                    \"epigraph\", \"propagated\" or \"off\" (e.g. form = \"objective\")";
+    let at_form = "line 6, column 8: at `robust.form`:";
+    solve_with_scenario(
+        "key_map",
+        "[robust]\nform = {}\n",
+        1,
+        &format!("{at_form} invalid type: map, {expected}"),
+    );
+    solve_with_scenario(
+        "key_sequence",
+        "[robust]\nform = [1.0, 2.0, 3.0]\n",
+        1,
+        &format!("{at_form} invalid type: sequence, {expected}"),
+    );
+    solve_with_scenario(
+        "key_variant",
+        "[robust]\nform = \"sideways\"\n",
+        1,
+        &format!("{at_form} unknown variant `sideways`, expected one of `objective`"),
+    );
+    let err = solve_with_scenario("key_field", "[cost]\nQq = [1.0]\n", 1, "at `cost.Qq`");
+    assert!(err.contains("unknown field"), "{err}");
+}
+
+#[test]
 fn empty_scenario_file_names_a_missing_field() {
     let dir = scratch("empty");
     let file = scenario_file(&dir, "empty.toml", "");

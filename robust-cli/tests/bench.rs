@@ -49,12 +49,70 @@ fn bench_runs_each_case_in_a_child_and_writes_the_rows() {
 
 #[test]
 fn bench_rejects_a_bad_horizon_list() {
+    for list in ["30,abc", "0", "", "30,"] {
+        let out = Command::new(env!("CARGO_BIN_EXE_robust"))
+            .args(["bench", "--horizons", list])
+            .output()
+            .expect("the robust binary runs");
+        assert_eq!(out.status.code(), Some(1), "--horizons {list:?}");
+        assert!(String::from_utf8_lossy(&out.stderr).contains("--horizons"));
+    }
+}
+
+#[test]
+fn bench_rows_carry_the_settings_and_consistent_times() {
+    let json = scratch("bench_settings").join("bench.json");
     let out = Command::new(env!("CARGO_BIN_EXE_robust"))
-        .args(["bench", "--horizons", "30,abc"])
+        .args([
+            "bench",
+            "--horizons",
+            " 30",
+            "--robust",
+            "on",
+            "--hessian",
+            "gauss-newton",
+            "--smoothing",
+            "0.01",
+            "--linear-solver",
+            "banded",
+            "--start",
+            "reach",
+            "--option",
+            "mu_init=0.01",
+            "--json",
+        ])
+        .arg(&json)
         .output()
         .expect("the robust binary runs");
-    assert_eq!(out.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("--horizons"));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let rows: Vec<serde_json::Value> =
+        serde_json::from_str(&std::fs::read_to_string(&json).expect("report written"))
+            .expect("JSON rows");
+    let [row] = rows.as_slice() else {
+        panic!("one row expected: {rows:?}");
+    };
+    assert_eq!(row["horizon"], 30);
+    assert_eq!(row["hessian"], "gauss_newton");
+    assert_eq!(row["smoothing"], 0.01);
+    assert_eq!(row["linear_solver"], "banded");
+    assert_eq!(row["start"], "reach");
+    assert_eq!(row["options"], serde_json::json!(["mu_init=0.01"]));
+    assert!(row["iterations"].as_u64().is_some_and(|i| i > 0));
+    assert!(
+        row["objective"]
+            .as_f64()
+            .is_some_and(|f| f.is_finite() && f > 0.0)
+    );
+    let seconds = |key: &str| row[key].as_f64().expect(key);
+    assert!(
+        seconds("function_seconds") + seconds("linear_algebra_seconds")
+            <= seconds("solver_seconds") * 1.01
+    );
+    assert!(seconds("total_seconds") >= seconds("solver_seconds") * 0.99);
 }
 
 #[test]

@@ -1,9 +1,9 @@
-//! The macro's diagnostics: each `tests/ui/*.rs` must fail to compile with the message of its
-//! `.stderr` file, and `tests/ui/ok.rs` must compile.
+//! The macro's diagnostics: each `tests/ui/fail_*.rs` must fail to compile with the message of
+//! its `.stderr` file. (The model that must compile is `everything.rs`, an ordinary test: a
+//! passing ui case would make the harness build, not check, every dependency a second time.)
 
 #[test]
 fn ui() {
     let t = trybuild::TestCases::new();
-    t.pass("tests/ui/ok.rs");
     t.compile_fail("tests/ui/fail_*.rs");
 }
