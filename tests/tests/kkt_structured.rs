@@ -65,8 +65,9 @@ fn pendulum(
     )
 }
 
-/// Factors `kkt` with faer and with the stage factorisation; checks the inertia and the
-/// refined solution. Returns whether the inertia was the KKT's `(n, m, 0)`.
+/// Factors `kkt` with faer and with the stage factorisation; checks the inertia (the stage
+/// factorisation's in full unless it stopped early at a wrong one) and the refined solution.
+/// Returns whether the inertia was the KKT's `(n, m, 0)`.
 fn compare(
     name: &str,
     kkt: &RealKkt,
@@ -101,15 +102,28 @@ fn compare(
         assert_eq!(k.linear_solver(), solver, "{name}: {:?}", k.fallback());
         k.assemble(&values).expect("assembly");
         let inertia = k.factor().expect("factor");
+        let complete = inertia.positive + inertia.negative + inertia.zero == k.dim();
         let mut rhs: Vec<f64> = (0..k.dim()).map(|i| (0.37 * i as f64).sin()).collect();
-        let report = (inertia.zero == 0).then(|| k.solve(&mut rhs, refine).expect("solve"));
-        results.push((inertia, report, rhs, k.expected_inertia()));
+        let solves = complete && inertia.zero == 0;
+        let report = solves.then(|| k.solve(&mut rhs, refine).expect("solve"));
+        results.push((inertia, report, rhs, k.expected_inertia(), complete));
     }
     let (faer, stage) = (&results[0], &results[1]);
-    assert_eq!(
-        faer.0, stage.0,
-        "{name}, delta_w {dw}, sigma {sigma}: inertia"
-    );
+    if stage.4 {
+        assert_eq!(
+            faer.0, stage.0,
+            "{name}, delta_w {dw}, sigma {sigma}: inertia"
+        );
+    } else {
+        // Stopped early (delta_c > 0): only where faer counts more negative eigenvalues than
+        // constraints.
+        assert!(
+            stage.0.zero == 0 && faer.0.negative > faer.3.negative,
+            "{name}, delta_w {dw}, sigma {sigma}: stopped at {:?}, faer {:?}",
+            stage.0,
+            faer.0
+        );
+    }
     if let (Some(a), Some(b)) = (faer.1, stage.1) {
         assert!(
             b.residual_ratio <= 1e-14,

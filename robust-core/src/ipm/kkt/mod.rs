@@ -604,14 +604,17 @@ impl KktSystem {
         } else {
             Some(self.gather.fill(&mut self.values, entry))
         };
-        if let Backend::Banded(band) = &mut self.solver {
-            // The constraint rows' diagonal is `-delta_c - shift`, and every shift `a^2 / d`
-            // is at least zero while the condensed pivots `d` are positive.
-            let pivots_positive = self
-                .condensed
-                .as_ref()
-                .is_none_or(|c| c.positive == c.pivot.len());
-            band.set_watching(self.r == 0 && v.delta_c > 0.0 && pivots_positive);
+        // The constraint rows' diagonal is `-delta_c - shift`, and every shift `a^2 / d` is at
+        // least zero while the condensed pivots `d` are positive.
+        let pivots_positive = self
+            .condensed
+            .as_ref()
+            .is_none_or(|c| c.positive == c.pivot.len());
+        let rows_negative = self.r == 0 && v.delta_c > 0.0 && pivots_positive;
+        match &mut self.solver {
+            Backend::Banded(band) => band.set_watching(rows_negative),
+            Backend::Structured(stage) => stage.set_stop_early(rows_negative),
+            Backend::Faer(_) => {}
         }
         if self.r > 0 {
             let (vm, km) = v.low_rank.ok_or(LinsolveError::WrongLength {
@@ -636,10 +639,10 @@ impl KktSystem {
         Ok(())
     }
 
-    /// Factors the assembled matrix; the inertia counts the condensed pivots. On the band path
-    /// with `delta_c > 0` (the constraint rows' diagonal then negative) and no low-rank block,
-    /// the factorisation stops at the first stage boundary where its pivots show more negative
-    /// eigenvalues than constraints: the inertia is then that of the pivots taken (short of
+    /// Factors the assembled matrix; the inertia counts the condensed pivots. On the band and
+    /// the stage paths with `delta_c > 0` (the constraint rows' diagonal then negative) and no
+    /// low-rank block, the factorisation stops at the first stage boundary where its pivots
+    /// show more negative eigenvalues than constraints: the inertia is then that of the pivots taken (short of
     /// [`Self::dim`], never [`Self::expected_inertia`]), the matrix needs a larger `delta_w`,
     /// and the factor cannot solve. An inertia correction's failed attempts cost little so.
     pub fn factor(&mut self) -> Result<Inertia, LinsolveError> {

@@ -88,6 +88,11 @@ pub trait StageFactorization: SymmetricFactorization + Send + fmt::Debug {
     fn set_roles(&mut self, roles: Vec<StageRole>);
     /// One line for the solver's log: what factors the KKT matrix.
     fn describe(&self) -> String;
+    /// Whether the next factorisations may stop as soon as their pivots show more negative
+    /// eigenvalues than constraint rows (the caller's promise: the rows' diagonal, `-delta_c`
+    /// with the condensed slacks' shifts, is negative). The inertia is then short of the
+    /// dimension, and the factor cannot solve. Off unless set.
+    fn set_stop_early(&mut self, on: bool);
 }
 
 /// A problem's offer of a stage-structured KKT factorisation: the roles of its variables and
@@ -250,8 +255,20 @@ pub struct StageLdlt<const NX: usize, const NU: usize> {
     zw_cur: Vec<f64>,
     y: Vec<f64>,
     t: Vec<f64>,
+    /// Stop at a stage whose pivots show the inertia wrong ([`StageFactorization::set_stop_early`]).
+    stop_early: bool,
     analysed: bool,
     factored: bool,
+}
+
+/// Why the recursion ended before the border.
+#[derive(Debug, Clone, Copy)]
+enum Halt {
+    /// A singular pivot block, with the pivots counted before it.
+    Singular(Inertia),
+    /// More negative pivots than constraint rows eliminated (the inertia is wrong whatever
+    /// follows), with the pivots counted so far.
+    WrongInertia(Inertia),
 }
 
 impl<const NX: usize, const NU: usize> fmt::Debug for StageLdlt<NX, NU> {
@@ -309,6 +326,7 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
             zw_cur: Vec::new(),
             y: Vec::new(),
             t: Vec::new(),
+            stop_early: false,
             analysed: false,
             factored: false,
         }
@@ -549,9 +567,22 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
         true
     }
 
+    /// Whether the pivots taken down to stage `k` (its rows, `u_k`, and every later stage's
+    /// variables and rows) show more negative eigenvalues than constraint rows: then the
+    /// matrix needs a larger `delta_w`, whatever the rest gives. With the rows' diagonal `D`
+    /// negative and `K = [H J^T; J D]`, `K` has `m + neg(H + J^T |D|^-1 J)` negative
+    /// eigenvalues (Haynsworth); every row with an entry in an eliminated variable is
+    /// eliminated here, so the eliminated block's pivots are `m_B + neg(M_B)` negative with
+    /// `M_B` a principal submatrix of `H + J^T |D|^-1 J`, and more than `m_B` mean the
+    /// whole has more than `m` (as the band's early stop, `BandLdlt::watch_negative_rows`).
+    fn wrong_so_far(&self, k: usize, inertia: &Inertia) -> bool {
+        let rows = self.row_start[self.horizon + 1] - self.row_start[k];
+        inertia.negative > rows + NX * (self.horizon - k)
+    }
+
     /// The numeric factorisation after the scatter: the recursion of the module's
-    /// documentation. `None` at a singular pivot block, with the pivots counted so far.
-    fn recursion(&mut self) -> Result<Inertia, Inertia> {
+    /// documentation; why it ended early, with the pivots counted so far.
+    fn recursion(&mut self) -> Result<Inertia, Halt> {
         let (n_st, nw, nz) = (self.horizon, self.nw, NX + NU);
         let o = self.off;
         let mut inertia = Inertia::default();
@@ -559,13 +590,16 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
             .copy_from_slice(&self.blocks[self.ww_at..self.ww_at + nw * nw]);
         // 1. The slacks, condensed into their rows' pivots.
         self.row_pivot.fill(0.0);
+        // The early stop's argument needs the slacks' pivots positive (see `wrong_so_far`).
+        let mut watch = self.stop_early;
         for t in 0..self.slacks.len() {
             let s = self.slacks[t];
             let (d, a) = (self.blocks[s.at], self.blocks[s.at + 1]);
             if d == 0.0 || !d.is_finite() {
-                return Err(inertia);
+                return Err(Halt::Singular(inertia));
             }
             count(&mut inertia, d);
+            watch &= d > 0.0;
             self.row_pivot[s.row] -= a * a / d;
         }
         // 2. Stage N: x_N's block and the terminal rows.
@@ -582,7 +616,7 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
             }
         }
         if !self.eliminate_rows(n_st, &mut h, &mut inertia) {
-            return Err(inertia);
+            return Err(Halt::Singular(inertia));
         }
         let mut p = symmetric(h.0);
         for g in 0..nw {
@@ -600,24 +634,27 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
             self.zw_cur
                 .copy_from_slice(&self.blocks[base + o.zw..base + o.zw + nz * nw]);
             if !self.eliminate_rows(k, &mut h, &mut inertia) {
-                return Err(inertia);
+                return Err(Halt::Singular(inertia));
             }
             // 3. The pair (x_{k+1}, lambda_{k+1}).
             let Some(pair) = self.eliminate_pair(k, &p, &mut h) else {
-                return Err(inertia);
+                return Err(Halt::Singular(inertia));
             };
             add(&mut inertia, pair);
             // 4. u_k.
             let Some(ru) = self.eliminate_control(k, &mut h) else {
-                return Err(inertia);
+                return Err(Halt::Singular(inertia));
             };
             add(&mut inertia, ru);
             p = symmetric(h.0);
+            if watch && self.wrong_so_far(k, &inertia) {
+                return Err(Halt::WrongInertia(inertia));
+            }
         }
         // 5. x_0, then the border.
         self.p0 = p;
         let Some(p0) = dense::factor(self.p0.as_mut_slice(), NX, &mut self.p0_swap) else {
-            return Err(inertia);
+            return Err(Halt::Singular(inertia));
         };
         add(&mut inertia, p0);
         self.pw0.copy_from_slice(&self.pw_cur);
@@ -633,7 +670,7 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
         if nw > 0 {
             symmetrise(&mut self.sww, nw);
             let Some(s) = dense::factor(&mut self.sww, nw, &mut self.sww_swap) else {
-                return Err(inertia);
+                return Err(Halt::Singular(inertia));
             };
             add(&mut inertia, s);
         }
@@ -1139,10 +1176,11 @@ impl<const NX: usize, const NU: usize> SymmetricFactorization for StageLdlt<NX, 
                 self.factored = true;
                 Ok(inertia)
             }
-            Err(mut taken) => {
+            Err(Halt::Singular(mut taken)) => {
                 taken.zero = 1;
                 Ok(taken)
             }
+            Err(Halt::WrongInertia(taken)) => Ok(taken),
         }
     }
 
@@ -1175,6 +1213,10 @@ impl<const NX: usize, const NU: usize> StageFactorization for StageLdlt<NX, NU> 
         self.roles = roles;
         self.analysed = false;
         self.factored = false;
+    }
+
+    fn set_stop_early(&mut self, on: bool) {
+        self.stop_early = on;
     }
 
     fn describe(&self) -> String {

@@ -375,3 +375,63 @@ fn uneven_dynamics_diagonals_take_the_general_pair_block() {
         }
     }
 }
+
+/// The case factored twice, without and with the early stop: both inertias, the dense
+/// matrix's, the constraint rows and the dimension.
+fn factor_stopping_early<const NX: usize, const NU: usize>(
+    seed: u64,
+    s: Shape,
+) -> (Inertia, Inertia, Inertia, usize, usize) {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let (dim, e, roles) = case::<NX, NU>(&mut rng, s);
+    let (pattern, values) = setup(dim, &e);
+    let mut f = StageLdlt::<NX, NU>::new(s.horizon, s.border);
+    f.set_roles(roles);
+    f.analyze(&pattern, &Ordering::default()).unwrap();
+    let full = f.factor(&values).unwrap();
+    f.set_stop_early(true);
+    let early = f.factor(&values).unwrap();
+    let truth = eigen_inertia(&dense(dim, &e));
+    (full, early, truth, roles_rows(&f.roles), dim)
+}
+
+#[test]
+fn the_early_stop_ends_only_factorisations_of_a_wrong_inertia() {
+    // The rows' diagonal is negative (delta_c > 0), as the early stop needs. A right inertia
+    // is counted in full; a wrong one may stop short of the dimension, where it shows more
+    // negative pivots than the constraint rows taken: the count is not the right one, which
+    // is all an inertia correction asks.
+    let (mut wrong, mut stopped) = (0, 0);
+    for seed in 0..40 {
+        for definite in [true, false] {
+            let s = Shape {
+                horizon: 12,
+                definite,
+                rows: 2,
+                ..BASE
+            };
+            let (full, early, truth, rows, dim) = factor_stopping_early::<2, 1>(seed, s);
+            assert_eq!(full, truth, "seed {seed}");
+            let taken = early.positive + early.negative + early.zero;
+            if truth.negative == rows && truth.zero == 0 {
+                assert_eq!(early, full, "seed {seed}: a right inertia in full");
+            } else {
+                wrong += 1;
+                let right = Inertia {
+                    positive: dim - rows,
+                    negative: rows,
+                    zero: 0,
+                };
+                assert_ne!(early, right, "seed {seed}");
+                if taken < dim {
+                    stopped += 1;
+                    assert_eq!(early.zero, 0, "seed {seed}: stopped, not singular");
+                }
+            }
+        }
+    }
+    assert!(
+        wrong > 20 && stopped > wrong / 2,
+        "{stopped} of {wrong} stopped early"
+    );
+}
