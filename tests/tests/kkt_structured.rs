@@ -11,20 +11,17 @@
 use robust_core::ipm::kkt::{KktOptions, KktSystem, KktValues, Refinement};
 use robust_core::ipm::{Observer, Settings, Status};
 use robust_core::linalg::{
-    AUTO_STRUCTURED_MAX_DIM, LinearSolver, LinsolveError, StageFactorization, StageRole,
+    AUTO_STRUCTURED_MAX_DIM, LinearSolver, LinsolveError, StageFactorization, StageLdlt, StageRole,
+    StructuredKkt,
 };
 use robust_core::nlp::NlpProblem;
 use robust_core::transcription::{RobustForm, solve_trajectory};
 use robust_core::{Model, ModelVisitor};
 use robust_tests::kkt::{Ellipse, RealKkt, real_kkt};
 
-/// The stage factorisation `nlp` offers, with the roles of [`real_kkt`]'s layout: the
-/// variables, one slack per inequality row in row order, the rows.
-fn offer<P: NlpProblem>(
-    nlp: &P,
-    kkt: &RealKkt,
-) -> Result<Box<dyn StageFactorization>, LinsolveError> {
-    let s = nlp.structured_kkt()?;
+/// The roles of [`real_kkt`]'s layout: the variables, one slack per inequality row in row
+/// order, the rows.
+fn roles<P: NlpProblem>(nlp: &P, kkt: &RealKkt, s: &StructuredKkt) -> Vec<StageRole> {
     let (mut lo, mut hi) = (vec![0.0; kkt.m], vec![0.0; kkt.m]);
     nlp.constraint_bounds(&mut lo, &mut hi);
     let mut roles = s.variables.clone();
@@ -35,9 +32,37 @@ fn offer<P: NlpProblem>(
     }
     roles.extend(&s.rows);
     assert_eq!(roles.len(), kkt.n + kkt.m);
+    roles
+}
+
+/// The stage factorisation `nlp` offers, with the roles of [`real_kkt`]'s layout.
+fn offer<P: NlpProblem>(
+    nlp: &P,
+    kkt: &RealKkt,
+) -> Result<Box<dyn StageFactorization>, LinsolveError> {
+    let s = nlp.structured_kkt()?;
+    let roles = roles(nlp, kkt, &s);
     let mut f = s.factorization;
     f.set_roles(roles);
     Ok(f)
+}
+
+/// [`offer`] with the stages in two segments joined at `N / 2` whatever the size (the
+/// offered factorisation splits long horizons only).
+fn offer_split<P: NlpProblem, const NX: usize, const NU: usize>(
+    nlp: &P,
+    kkt: &RealKkt,
+    horizon: usize,
+) -> Box<dyn StageFactorization> {
+    let s = nlp.structured_kkt().expect("a covered form");
+    let border = s
+        .variables
+        .iter()
+        .filter(|r| matches!(r, StageRole::Border { .. }))
+        .count();
+    let mut f = StageLdlt::<NX, NU>::new(horizon, border).with_split_min_rows(0);
+    f.set_roles(roles(nlp, kkt, &s));
+    Box::new(f)
 }
 
 fn pendulum(
@@ -184,6 +209,80 @@ fn stage_backend_matches_faer_on_transcription_kkt_matrices() {
         wrong_inertia > 0 && wrong_inertia < cases,
         "{wrong_inertia} of {cases} with the wrong inertia"
     );
+}
+
+/// Two segments joined at `x_{N/2}` on the transcription's KKT matrices: faer's inertia
+/// and solution, as one sweep gives them, right and wrong inertias alike.
+#[test]
+fn two_segments_match_faer_as_one_sweep_does() {
+    let mut wrong_inertia = 0;
+    for form in [
+        RobustForm::Objective,
+        RobustForm::Constraint,
+        RobustForm::Off,
+    ] {
+        for seed in 0..3 {
+            let mut nlp = pendulum(form, 20);
+            let kkt = real_kkt(&mut nlp, seed);
+            for (dw, sigma) in [(0.0, 1e-3), (0.0, 1e-2), (1.0, 1.0), (1e-4, 1e2)] {
+                let name = format!("pendulum {form:?}, seed {seed}");
+                let one = offer(&nlp, &kkt).expect("a covered form");
+                let one_right = compare(&name, &kkt, one, dw, sigma);
+                let two = offer_split::<_, 2, 1>(&nlp, &kkt, 20);
+                let two_right = compare(&format!("{name}, split"), &kkt, two, dw, sigma);
+                assert_eq!(one_right, two_right, "{name}");
+                wrong_inertia += usize::from(!two_right);
+            }
+        }
+    }
+    assert!(wrong_inertia > 0, "no case with a wrong inertia");
+}
+
+/// The split point is fixed by the horizon, never by the threads: one thread gives the
+/// bits of two, in the factorisation's inertia and in a refined solve.
+#[test]
+fn two_segments_give_the_same_bits_on_one_thread_and_on_two() {
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .expect("a pool");
+        pool.install(|| {
+            let mut nlp = pendulum(RobustForm::Objective, 40);
+            let kkt = real_kkt(&mut nlp, 1);
+            let stage = offer_split::<_, 2, 1>(&nlp, &kkt, 40);
+            let options = KktOptions {
+                linear_solver: LinearSolver::Structured,
+                ..KktOptions::default()
+            };
+            let mut k =
+                KktSystem::with_structure(&kkt.shape(), &options, || Ok(stage)).expect("analysis");
+            assert!(k.describe().contains("two segments"), "{}", k.describe());
+            let diag: Vec<f64> = (0..kkt.n).map(|i| 1.0 + (i % 5) as f64).collect();
+            k.assemble(&KktValues {
+                hessian: &kkt.hv,
+                diagonal: &diag,
+                jacobian: &kkt.jv,
+                delta_w: 1.0,
+                delta_c: 1e-8,
+                low_rank: None,
+            })
+            .expect("assembly");
+            let inertia = k.factor().expect("factor");
+            let mut rhs: Vec<f64> = (0..k.dim()).map(|i| (0.37 * i as f64).sin()).collect();
+            let refine = Refinement {
+                min_steps: 1,
+                max_steps: 5,
+                residual_ratio_max: 1e-14,
+            };
+            k.solve(&mut rhs, refine).expect("solve");
+            let bits: Vec<u64> = rhs.iter().map(|v| v.to_bits()).collect();
+            (inertia, k.expected_inertia(), bits)
+        })
+    };
+    let (one, two) = (run(1), run(2));
+    assert_eq!(one.0, one.1, "a right inertia");
+    assert_eq!(one, two);
 }
 
 /// `auto` takes the offered stage factorisation below `AUTO_STRUCTURED_MAX_DIM` rows and the

@@ -25,15 +25,18 @@
 //! [`SymmetricFactorization::analyze`]: factorisation and solves do not allocate.
 
 pub(crate) mod dense;
+mod lower;
 
 use std::fmt;
 
 use nalgebra::{SMatrix, SVector};
 
+use super::band::SPLIT_MIN_ROWS;
 use super::factor::{Inertia, LinsolveError, SymmetricFactorization};
 use super::ordering::Ordering;
 use super::pattern::SymmetricPattern;
 use super::vector::all_finite;
+use lower::Lower;
 
 /// What one index of the KKT matrix is, for the stage factorisation.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -151,6 +154,10 @@ type StageBlock<const NX: usize, const NU: usize> = (
 /// No destination in the block storage.
 const NONE: u32 = u32::MAX;
 
+/// Marks a destination in the lower segment's storage (a split factorisation's stages
+/// before the separator).
+const LOW: usize = 1 << 31;
+
 /// A row of one stage: its KKT index and where its coefficients start in the block storage
 /// (`NX` state, `NU` control, `nw` border coefficients, then its diagonal).
 #[derive(Debug, Clone, Copy)]
@@ -169,7 +176,7 @@ struct SlackAt {
 }
 
 /// The offsets of one stage's blocks in the block storage (column-major each).
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, Default)]
 struct StageOffsets {
     q: usize,
     s: usize,
@@ -226,8 +233,9 @@ pub struct StageLdlt<const NX: usize, const NU: usize> {
     /// Per slot of the pattern, up to two places in `blocks` its value is added to.
     scatter: Vec<[u32; 2]>,
     off: StageOffsets,
-    /// The matrix's blocks: stage `k`'s at `k * off.len` (`k = 0..=N`), then the rows, the
-    /// slacks, the border's own block.
+    /// The matrix's blocks: stage `k`'s at `(k - m) * off.len` (`k = m..=N`, `m` the
+    /// separator stage), then those stages' rows, the slacks, the border's own block (the
+    /// lower segment's stages and rows are in its own storage).
     blocks: Vec<f64>,
     ww_at: usize,
     /// The factors: per stage the pair block's factorisation and exchanges, the border
@@ -257,6 +265,12 @@ pub struct StageLdlt<const NX: usize, const NU: usize> {
     t: Vec<f64>,
     /// Stop at a stage whose pivots show the inertia wrong ([`StageFactorization::set_stop_early`]).
     stop_early: bool,
+    /// KKT rows from which the stages are split in two segments, and the separator stage
+    /// `m` (0: one sweep). The lower segment, stages `0..m`, factored forward on a second
+    /// thread while the backward recursion takes stages `m..=N`.
+    split_min_rows: usize,
+    split: usize,
+    low: Option<Lower<NX, NU>>,
     analysed: bool,
     factored: bool,
 }
@@ -327,9 +341,21 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
             y: Vec::new(),
             t: Vec::new(),
             stop_early: false,
+            split_min_rows: SPLIT_MIN_ROWS,
+            split: 0,
+            low: None,
             analysed: false,
             factored: false,
         }
+    }
+
+    /// The factorisation that splits its stages in two segments from `rows` KKT rows on (the
+    /// default is the band's [`SPLIT_MIN_ROWS`]): `0` always splits a horizon of two stages or
+    /// more, `usize::MAX` never does. The split point, stage `N / 2`, depends on the horizon
+    /// alone: one thread gives the same bits as two.
+    pub fn with_split_min_rows(mut self, rows: usize) -> Self {
+        self.split_min_rows = rows;
+        self
     }
 
     /// Where every index is: fills the index maps and the stage rows from the roles.
@@ -392,20 +418,30 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
         }
         let stage_len = self.off.len;
         let row_len = NX + NU + nw + 1;
-        let rows0 = (n_st + 1) * stage_len;
+        let split = n_st >= 2 && self.dim >= self.split_min_rows;
+        self.split = if split { n_st / 2 } else { 0 };
+        // The backward recursion's stages from the separator's on, then its rows.
+        let rows0 = (n_st + 1 - self.split) * stage_len;
+        // The lower segment's rows go to its own storage, after its stage blocks.
+        let low_rows = self.row_start[self.split];
+        let low_rows0 = self.split * stage_len;
         self.rows = row_stage
             .iter()
             .enumerate()
             .map(|(r, &(_, index))| StageRowAt {
                 index,
-                at: rows0 + r * row_len,
+                at: if r < low_rows {
+                    LOW | (low_rows0 + r * row_len)
+                } else {
+                    rows0 + (r - low_rows) * row_len
+                },
             })
             .collect();
         let mut number = vec![unset; self.roles.len()];
         for (r, row) in self.rows.iter().enumerate() {
             number[row.index] = r;
         }
-        let slacks0 = rows0 + self.rows.len() * row_len;
+        let slacks0 = rows0 + (self.rows.len() - low_rows) * row_len;
         self.slacks = Vec::with_capacity(slack_rows.len());
         for (t, &(index, row)) in slack_rows.iter().enumerate() {
             let r = number.get(row).copied().unwrap_or(unset);
@@ -420,6 +456,23 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
         }
         self.ww_at = slacks0 + 2 * self.slacks.len();
         self.blocks = vec![0.0; self.ww_at + nw * nw];
+        self.low = (self.split > 0).then(|| {
+            let m = self.split;
+            let rows = self.rows[..low_rows]
+                .iter()
+                .map(|r| StageRowAt {
+                    index: r.index,
+                    at: r.at & !LOW,
+                })
+                .collect();
+            let maps = (
+                &self.x_at[..],
+                &self.u_at[..],
+                &self.dyn_at[..],
+                &self.w_at[..],
+            );
+            Lower::new(m, self.off, rows, self.row_start[..=m].to_vec(), maps)
+        });
         Ok(())
     }
 
@@ -428,7 +481,14 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
         use StageRole::*;
         let (nz, nw) = (NX + NU, self.nw);
         let o = self.off;
-        let stage = |k: usize| k * o.len;
+        let m = self.split;
+        let stage = |k: usize| {
+            if k < m {
+                LOW | (k * o.len)
+            } else {
+                (k - m) * o.len
+            }
+        };
         let pair = |at: usize, i: usize, j: usize, rows: usize| {
             let (a, b) = (at + i + j * rows, at + j + i * rows);
             [a as u32, if a == b { NONE } else { b as u32 }]
@@ -500,7 +560,8 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
 
     /// The factor storage and the scratch, sized once.
     fn allocate(&mut self) {
-        let (n_st, nw, nz) = (self.horizon, self.nw, NX + NU);
+        // The backward recursion's stages: from the separator's on.
+        let (n_st, nw, nz) = (self.horizon - self.split, self.nw, NX + NU);
         self.pair = vec![0.0; n_st * 4 * NX * NX];
         self.pair_swap = vec![0; n_st * 2 * NX];
         self.fast = vec![None; n_st];
@@ -536,35 +597,15 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
         h: &mut StageBlock<NX, NU>,
         inertia: &mut Inertia,
     ) -> bool {
-        let (nz, nw) = (NX + NU, self.nw);
-        for r in self.row_start[k]..self.row_start[k + 1] {
-            let at = self.rows[r].at;
-            let e = self.blocks[at + nz + nw] + self.row_pivot[r];
-            if e == 0.0 || !e.is_finite() {
-                return false;
-            }
-            self.row_pivot[r] = e;
-            count(inertia, e);
-            let inv = 1.0 / e;
-            let cx: SVector<f64, NX> = self.vec_at(at);
-            let cu: SVector<f64, NU> = self.vec_at(at + NX);
-            let (sx, su) = (cx * inv, cu * inv);
-            h.0 -= sx * cx.transpose();
-            h.1 -= su * cx.transpose();
-            h.2 -= su * cu.transpose();
-            let cz = &self.blocks[at..at + nz];
-            let cw = &self.blocks[at + nz..at + nz + nw];
-            for g in 0..nw {
-                let sg = cw[g] * inv;
-                for i in 0..nz {
-                    self.zw_cur[i + g * nz] -= cz[i] * sg;
-                }
-                for h2 in 0..nw {
-                    self.sww[h2 + g * nw] -= cw[h2] * sg;
-                }
-            }
-        }
-        true
+        let rows = self.row_start[k]..self.row_start[k + 1];
+        eliminate_rows(
+            &self.blocks,
+            &self.rows[rows.clone()],
+            &mut self.row_pivot[rows],
+            h,
+            (&mut self.zw_cur, &mut self.sww, self.nw),
+            inertia,
+        )
     }
 
     /// Whether the pivots taken down to stage `k` (its rows, `u_k`, and every later stage's
@@ -581,10 +622,10 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
     }
 
     /// The numeric factorisation after the scatter: the recursion of the module's
-    /// documentation; why it ended early, with the pivots counted so far.
-    fn recursion(&mut self) -> Result<Inertia, Halt> {
-        let (n_st, nw, nz) = (self.horizon, self.nw, NX + NU);
-        let o = self.off;
+    /// documentation, with the lower segment `low` (a split factorisation's stages `0..m`)
+    /// on a second thread; why it ended early, with the pivots counted so far.
+    fn recursion(&mut self, low: Option<&mut Lower<NX, NU>>) -> Result<Inertia, Halt> {
+        let nw = self.nw;
         let mut inertia = Inertia::default();
         self.sww
             .copy_from_slice(&self.blocks[self.ww_at..self.ww_at + nw * nw]);
@@ -602,8 +643,40 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
             watch &= d > 0.0;
             self.row_pivot[s.row] -= a * a / d;
         }
+        // 2.-4. The stages, in one sweep or in two segments joined at x_m.
+        let Some(low) = low else {
+            let p = self.sweep(inertia, watch)?;
+            return self.separator(p.0, p.1);
+        };
+        let shifts = low.row_pivot.len();
+        low.row_pivot.copy_from_slice(&self.row_pivot[..shifts]);
+        let (top, bottom) = rayon::join(|| self.sweep(inertia, watch), || low.factor(watch));
+        let (p, inertia) = match (top, bottom) {
+            (Ok((p, taken)), Ok(more)) => (p, plus(taken, more)),
+            (top, bottom) => return Err(joined(top.map(|(_, i)| i), bottom)),
+        };
+        for (pw, more) in self.pw_cur.iter_mut().zip(&low.pwf) {
+            *pw += more;
+        }
+        for (s, more) in self.sww.iter_mut().zip(&low.sww) {
+            *s += more;
+        }
+        self.separator(symmetric(p + low.pf), inertia)
+    }
+
+    /// The backward recursion from stage `N` down to the separator stage `m` (0 for one
+    /// sweep), after the slacks' pivots `inertia`: the separator state's block (its border
+    /// coupling in `pw_cur`) and the pivots counted; with `watch`, it stops at the first stage
+    /// whose pivots show the inertia wrong.
+    fn sweep(
+        &mut self,
+        mut inertia: Inertia,
+        watch: bool,
+    ) -> Result<(SMatrix<f64, NX, NX>, Inertia), Halt> {
+        let (n_st, nw, nz) = (self.horizon, self.nw, NX + NU);
+        let o = self.off;
         // 2. Stage N: x_N's block and the terminal rows.
-        let base = n_st * o.len;
+        let base = (n_st - self.split) * o.len;
         let mut h = (
             self.mat::<NX, NX>(base + o.q),
             SMatrix::<f64, NU, NX>::zeros(),
@@ -624,8 +697,8 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
                 self.pw_cur[i + g * NX] = self.zw_cur[i + g * nz];
             }
         }
-        for k in (0..n_st).rev() {
-            let base = k * o.len;
+        for k in (self.split..n_st).rev() {
+            let base = (k - self.split) * o.len;
             let mut h = (
                 self.mat::<NX, NX>(base + o.q),
                 self.mat::<NU, NX>(base + o.s),
@@ -651,7 +724,17 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
                 return Err(Halt::WrongInertia(inertia));
             }
         }
-        // 5. x_0, then the border.
+        Ok((p, inertia))
+    }
+
+    /// The last step: the separator state `x_m` (`x_0` for one sweep) with its block `p`,
+    /// then the border's Schur complement; the inertia with theirs added.
+    fn separator(
+        &mut self,
+        p: SMatrix<f64, NX, NX>,
+        mut inertia: Inertia,
+    ) -> Result<Inertia, Halt> {
+        let nw = self.nw;
         self.p0 = p;
         let Some(p0) = dense::factor(self.p0.as_mut_slice(), NX, &mut self.p0_swap) else {
             return Err(Halt::Singular(inertia));
@@ -686,14 +769,15 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
         p: &SMatrix<f64, NX, NX>,
         h: &mut StageBlock<NX, NU>,
     ) -> Option<Inertia> {
+        let j = k - self.split;
         let (nw, nz, n2) = (self.nw, NX + NU, 2 * NX);
         let o = self.off;
-        let base = k * o.len;
+        let base = (k - self.split) * o.len;
         let c: SMatrix<f64, NX, NX> = self.mat(base + o.c);
         let a: SMatrix<f64, NX, NX> = self.mat(base + o.a);
         let b: SMatrix<f64, NX, NU> = self.mat(base + o.b);
         let e: SVector<f64, NX> = self.vec_at(base + o.e);
-        self.fast[k] = None;
+        self.fast[j] = None;
         let delta = -e[0];
         if delta >= 0.0
             && e.iter().all(|&v| v == e[0])
@@ -701,7 +785,7 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
         {
             return self.eliminate_pair_fast(k, p, h, (a, b, g), delta);
         }
-        let m = &mut self.pair[k * n2 * n2..(k + 1) * n2 * n2];
+        let m = &mut self.pair[j * n2 * n2..(j + 1) * n2 * n2];
         for j in 0..NX {
             for i in 0..NX {
                 m[i + j * n2] = p[(i, j)];
@@ -710,10 +794,10 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
                 m[NX + i + (NX + j) * n2] = if i == j { e[i] } else { 0.0 };
             }
         }
-        let swap = &mut self.pair_swap[k * n2..(k + 1) * n2];
+        let swap = &mut self.pair_swap[j * n2..(j + 1) * n2];
         let inertia = dense::factor(m, n2, swap)?;
-        let (m, swap) = (&self.pair[k * n2 * n2..(k + 1) * n2 * n2], &*swap);
-        self.pw[k * NX * nw..(k + 1) * NX * nw].copy_from_slice(&self.pw_cur);
+        let (m, swap) = (&self.pair[j * n2 * n2..(j + 1) * n2 * n2], &*swap);
+        self.pw[j * NX * nw..(j + 1) * NX * nw].copy_from_slice(&self.pw_cur);
         // Y = M^-1 N, N = [[0, Pw], [D, 0]] with D = [A B]: one column per (x_k, u_k) entry,
         // then per border entry.
         let d = |i: usize, j: usize| if j < NX { a[(i, j)] } else { b[(i, j - NX)] };
@@ -772,6 +856,7 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
         ),
         delta: f64,
     ) -> Option<Inertia> {
+        let j = k - self.split;
         let (nw, nz) = (self.nw, NX + NU);
         let pt = symmetric(g.tr_mul(&(p * g)));
         let f = SMatrix::<f64, NX, NX>::identity() + pt * delta;
@@ -786,8 +871,8 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
             lx: finv * g.transpose(),
             ll: symmetric(-(finv * pt)),
         };
-        self.fast[k] = Some(inv);
-        self.pw[k * NX * nw..(k + 1) * NX * nw].copy_from_slice(&self.pw_cur);
+        self.fast[j] = Some(inv);
+        self.pw[j * NX * nw..(j + 1) * NX * nw].copy_from_slice(&self.pw_cur);
         // [H Zw; Zw^T Sww] -= N^T M^-1 N, N = [[0, Pw], [D, 0]] with D = [A B].
         let (lla, llb) = (inv.ll * a, inv.ll * b);
         h.0 -= a.tr_mul(&lla);
@@ -814,13 +899,14 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
     /// Eliminates `u_k` from stage `k`'s block `h` (then `h.0` is `P_k`) and the border
     /// coupling `zw_cur` (then `pw_cur` is `x_k`'s); `R~`'s inertia, `None` when singular.
     fn eliminate_control(&mut self, k: usize, h: &mut StageBlock<NX, NU>) -> Option<Inertia> {
+        let j = k - self.split;
         let (nw, nz) = (self.nw, NX + NU);
         let mut ru = symmetric(h.2);
         let mut swap = [0; NU];
         let inertia = dense::factor(ru.as_mut_slice(), NU, &mut swap)?;
-        self.ru[k] = ru;
-        self.ru_swap[k] = swap;
-        self.su[k] = h.1;
+        self.ru[j] = ru;
+        self.ru_swap[j] = swap;
+        self.su[j] = h.1;
         // X1 = R~^-1 S~, P = Q~ - S~^T X1.
         let mut x1 = h.1;
         for j in 0..NX {
@@ -828,7 +914,7 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
             dense::solve(ru.as_slice(), NU, &swap, col);
         }
         h.0 -= h.1.transpose() * x1;
-        let rw = &mut self.rw[k * NU * nw..(k + 1) * NU * nw];
+        let rw = &mut self.rw[j * NU * nw..(j + 1) * NU * nw];
         for g in 0..nw {
             for i in 0..NU {
                 rw[i + g * NU] = self.zw_cur[NX + i + g * nz];
@@ -859,58 +945,29 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
     /// The forward half of a solve: `b` (KKT order) becomes `L^-1 P b` blockwise, the
     /// border's entries solved.
     fn forward(&mut self, b: &mut [f64]) {
-        let (n_st, nw, n2) = (self.horizon, self.nw, 2 * NX);
-        let o = self.off;
+        let (nw, m) = (self.nw, self.split);
         for s in &self.slacks {
             let (d, a) = (self.blocks[s.at], self.blocks[s.at + 1]);
             b[self.rows[s.row].index] -= a * b[s.index] / d;
         }
-        self.rows_forward(n_st, b);
-        for k in (0..n_st).rev() {
-            self.rows_forward(k, b);
-            // The pair: t = M^-1 [b_x(k+1); b_lambda(k+1)].
-            let t = &mut self.t[..n2];
-            for i in 0..NX {
-                t[i] = b[self.x_at[(k + 1) * NX + i]];
-                t[NX + i] = b[self.dyn_at[k * NX + i]];
+        match self.low.take() {
+            Some(mut low) => {
+                // The lower segment on its own copy: its contributions to x_m and the border
+                // are collected from zero and added once it is done.
+                let own = low.own();
+                for (v, &i) in low.b[..own].iter_mut().zip(&low.kkt) {
+                    *v = b[i];
+                }
+                low.b[own..].fill(0.0);
+                rayon::join(|| self.forward_stages(b), || low.forward());
+                for (v, &i) in low.b[own..].iter().zip(&low.kkt[own..]) {
+                    b[i] += v;
+                }
+                self.low = Some(low);
             }
-            let m = &self.pair[k * n2 * n2..(k + 1) * n2 * n2];
-            pair_solve(&self.fast[k], m, &self.pair_swap[k * n2..(k + 1) * n2], t);
-            let base = k * o.len;
-            let a: SMatrix<f64, NX, NX> = self.mat(base + o.a);
-            let bm: SMatrix<f64, NX, NU> = self.mat(base + o.b);
-            let tl = SVector::<f64, NX>::from_column_slice(&self.t[NX..n2]);
-            let (dx, du) = (a.transpose() * tl, bm.transpose() * tl);
-            for i in 0..NX {
-                b[self.x_at[k * NX + i]] -= dx[i];
-            }
-            for i in 0..NU {
-                b[self.u_at[k * NU + i]] -= du[i];
-            }
-            let pw = &self.pw[k * NX * nw..(k + 1) * NX * nw];
-            for g in 0..nw {
-                let v: f64 = (0..NX).map(|i| pw[i + g * NX] * self.t[i]).sum();
-                b[self.w_at[g]] -= v;
-            }
-            // u_k: t = R~^-1 b_u.
-            let mut tu: SVector<f64, NU> = Self::gather(b, &self.u_at[k * NU..(k + 1) * NU]);
-            dense::solve(
-                self.ru[k].as_slice(),
-                NU,
-                &self.ru_swap[k],
-                tu.as_mut_slice(),
-            );
-            let dx = self.su[k].transpose() * tu;
-            for i in 0..NX {
-                b[self.x_at[k * NX + i]] -= dx[i];
-            }
-            let rw = &self.rw[k * NU * nw..(k + 1) * NU * nw];
-            for g in 0..nw {
-                let v: f64 = (0..NU).map(|i| rw[i + g * NU] * tu[i]).sum();
-                b[self.w_at[g]] -= v;
-            }
+            None => self.forward_stages(b),
         }
-        let mut t0: SVector<f64, NX> = Self::gather(b, &self.x_at[..NX]);
+        let mut t0: SVector<f64, NX> = Self::gather(b, &self.x_at[m * NX..(m + 1) * NX]);
         dense::solve(self.p0.as_slice(), NX, &self.p0_swap, t0.as_mut_slice());
         for g in 0..nw {
             let v: f64 = (0..NX).map(|i| self.pw0[i + g * NX] * t0[i]).sum();
@@ -924,6 +981,58 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
             dense::solve(&self.sww, nw, &self.sww_swap, tw);
             for g in 0..nw {
                 b[self.w_at[g]] = tw[g];
+            }
+        }
+    }
+
+    /// The forward half's backward recursion: stages `N` down to the separator's.
+    fn forward_stages(&mut self, b: &mut [f64]) {
+        let (n_st, nw, n2) = (self.horizon, self.nw, 2 * NX);
+        let o = self.off;
+        self.rows_forward(n_st, b);
+        for k in (self.split..n_st).rev() {
+            let j = k - self.split;
+            self.rows_forward(k, b);
+            // The pair: t = M^-1 [b_x(k+1); b_lambda(k+1)].
+            let t = &mut self.t[..n2];
+            for i in 0..NX {
+                t[i] = b[self.x_at[(k + 1) * NX + i]];
+                t[NX + i] = b[self.dyn_at[k * NX + i]];
+            }
+            let m = &self.pair[j * n2 * n2..(j + 1) * n2 * n2];
+            pair_solve(&self.fast[j], m, &self.pair_swap[j * n2..(j + 1) * n2], t);
+            let base = (k - self.split) * o.len;
+            let a: SMatrix<f64, NX, NX> = self.mat(base + o.a);
+            let bm: SMatrix<f64, NX, NU> = self.mat(base + o.b);
+            let tl = SVector::<f64, NX>::from_column_slice(&self.t[NX..n2]);
+            let (dx, du) = (a.transpose() * tl, bm.transpose() * tl);
+            for i in 0..NX {
+                b[self.x_at[k * NX + i]] -= dx[i];
+            }
+            for i in 0..NU {
+                b[self.u_at[k * NU + i]] -= du[i];
+            }
+            let pw = &self.pw[j * NX * nw..(j + 1) * NX * nw];
+            for g in 0..nw {
+                let v: f64 = (0..NX).map(|i| pw[i + g * NX] * self.t[i]).sum();
+                b[self.w_at[g]] -= v;
+            }
+            // u_k: t = R~^-1 b_u.
+            let mut tu: SVector<f64, NU> = Self::gather(b, &self.u_at[k * NU..(k + 1) * NU]);
+            dense::solve(
+                self.ru[j].as_slice(),
+                NU,
+                &self.ru_swap[j],
+                tu.as_mut_slice(),
+            );
+            let dx = self.su[j].transpose() * tu;
+            for i in 0..NX {
+                b[self.x_at[k * NX + i]] -= dx[i];
+            }
+            let rw = &self.rw[j * NU * nw..(j + 1) * NU * nw];
+            for g in 0..nw {
+                let v: f64 = (0..NU).map(|i| rw[i + g * NU] * tu[i]).sum();
+                b[self.w_at[g]] -= v;
             }
         }
     }
@@ -973,10 +1082,10 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
 
     /// The backward half: from the border's solution back to the slacks.
     fn backward(&mut self, b: &mut [f64]) {
-        let (n_st, nw, n2) = (self.horizon, self.nw, 2 * NX);
-        let o = self.off;
+        let (nw, m) = (self.nw, self.split);
         let w = |b: &[f64], g: usize| b[self.w_at[g]];
-        let mut v0: SVector<f64, NX> = Self::gather(b, &self.x_at[..NX]);
+        let sep = &self.x_at[m * NX..(m + 1) * NX];
+        let mut v0: SVector<f64, NX> = Self::gather(b, sep);
         for i in 0..NX {
             for g in 0..nw {
                 v0[i] -= self.pw0[i + g * NX] * w(b, g);
@@ -984,33 +1093,59 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
         }
         dense::solve(self.p0.as_slice(), NX, &self.p0_swap, v0.as_mut_slice());
         for i in 0..NX {
-            b[self.x_at[i]] = v0[i];
+            b[sep[i]] = v0[i];
         }
-        for k in 0..n_st {
+        match self.low.take() {
+            Some(mut low) => {
+                let own = low.own();
+                for (v, &i) in low.b[own..].iter_mut().zip(&low.kkt[own..]) {
+                    *v = b[i];
+                }
+                rayon::join(|| self.backward_stages(b), || low.backward());
+                for (v, &i) in low.b[..own].iter().zip(&low.kkt) {
+                    b[i] = *v;
+                }
+                self.low = Some(low);
+            }
+            None => self.backward_stages(b),
+        }
+        for s in &self.slacks {
+            let (d, a) = (self.blocks[s.at], self.blocks[s.at + 1]);
+            b[s.index] = (b[s.index] - a * b[self.rows[s.row].index]) / d;
+        }
+    }
+
+    /// The backward half's forward pass: the separator's stage up to `N`.
+    fn backward_stages(&mut self, b: &mut [f64]) {
+        let (n_st, nw, n2) = (self.horizon, self.nw, 2 * NX);
+        let o = self.off;
+        let w = |b: &[f64], g: usize| b[self.w_at[g]];
+        for k in self.split..n_st {
+            let j = k - self.split;
             let x: SVector<f64, NX> = Self::gather(b, &self.x_at[k * NX..(k + 1) * NX]);
             let mut vu: SVector<f64, NU> = Self::gather(b, &self.u_at[k * NU..(k + 1) * NU]);
-            vu -= self.su[k] * x;
-            let rw = &self.rw[k * NU * nw..(k + 1) * NU * nw];
+            vu -= self.su[j] * x;
+            let rw = &self.rw[j * NU * nw..(j + 1) * NU * nw];
             for i in 0..NU {
                 for g in 0..nw {
                     vu[i] -= rw[i + g * NU] * w(b, g);
                 }
             }
             dense::solve(
-                self.ru[k].as_slice(),
+                self.ru[j].as_slice(),
                 NU,
-                &self.ru_swap[k],
+                &self.ru_swap[j],
                 vu.as_mut_slice(),
             );
             for i in 0..NU {
                 b[self.u_at[k * NU + i]] = vu[i];
             }
             // The pair: [b_x(k+1) - Pw y_w; b_lambda - D y_z].
-            let base = k * o.len;
+            let base = (k - self.split) * o.len;
             let a: SMatrix<f64, NX, NX> = self.mat(base + o.a);
             let bm: SMatrix<f64, NX, NU> = self.mat(base + o.b);
             let dz = a * x + bm * vu;
-            let pw = &self.pw[k * NX * nw..(k + 1) * NX * nw];
+            let pw = &self.pw[j * NX * nw..(j + 1) * NX * nw];
             let t = &mut self.t[..n2];
             for i in 0..NX {
                 let mut v = b[self.x_at[(k + 1) * NX + i]];
@@ -1020,8 +1155,8 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
                 t[i] = v;
                 t[NX + i] = b[self.dyn_at[k * NX + i]] - dz[i];
             }
-            let m = &self.pair[k * n2 * n2..(k + 1) * n2 * n2];
-            pair_solve(&self.fast[k], m, &self.pair_swap[k * n2..(k + 1) * n2], t);
+            let m = &self.pair[j * n2 * n2..(j + 1) * n2 * n2];
+            pair_solve(&self.fast[j], m, &self.pair_swap[j * n2..(j + 1) * n2], t);
             for i in 0..NX {
                 b[self.x_at[(k + 1) * NX + i]] = t[i];
                 b[self.dyn_at[k * NX + i]] = t[NX + i];
@@ -1029,11 +1164,50 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
             self.rows_backward(k, b);
         }
         self.rows_backward(n_st, b);
-        for s in &self.slacks {
-            let (d, a) = (self.blocks[s.at], self.blocks[s.at + 1]);
-            b[s.index] = (b[s.index] - a * b[self.rows[s.row].index]) / d;
+    }
+}
+
+/// Eliminates the stage rows `rows` (coefficients in `blocks`; `row_pivot` holds their
+/// condensed slacks' shifts and receives their pivots) into a stage's Hessian block `h`, its
+/// border coupling `zw` (`(NX + NU) x nw`) and the border's block `sww`; counts their pivots.
+/// `false` at a zero pivot.
+fn eliminate_rows<const NX: usize, const NU: usize>(
+    blocks: &[f64],
+    rows: &[StageRowAt],
+    row_pivot: &mut [f64],
+    h: &mut StageBlock<NX, NU>,
+    (zw, sww, nw): (&mut [f64], &mut [f64], usize),
+    inertia: &mut Inertia,
+) -> bool {
+    let nz = NX + NU;
+    for (row, pivot) in rows.iter().zip(row_pivot) {
+        let at = row.at;
+        let e = blocks[at + nz + nw] + *pivot;
+        if e == 0.0 || !e.is_finite() {
+            return false;
+        }
+        *pivot = e;
+        count(inertia, e);
+        let inv = 1.0 / e;
+        let cx = SVector::<f64, NX>::from_column_slice(&blocks[at..at + NX]);
+        let cu = SVector::<f64, NU>::from_column_slice(&blocks[at + NX..at + nz]);
+        let (sx, su) = (cx * inv, cu * inv);
+        h.0 -= sx * cx.transpose();
+        h.1 -= su * cx.transpose();
+        h.2 -= su * cu.transpose();
+        let cz = &blocks[at..at + nz];
+        let cw = &blocks[at + nz..at + nz + nw];
+        for g in 0..nw {
+            let sg = cw[g] * inv;
+            for i in 0..nz {
+                zw[i + g * nz] -= cz[i] * sg;
+            }
+            for h2 in 0..nw {
+                sww[h2 + g * nw] -= cw[h2] * sg;
+            }
         }
     }
+    true
 }
 
 /// Column `g` of the column-major `R x nw` block `m`.
@@ -1067,6 +1241,27 @@ fn count(inertia: &mut Inertia, d: f64) {
     } else {
         inertia.negative += 1;
     }
+}
+
+/// Why a split factorisation ended when one segment or both did: the pivots of both, and
+/// a wrong inertia if either showed one.
+fn joined(a: Result<Inertia, Halt>, b: Result<Inertia, Halt>) -> Halt {
+    let part = |r| match r {
+        Ok(i) | Err(Halt::Singular(i)) => (i, false),
+        Err(Halt::WrongInertia(i)) => (i, true),
+    };
+    let ((a, wrong_a), (b, wrong_b)) = (part(a), part(b));
+    if wrong_a || wrong_b {
+        Halt::WrongInertia(plus(a, b))
+    } else {
+        Halt::Singular(plus(a, b))
+    }
+}
+
+/// The sum of two pivot counts.
+fn plus(mut a: Inertia, b: Inertia) -> Inertia {
+    add(&mut a, b);
+    a
 }
 
 fn add(inertia: &mut Inertia, more: Inertia) {
@@ -1130,9 +1325,9 @@ impl<const NX: usize, const NU: usize> SymmetricFactorization for StageLdlt<NX, 
         for (t, s) in self.slacks.iter().enumerate() {
             number[s.index] = t as u32;
         }
-        let too_big = u32::try_from(self.blocks.len()).is_err();
-        if too_big {
-            return refuse("the block storage exceeds 32-bit offsets");
+        let low_len = self.low.as_ref().map_or(0, |l| l.blocks.len());
+        if self.blocks.len().max(low_len) >= LOW {
+            return refuse("the block storage exceeds 31-bit offsets");
         }
         self.scatter = Vec::with_capacity(pattern.nnz());
         for j in 0..pattern.n {
@@ -1163,15 +1358,26 @@ impl<const NX: usize, const NU: usize> SymmetricFactorization for StageLdlt<NX, 
             let index = values.iter().position(|v| !v.is_finite()).unwrap_or(0);
             return Err(LinsolveError::NonFinite { index, col: 0 });
         }
+        let mut low = self.low.take();
         self.blocks.fill(0.0);
+        if let Some(l) = &mut low {
+            l.blocks.fill(0.0);
+        }
         for (d, &v) in self.scatter.iter().zip(values) {
             for &at in d {
-                if at != NONE {
-                    self.blocks[at as usize] += v;
+                if at == NONE {
+                    continue;
+                }
+                let at = at as usize;
+                match &mut low {
+                    Some(l) if at & LOW != 0 => l.blocks[at & !LOW] += v,
+                    _ => self.blocks[at] += v,
                 }
             }
         }
-        match self.recursion() {
+        let outcome = self.recursion(low.as_mut());
+        self.low = low;
+        match outcome {
             Ok(inertia) => {
                 self.factored = true;
                 Ok(inertia)
@@ -1220,9 +1426,14 @@ impl<const NX: usize, const NU: usize> StageFactorization for StageLdlt<NX, NU> 
     }
 
     fn describe(&self) -> String {
+        let split = if self.split > 0 {
+            format!(", two segments joined at stage {}", self.split)
+        } else {
+            String::new()
+        };
         format!(
             "KKT factorisation.................: stage-structured L D L^T ({} stages, nx = {NX}, \
-             nu = {NU}, {} stage rows, {} condensed slacks, border {}), {} entries in L",
+             nu = {NU}, {} stage rows, {} condensed slacks, border {}{split}), {} entries in L",
             self.horizon,
             self.rows.len(),
             self.slacks.len(),

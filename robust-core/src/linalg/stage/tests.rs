@@ -27,6 +27,14 @@ struct Shape {
     definite: bool,
     /// A stage whose control is decoupled from everything: the matrix is singular.
     decoupled: Option<usize>,
+    /// Two segments joined at stage `N / 2` (else one sweep).
+    split: bool,
+}
+
+/// The factorisation of a case of shape `s`, in two segments where `s.split` asks.
+fn factorisation<const NX: usize, const NU: usize>(s: Shape) -> StageLdlt<NX, NU> {
+    let rows = if s.split { 0 } else { usize::MAX };
+    StageLdlt::<NX, NU>::new(s.horizon, s.border).with_split_min_rows(rows)
 }
 
 /// A stage-structured KKT matrix as `(row, col, value)` entries and the roles of its indices,
@@ -201,10 +209,11 @@ fn check<const NX: usize, const NU: usize>(seed: u64, s: Shape) -> (Inertia, Ine
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let (dim, e, roles) = case::<NX, NU>(&mut rng, s);
     let (pattern, values) = setup(dim, &e);
-    let mut f = StageLdlt::<NX, NU>::new(s.horizon, s.border);
+    let mut f = factorisation::<NX, NU>(s);
     f.set_roles(roles);
     f.analyze(&pattern, &Ordering::default())
         .expect("a stage structure");
+    assert_eq!(f.split > 0, s.split && s.horizon >= 2);
     let inertia = f.factor(&values).unwrap();
     let m = dense(dim, &e);
     let truth = eigen_inertia(&m);
@@ -221,6 +230,10 @@ fn check<const NX: usize, const NU: usize>(seed: u64, s: Shape) -> (Inertia, Ine
         // by 1 / delta_c, and so may the backward error of one solve; one step of the
         // refinement the KKT system does brings it to rounding.
         let growth = 1.0 / s.dc.clamp(1e-6, 1.0);
+        // Two segments: the lower one eliminates the initial rows first and carries their
+        // 1 / delta_c through its stages' Schur complements (one sweep takes it into the last
+        // pivot only), up to 1.2e-9 at delta_c = 1e-6 among these cases.
+        let growth = if s.split { 10.0 * growth } else { growth };
         let first = ratio(&y);
         assert!(
             first < 1e-15 * growth,
@@ -259,6 +272,7 @@ const BASE: Shape = Shape {
     uneven: false,
     definite: true,
     decoupled: None,
+    split: false,
 };
 
 #[test]
@@ -385,7 +399,7 @@ fn factor_stopping_early<const NX: usize, const NU: usize>(
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let (dim, e, roles) = case::<NX, NU>(&mut rng, s);
     let (pattern, values) = setup(dim, &e);
-    let mut f = StageLdlt::<NX, NU>::new(s.horizon, s.border);
+    let mut f = factorisation::<NX, NU>(s);
     f.set_roles(roles);
     f.analyze(&pattern, &Ordering::default()).unwrap();
     let full = f.factor(&values).unwrap();
@@ -402,12 +416,13 @@ fn the_early_stop_ends_only_factorisations_of_a_wrong_inertia() {
     // negative pivots than the constraint rows taken: the count is not the right one, which
     // is all an inertia correction asks.
     let (mut wrong, mut stopped) = (0, 0);
-    for seed in 0..40 {
+    for (seed, split) in (0..40).flat_map(|seed| [(seed, false), (seed, true)]) {
         for definite in [true, false] {
             let s = Shape {
                 horizon: 12,
                 definite,
                 rows: 2,
+                split,
                 ..BASE
             };
             let (full, early, truth, rows, dim) = factor_stopping_early::<2, 1>(seed, s);
@@ -434,4 +449,67 @@ fn the_early_stop_ends_only_factorisations_of_a_wrong_inertia() {
         wrong > 20 && stopped > wrong / 2,
         "{stopped} of {wrong} stopped early"
     );
+}
+
+#[test]
+fn two_segments_give_the_dense_inertia_and_solution() {
+    // The lower segment eliminates forward (z_k, then lambda_{k+1}), the upper one backward,
+    // joined at x_{N/2}: other pivots, the same inertia, a solution to rounding.
+    for seed in 0..20 {
+        for (horizon, definite, uneven) in [(2, true, false), (3, false, false), (8, true, true)] {
+            for rows in [1, 2] {
+                let s = Shape {
+                    horizon,
+                    definite,
+                    uneven,
+                    rows,
+                    split: true,
+                    ..BASE
+                };
+                let (got, truth, _) = check::<2, 1>(seed, s);
+                assert_eq!(got, truth, "seed {seed}, {s:?}");
+                let (got, truth, _) = check::<3, 2>(seed, Shape { border: 6, ..s });
+                assert_eq!(got, truth, "seed {seed}, {s:?}");
+                let (got, truth, _) = check::<2, 1>(seed, Shape { border: 0, ..s });
+                assert_eq!(got, truth, "seed {seed}, {s:?}");
+            }
+        }
+        let s = Shape {
+            decoupled: Some(1),
+            split: true,
+            ..BASE
+        };
+        let (got, truth, _) = check::<2, 1>(seed, s);
+        assert!(truth.zero >= 1 && got.zero == 1, "seed {seed}: singular");
+    }
+}
+
+#[test]
+fn two_segments_give_the_same_bits_on_one_thread_and_on_two() {
+    let s = Shape {
+        horizon: 40,
+        split: true,
+        ..BASE
+    };
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let (dim, e, roles) = case::<2, 1>(&mut rng, s);
+    let (pattern, values) = setup(dim, &e);
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let mut f = factorisation::<2, 1>(s);
+            f.set_roles(roles.clone());
+            f.analyze(&pattern, &Ordering::default()).unwrap();
+            let inertia = f.factor(&values).unwrap();
+            let mut y: Vec<f64> = (0..dim).map(|i| (0.7 * i as f64).cos()).collect();
+            f.solve_in_place(&mut y).unwrap();
+            (inertia, y.iter().map(|v| v.to_bits()).collect::<Vec<_>>())
+        })
+    };
+    let (one, two) = (run(1), run(2));
+    assert_eq!(one.0.zero, 0);
+    assert_eq!(one, two);
 }
