@@ -94,8 +94,11 @@ pub trait StageFactorization: SymmetricFactorization + Send + fmt::Debug {
     /// Whether the next factorisations may stop as soon as their pivots show more negative
     /// eigenvalues than constraint rows (the caller's promise: the rows' diagonal, `-delta_c`
     /// with the condensed slacks' shifts, is negative). The inertia is then short of the
-    /// dimension, and the factor cannot solve. Off unless set.
-    fn set_stop_early(&mut self, on: bool);
+    /// dimension, and the factor cannot solve. Off unless set; a factorisation that cannot
+    /// stop early ignores it (the default).
+    fn set_stop_early(&mut self, on: bool) {
+        let _ = on;
+    }
 }
 
 /// A problem's offer of a stage-structured KKT factorisation: the roles of its variables and
