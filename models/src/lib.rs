@@ -13,6 +13,7 @@
 //! | `acrobot`           | [`Acrobot`]         | theta1, theta2, theta1dot, theta2dot     | tau        |
 //! | `planar-quadrotor`  | [`PlanarQuadrotor`] | x, y, phi, xdot, ydot, phidot            | u1, u2     |
 //! | `double-integrator` | [`DoubleIntegrator`]| p, v                                     | force      |
+//! | `ball-and-beam-servo` | [`BallAndBeamServo`] | x, xdot, theta, thetadot, theta_r, theta_d | theta_cmd |
 //!
 //! Adding a robot: write `src/<robot>.rs` with one `robust_core::model!` (its doc comment gives
 //! the equations, units and the source of the parameters), declare and re-export it below, and
@@ -21,6 +22,7 @@
 
 mod acrobot;
 mod ball_and_beam;
+mod ball_and_beam_servo;
 mod cart_pole;
 mod double_integrator;
 mod pendulum;
@@ -31,6 +33,7 @@ pub mod scenarios;
 
 pub use acrobot::Acrobot;
 pub use ball_and_beam::BallAndBeam;
+pub use ball_and_beam_servo::BallAndBeamServo;
 pub use cart_pole::CartPole;
 pub use double_integrator::DoubleIntegrator;
 pub use pendulum::Pendulum;

@@ -11,11 +11,19 @@
 //! | `lag=SECONDS` | all | first-order actuator (servo) lag on every control |
 //! | `delay=STEPS` | all | transport delay of the controls in control periods |
 //! | `substeps=N` | all | integration substeps per control period (default 10 once any option is given) |
-//! | `paper` | `ball-and-beam` | the paper's experiment: `coulomb=0.02`, `lag=0.05`, `delay=1` |
+//! | `paper` | `ball-and-beam`, `ball-and-beam-servo` | the paper's experiment: `coulomb=0.02`, `lag=0.05`, `delay=1` |
+//!
+//! `ball-and-beam-servo` carries the servo's actuator in its states `theta_r` (the lag's
+//! output) and `theta_d` (the command entering the lag). With any option its plant is the
+//! rig of `ball-and-beam`'s plant with the same options: the four physical states integrated
+//! in substeps, the actuator's delay and exact lag (by default the model's `tau` and
+//! `t_delay`, a whole number of control periods; `lag=`, `delay=` override them) read from and
+//! written back to those two states ([`ActuatorStates`]). For the same command sequence the
+//! ball follows the same trajectory on both plants when the servo starts at the first command.
 
 use robust_core::Model;
 use robust_core::derivatives::Discretization;
-use robust_core::learn::{SimulatedPlant, Unmodelled};
+use robust_core::learn::{ActuatorStates, LearnError, SimulatedPlant, Unmodelled};
 use std::sync::Arc;
 use thiserror::Error;
 
@@ -54,7 +62,13 @@ pub enum PlantError {
     /// A parameter value the model refuses.
     #[error(transparent)]
     Model(#[from] robust_core::ModelError),
+    /// A plant the learning API refuses.
+    #[error(transparent)]
+    Learn(#[from] LearnError),
 }
+
+/// The model whose states carry the servo's actuator.
+const SERVO_MODEL: &str = "ball-and-beam-servo";
 
 /// The plant of `model_name` for `model` stepped by `disc`, with the options `assignments`.
 pub fn build<M: Model<NX, NU>, const NX: usize, const NU: usize>(
@@ -65,14 +79,15 @@ pub fn build<M: Model<NX, NU>, const NX: usize, const NU: usize>(
 ) -> Result<SimulatedPlant<M>, PlantError> {
     let mut plant = SimulatedPlant::new(model, disc);
     let mut effects = Vec::new();
+    let (mut lag, mut delay) = (None, None);
     for (name, value) in expand(model_name, assignments)? {
         if plant.model.model_info().param_index(&name).is_some() {
             plant.model.set_param(&name, value)?;
             continue;
         }
         match name.as_str() {
-            "lag" => plant.actuator.lag = non_negative(&name, value)?,
-            "delay" => plant.actuator.delay = whole(&name, value)?,
+            "lag" => lag = Some(non_negative(&name, value)?),
+            "delay" => delay = Some(whole(&name, value)?),
             "substeps" => plant.substeps = whole(&name, value)?.max(1),
             "coulomb" if effect_models().contains(&model_name) => {
                 effects.push(non_negative(&name, value)?)
@@ -100,6 +115,20 @@ pub fn build<M: Model<NX, NU>, const NX: usize, const NU: usize>(
     for c in effects {
         plant.effects.push(coulomb(model_name, c, &p));
     }
+    if model_name == SERVO_MODEL && !assignments.is_empty() {
+        // The rig's servo: the model's own unless an option says otherwise.
+        plant.actuator.lag = lag.unwrap_or(p("tau"));
+        plant.actuator.delay = match delay {
+            Some(d) => d,
+            None => whole("t_delay / dt", periods(p("t_delay"), disc.dt))?,
+        };
+        return Ok(plant.with_actuator_states(ActuatorStates {
+            applied: vec![4],
+            next_input: vec![5],
+        })?);
+    }
+    plant.actuator.lag = lag.unwrap_or(0.0);
+    plant.actuator.delay = delay.unwrap_or(0);
     Ok(plant)
 }
 
@@ -109,21 +138,25 @@ pub fn options(model_name: &str) -> Vec<&'static str> {
     if effect_models().contains(&model_name) {
         v.push("coulomb");
     }
-    if model_name == "ball-and-beam" {
+    if has_paper_preset(model_name) {
         v.push("paper");
     }
     v
 }
 
-fn effect_models() -> [&'static str; 3] {
-    ["pendulum", "cart-pole", "ball-and-beam"]
+fn effect_models() -> [&'static str; 4] {
+    ["pendulum", "cart-pole", "ball-and-beam", SERVO_MODEL]
+}
+
+fn has_paper_preset(model_name: &str) -> bool {
+    model_name == "ball-and-beam" || model_name == SERVO_MODEL
 }
 
 /// `NAME=VALUE` pairs, with presets expanded in place.
 fn expand(model_name: &str, assignments: &[String]) -> Result<Vec<(String, f64)>, PlantError> {
     let mut out = Vec::new();
     for a in assignments {
-        if a.trim() == "paper" && model_name == "ball-and-beam" {
+        if a.trim() == "paper" && has_paper_preset(model_name) {
             out.extend([
                 ("coulomb".to_string(), 0.02),
                 ("lag".to_string(), 0.05),
@@ -164,6 +197,16 @@ fn whole(name: &str, value: f64) -> Result<usize, PlantError> {
             what: "a whole number from 0 to 1e6",
             value,
         })
+    }
+}
+
+/// `seconds / dt`, rounded when it is a whole number to rounding.
+fn periods(seconds: f64, dt: f64) -> f64 {
+    let ratio = seconds / dt;
+    if (ratio - ratio.round()).abs() < 1e-9 {
+        ratio.round()
+    } else {
+        ratio
     }
 }
 

@@ -3,7 +3,9 @@
 use robust_core::{Model, ModelInfo, ModelVisitor};
 use thiserror::Error;
 
-use crate::{Acrobot, BallAndBeam, CartPole, DoubleIntegrator, Pendulum, PlanarQuadrotor};
+use crate::{
+    Acrobot, BallAndBeam, BallAndBeamServo, CartPole, DoubleIntegrator, Pendulum, PlanarQuadrotor,
+};
 
 /// One registered robot.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -39,6 +41,7 @@ macro_rules! for_each_model {
             "acrobot" => Acrobot,
             "planar-quadrotor" => PlanarQuadrotor,
             "double-integrator" => DoubleIntegrator,
+            "ball-and-beam-servo" => BallAndBeamServo,
         }
     };
 }

@@ -26,6 +26,7 @@ pub fn default_scenario(model_name: &str) -> Option<Scenario> {
         "acrobot" => Some(acrobot()),
         "planar-quadrotor" => Some(planar_quadrotor()),
         "double-integrator" => Some(double_integrator()),
+        "ball-and-beam-servo" => Some(ball_and_beam_servo()),
         _ => None,
     }
 }
@@ -95,6 +96,32 @@ fn ball_and_beam() -> Scenario {
     // where Gauss-Newton stalls.
     sc.hessian = HessianMode::Exact;
     sc.initial_guess.trajectory = TrajectoryGuess::Linear;
+    sc
+}
+
+/// Deviation scales of the servo's states: the beam angle's, 0.02 rad, for both references.
+const SERVO_SCALE: [f64; 2] = [0.02, 0.02];
+
+/// `ball-and-beam`'s task on the model that carries the servo's actuator: the same horizon,
+/// step, start, goal, costs, bounds and robust term, with the servo's two reference states
+/// starting and ending at rest at 0 (the goal's rest includes the servo). They weigh in the
+/// stage cost as the beam angle they drive (1 each): the lagged reference is the beam's angle
+/// at rest, so a tilt held costs the same whichever of the three carries it. Their deviation
+/// scale is the beam angle's, so `S`, `P` and the evaluation noise (a fifth of the ellipsoid,
+/// 0.004 rad on each: a disturbance of the servo's internal reference) extend
+/// `ball-and-beam`'s.
+fn ball_and_beam_servo() -> Scenario {
+    let mut sc = ball_and_beam();
+    sc.x0.extend([0.0, 0.0]);
+    sc.goal.extend([0.0, 0.0]);
+    sc.cost.q = diag(&[100.0, 1.0, 1.0, 0.01, 1.0, 1.0]);
+    let inv_sq: Vec<f64> = BB_SCALE
+        .iter()
+        .chain(&SERVO_SCALE)
+        .map(|s| 1.0 / (s * s))
+        .collect();
+    sc.robust = robust_objective(0.1, &inv_sq, &inv_sq);
+    sc.noise = fifth_of_ellipsoid(&inv_sq);
     sc
 }
 

@@ -3,7 +3,7 @@
 use std::f64::consts::{FRAC_PI_2, FRAC_PI_6, PI};
 
 use robust_core::Model;
-use robust_models::{Acrobot, BallAndBeam, CartPole, PlanarQuadrotor, all};
+use robust_models::{Acrobot, BallAndBeam, BallAndBeamServo, CartPole, PlanarQuadrotor, all};
 
 fn assert_close(got: &[f64], want: &[f64]) {
     assert_eq!(got.len(), want.len());
@@ -16,7 +16,7 @@ fn assert_close(got: &[f64], want: &[f64]) {
 }
 
 #[test]
-fn registry_lists_the_six_robots() {
+fn registry_lists_the_seven_robots() {
     let names: Vec<&str> = all().iter().map(|e| e.name).collect();
     assert_eq!(
         names,
@@ -26,11 +26,15 @@ fn registry_lists_the_six_robots() {
             "cart-pole",
             "acrobot",
             "planar-quadrotor",
-            "double-integrator"
+            "double-integrator",
+            "ball-and-beam-servo"
         ]
     );
     let sizes: Vec<(usize, usize)> = all().iter().map(|e| (e.nx, e.nu)).collect();
-    assert_eq!(sizes, [(2, 1), (4, 1), (4, 1), (4, 1), (6, 2), (2, 1)]);
+    assert_eq!(
+        sizes,
+        [(2, 1), (4, 1), (4, 1), (4, 1), (6, 2), (2, 1), (6, 1)]
+    );
 }
 
 #[test]
@@ -59,6 +63,19 @@ fn ball_and_beam_rolling_on_a_tilted_beam() {
     no_friction.set_param("b2", 0.0).expect("b2");
     let f = no_friction.dynamics(&[0.0, 0.0, th, 0.0], &[th]);
     assert_close(&f, &[0.0, -5.0 / 7.0 * g * th.sin(), 0.0, 0.0]);
+}
+
+/// The servo model's ball and beam is `ball-and-beam` driven by the lagged reference, and its
+/// two actuator states are first-order lags: the delay's towards the command, the servo's
+/// towards the delayed command.
+#[test]
+fn ball_and_beam_servo_is_the_ball_and_beam_behind_two_lags() {
+    let servo = BallAndBeamServo::default();
+    let (x, v, th, om, r, d, cmd) = (0.05, 0.3, FRAC_PI_6, -0.4, 0.1, -0.05, 0.2);
+    let f = servo.dynamics(&[x, v, th, om, r, d], &[cmd]);
+    let plain = BallAndBeam::default().dynamics(&[x, v, th, om], &[r]);
+    assert_close(&f[..4], &plain);
+    assert_close(&f[4..], &[(d - r) / 0.05, (cmd - d) / 0.02]);
 }
 
 #[test]

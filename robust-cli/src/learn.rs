@@ -2,8 +2,9 @@
 //!
 //! In: the problem options of `solve`, the plant options (`--plant NAME=VALUE`, see
 //! `robust_models::plants`), the number of episodes and rollouts, the evaluation's samples and
-//! seed. Out: one table row per episode on stdout (solver status, gain, final errors on the
-//! plant of the optimised policy, open loop and TVLQR, data points, fit time), a spinner with the
+//! seed. Out: one table row per episode on stdout (solver status, whether the solution was
+//! deployed, gain, final errors on the plant of the deployed policy, open loop and TVLQR,
+//! data points, fit time), a spinner with the
 //! phase on stderr, the JSON report (`--json`) and the figures (`--out`): the final errors over
 //! the episodes and the learned ellipsoids' half-axes `c sqrt(Sigma_k)` along the trajectory.
 
@@ -75,6 +76,10 @@ pub struct LearnArgs {
     /// Re-solve only the trajectory on the learned model and keep episode 0's gain.
     #[arg(long)]
     pub keep_gain: bool,
+    /// Deploy every re-solve on the plant, converged or not (by default a re-solve that is
+    /// neither optimal nor acceptable keeps the last deployed policy).
+    #[arg(long)]
+    pub deploy_unconverged: bool,
 }
 
 /// `--mean-derivatives`.
@@ -159,6 +164,7 @@ impl ModelVisitor for Learn<'_> {
         settings.trust_region = args.trust_region;
         settings.tube = args.tube;
         settings.keep_gain = args.keep_gain;
+        settings.deploy_unconverged = args.deploy_unconverged;
         let lqr = crate::evaluate::lqr_weights(&model, &scenario);
         println!("model        {}", args.problem.model_name());
         let described = plant.describe();
@@ -255,9 +261,10 @@ fn saturation(scenario: &Scenario, saturate: bool) -> Saturation {
 fn print_header(nx: usize) {
     println!();
     println!(
-        "{:>7} {:<26} {:>5} {:>13} {:>10} {:>10} {:>10} {:>7} {:>7} {:>7}  gain W ({nx} columns)",
+        "{:>7} {:<26} {:>8} {:>5} {:>13} {:>10} {:>10} {:>10} {:>7} {:>7} {:>7}  gain W ({nx} columns)",
         "episode",
         "status",
+        "deployed",
         "iter",
         "objective",
         "closed",
@@ -279,9 +286,10 @@ fn print_row(e: &learn::Episode) {
         })
         .collect();
     println!(
-        "{:>7} {:<26} {:>5} {:>13.6e} {:>10.5} {:>10.5} {:>10.5} {:>7} {:>7.2} {:>7.2}  {}",
+        "{:>7} {:<26} {:>8} {:>5} {:>13.6e} {:>10.5} {:>10.5} {:>10.5} {:>7} {:>7.2} {:>7.2}  {}",
         e.episode,
         e.status,
+        if e.deployed { "yes" } else { "no" },
         e.iterations,
         e.objective,
         e.closed_loop_final_error,

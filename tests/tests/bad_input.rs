@@ -582,7 +582,7 @@ fn unknown_model_name_lists_the_known_ones() {
     assert_eq!(
         e.to_string(),
         "unknown model `segway` (known models: pendulum, ball-and-beam, cart-pole, acrobot, \
-         planar-quadrotor, double-integrator)"
+         planar-quadrotor, double-integrator, ball-and-beam-servo)"
     );
 }
 

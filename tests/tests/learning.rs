@@ -513,3 +513,78 @@ fn the_loop_learns_a_heavier_pendulum_on_a_short_horizon() {
         assert!(matches!(e, LearnError::Region { .. }), "{e}");
     }
 }
+
+#[test]
+fn a_re_solve_that_does_not_converge_is_not_deployed() {
+    let mut scenario =
+        robust_core::transcription::Scenario::new(20, 0.05, vec![0.3, 0.0], vec![0.6, 0.0]);
+    scenario.terminal_constraint = true;
+    scenario.robust.form = robust_core::transcription::RobustForm::Objective;
+    scenario.robust.alpha = 0.1;
+    let disc = Discretization::new(Integrator::Euler, 0.05).unwrap();
+    let mut heavy = Pendulum::default();
+    heavy.set_param("m", 1.4).unwrap();
+    let plant = ModelPlant { model: heavy, disc };
+    let mut settings = LearnSettings::new(MonteCarloSettings {
+        samples: 10,
+        noise: NoiseModel::Uniform {
+            half_width: vec![0.01, 0.02],
+        },
+        ..MonteCarloSettings::default()
+    });
+    settings.episodes = 2;
+    settings.rollouts = 4;
+    settings.gp.inducing = 30;
+    settings.gp.hyper_points = 30;
+    // Three iterations: no solve converges; episode 0's is deployed all the same (there is
+    // nothing before it).
+    let solver = Settings {
+        max_iter: 3,
+        ..Settings::default()
+    };
+    let run = |settings: &LearnSettings| {
+        learn::run(
+            &Pendulum::default(),
+            &plant,
+            &scenario,
+            &solver,
+            settings,
+            &LqrWeights::default(),
+            &mut Quiet(Silent),
+        )
+        .unwrap()
+    };
+    let kept = run(&settings);
+    let records: Vec<&learn::Episode> = kept.episodes.iter().map(|e| &e.record).collect();
+    assert!(
+        records
+            .iter()
+            .all(|r| r.status == "maximum_iterations_exceeded")
+    );
+    assert_eq!(
+        records.iter().map(|r| r.deployed).collect::<Vec<_>>(),
+        [true, false, false]
+    );
+    // Episode 0's policy stays on the plant: the same draws give the same errors, and every
+    // re-solve starts from episode 0's trajectory (so both re-solves differ only by the data).
+    for r in &records[1..] {
+        assert_eq!(
+            r.closed_loop_final_error,
+            records[0].closed_loop_final_error
+        );
+        assert_eq!(r.open_loop_final_error, records[0].open_loop_final_error);
+    }
+    assert_ne!(
+        kept.episodes[1].solution.states,
+        kept.episodes[0].solution.states
+    );
+    settings.deploy_unconverged = true;
+    let deployed = run(&settings);
+    let first = &deployed.episodes[1].record;
+    assert!(first.deployed);
+    assert_eq!(first.gain, records[1].gain, "the same re-solve, deployed");
+    assert_ne!(
+        first.closed_loop_final_error,
+        records[0].closed_loop_final_error
+    );
+}

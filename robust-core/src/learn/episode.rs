@@ -16,7 +16,10 @@
 //! inside the [`TrustRegion`] when [`LearnSettings::trust_region`] is set, and with the gain
 //! kept when [`LearnSettings::keep_gain`] is. Every episode is evaluated on the plant on the
 //! same seeded draws ([`LearnSettings::evaluation`]): the optimised policy, open loop, and
-//! TVLQR on the episode's model.
+//! TVLQR on the episode's model. A re-solve that does not converge (neither optimal nor
+//! acceptable) is not deployed unless [`LearnSettings::deploy_unconverged`]: the last deployed
+//! policy stays on the plant for the next rollouts and the next re-solve's start, and the
+//! episode's record says so ([`Episode::deployed`]) and carries that policy's errors.
 
 use super::LearnError;
 use super::gp::GpSettings;
@@ -72,6 +75,10 @@ pub struct LearnSettings {
     /// robust form off in the re-solves; `S_k` is still learned and recorded). For the
     /// constant gain only. Default `false`.
     pub keep_gain: bool,
+    /// Deploy every re-solve, converged or not. By default (`false`) a re-solve whose status
+    /// is neither optimal nor acceptable is not deployed: its episode's rollouts and
+    /// evaluation run the last deployed policy, and the next re-solve starts from it.
+    pub deploy_unconverged: bool,
 }
 
 /// What the loop does between solves, for progress displays.
@@ -108,19 +115,23 @@ pub struct Episode {
     pub episode: usize,
     /// The solver's status (snake case, e.g. `optimal`).
     pub status: String,
+    /// Whether this episode's solution is the policy on the plant: episode 0's always, a
+    /// re-solve's when it converged (or [`LearnSettings::deploy_unconverged`]). When not, the
+    /// errors below are those of the last deployed policy, which stays on the plant.
+    pub deployed: bool,
     /// Solver iterations.
     pub iterations: usize,
     /// The objective at the solution.
     pub objective: f64,
     /// The gain `W` as rows.
     pub gain: Vec<Vec<f64>>,
-    /// Mean final tracking error `|x_hat_N - x_N|` of the optimised policy on the plant.
+    /// Mean final tracking error `|x_hat_N - x_N|` of the deployed policy on the plant.
     pub closed_loop_final_error: f64,
     /// The same for open loop.
     pub open_loop_final_error: f64,
     /// The same for TVLQR on the episode's model.
     pub tvlqr_final_error: f64,
-    /// Mean final error `|x_hat_N,i - x_N,i|` of each state `i` for the optimised policy.
+    /// Mean final error `|x_hat_N,i - x_N,i|` of each state `i` for the deployed policy.
     pub closed_loop_final_state_errors: Vec<f64>,
     /// The same for open loop.
     pub open_loop_final_state_errors: Vec<f64>,
@@ -139,12 +150,47 @@ pub struct Episode {
 pub struct EpisodeOutcome<const NX: usize, const NU: usize> {
     /// The record.
     pub record: Episode,
-    /// The solve.
+    /// The solve (deployed or not: [`Episode::deployed`]).
     pub solution: TrajectorySolution<NX, NU>,
-    /// The three policies on the plant.
+    /// The three policies of the deployed solution on the plant.
     pub comparison: Comparison<NX, NU>,
     /// The `S_k` the solve used (`None` in episode 0: the scenario's).
     pub s_stages: Option<Vec<Weight>>,
+}
+
+impl<const NX: usize, const NU: usize> EpisodeOutcome<NX, NU> {
+    /// A deployed episode's outcome (no data points yet).
+    fn new(
+        episode: usize,
+        solution: TrajectorySolution<NX, NU>,
+        comparison: Comparison<NX, NU>,
+        s_stages: Option<Vec<Weight>>,
+        fit_seconds: f64,
+    ) -> Self {
+        let record = Episode {
+            episode,
+            status: crate::report::status_name(solution.status),
+            deployed: true,
+            iterations: solution.iterations,
+            objective: solution.objective,
+            gain: crate::report::matrix_rows(&solution.gain),
+            closed_loop_final_error: comparison.closed_loop.final_error(),
+            open_loop_final_error: comparison.open_loop.final_error(),
+            tvlqr_final_error: comparison.tvlqr.final_error(),
+            closed_loop_final_state_errors: comparison.closed_loop.final_state_errors(),
+            open_loop_final_state_errors: comparison.open_loop.final_state_errors(),
+            tvlqr_final_state_errors: comparison.tvlqr.final_state_errors(),
+            data_points: 0,
+            fit_seconds,
+            solve_seconds: solution.solve_seconds,
+        };
+        Self {
+            record,
+            solution,
+            comparison,
+            s_stages,
+        }
+    }
 }
 
 /// The loop's result.
@@ -174,6 +220,7 @@ impl LearnSettings {
             trust_region: 0.0,
             tube: 10.0,
             keep_gain: false,
+            deploy_unconverged: false,
         }
     }
 
@@ -232,14 +279,18 @@ where
             .map_or_else(SMatrix::identity, |w| w.matrix()),
     };
     observer.phase(0, Phase::Solve);
-    let mut current = step.episode(model, scenario, None, None, 0, 0.0, observer)?;
-    observer.episode(&current);
-    let mut episodes = vec![current.clone()];
+    let solution = step.solve(model, scenario, None, observer)?;
+    observer.phase(0, Phase::Evaluate);
+    let comparison = step.evaluate(model, scenario, &solution)?;
+    // The policy on the plant: the rollouts run it and the re-solves start from it.
+    let mut deployed = EpisodeOutcome::new(0, solution, comparison, None, 0.0);
+    observer.episode(&deployed);
+    let mut episodes = vec![deployed.clone()];
     let mut data = Transitions::new();
     let mut learned = None;
     for e in 1..=settings.episodes {
         observer.phase(e, Phase::Rollouts);
-        step.collect(&current, e, &mut data)?;
+        step.collect(&deployed, e, &mut data)?;
         observer.phase(e, Phase::Fit(data.len()));
         let start = Instant::now();
         let mut residual = ResidualModel::fit(model.clone(), &disc, &data, &settings.gp)?
@@ -248,7 +299,7 @@ where
             residual = residual.with_history_covariance(&disc, &data, &settings.gp)?;
         }
         let fit_seconds = start.elapsed().as_secs_f64();
-        let prev = &current.solution;
+        let prev = &deployed.solution;
         let s_stages = residual.s_stages(
             &prev.states,
             &prev.controls,
@@ -265,18 +316,29 @@ where
                 settings.trust_region,
             )
         });
-        current = step.episode(
-            &residual,
-            &next,
-            trust,
-            Some(s_stages),
-            e,
-            fit_seconds,
-            observer,
-        )?;
-        current.record.data_points = data.len();
-        observer.episode(&current);
-        episodes.push(current.clone());
+        let solution = step.solve(&residual, &next, trust, observer)?;
+        let mut outcome = if settings.deploy_unconverged || solution.status.is_success() {
+            observer.phase(e, Phase::Evaluate);
+            let comparison = step.evaluate(&residual, &next, &solution)?;
+            EpisodeOutcome::new(e, solution, comparison, Some(s_stages), fit_seconds)
+        } else {
+            // The last deployed policy stays on the plant: its evaluation is this episode's.
+            let mut kept = EpisodeOutcome::new(
+                e,
+                solution,
+                deployed.comparison.clone(),
+                Some(s_stages),
+                fit_seconds,
+            );
+            kept.record.deployed = false;
+            kept
+        };
+        outcome.record.data_points = data.len();
+        observer.episode(&outcome);
+        if outcome.record.deployed {
+            deployed = outcome.clone();
+        }
+        episodes.push(outcome);
         learned = Some(residual);
     }
     Ok(Learned {
@@ -333,19 +395,15 @@ struct Step<'a, P, const NX: usize, const NU: usize> {
 }
 
 impl<P: Plant<NX, NU>, const NX: usize, const NU: usize> Step<'_, P, NX, NU> {
-    /// Solve `scenario` on `model` and evaluate the result on the plant.
-    #[allow(clippy::too_many_arguments)]
-    fn episode<N: Model<NX, NU>>(
+    /// Solve `scenario` on `model`, inside the trust region if one is given.
+    fn solve<N: Model<NX, NU>>(
         &self,
         model: &N,
         scenario: &Scenario,
         trust: Option<TrustRegion<NX, NU>>,
-        s_stages: Option<Vec<Weight>>,
-        episode: usize,
-        fit_seconds: f64,
         observer: &mut dyn LearnObserver<NX, NU>,
-    ) -> Result<EpisodeOutcome<NX, NU>, LearnError> {
-        let solution = match trust {
+    ) -> Result<TrajectorySolution<NX, NU>, LearnError> {
+        Ok(match trust {
             Some(trust) if scenario.path.is_empty() && scenario.stage_cost.is_none() => {
                 transcription::solve_trajectory_with(
                     model,
@@ -357,44 +415,30 @@ impl<P: Plant<NX, NU>, const NX: usize, const NU: usize> Step<'_, P, NX, NU> {
                 )?
             }
             _ => transcription::solve_trajectory(model, scenario, self.solver, observer.solver())?,
-        };
-        observer.phase(episode, Phase::Evaluate);
-        let disc = Discretization::new(scenario.integrator, scenario.dt)?;
-        let tvlqr = lqr::tvlqr(model, &disc, &solution.states, &solution.controls, self.lqr)?;
-        let comparison = plant::compare(
-            self.plant,
-            &solution.states,
-            &solution.controls,
-            &policy_of(&solution),
-            &tvlqr.gains,
-            &self.settings.evaluation,
-            &|| {},
-        )?;
-        let record = Episode {
-            episode,
-            status: crate::report::status_name(solution.status),
-            iterations: solution.iterations,
-            objective: solution.objective,
-            gain: crate::report::matrix_rows(&solution.gain),
-            closed_loop_final_error: comparison.closed_loop.final_error(),
-            open_loop_final_error: comparison.open_loop.final_error(),
-            tvlqr_final_error: comparison.tvlqr.final_error(),
-            closed_loop_final_state_errors: comparison.closed_loop.final_state_errors(),
-            open_loop_final_state_errors: comparison.open_loop.final_state_errors(),
-            tvlqr_final_state_errors: comparison.tvlqr.final_state_errors(),
-            data_points: 0,
-            fit_seconds,
-            solve_seconds: solution.solve_seconds,
-        };
-        Ok(EpisodeOutcome {
-            record,
-            solution,
-            comparison,
-            s_stages,
         })
     }
 
-    /// Episode `e`'s data: rollouts of the previous policy on the plant, added to `data`.
+    /// The solution's policy, open loop and TVLQR on `model` along it, on the plant.
+    fn evaluate<N: Model<NX, NU>>(
+        &self,
+        model: &N,
+        scenario: &Scenario,
+        solution: &TrajectorySolution<NX, NU>,
+    ) -> Result<Comparison<NX, NU>, LearnError> {
+        let disc = Discretization::new(scenario.integrator, scenario.dt)?;
+        let tvlqr = lqr::tvlqr(model, &disc, &solution.states, &solution.controls, self.lqr)?;
+        Ok(plant::compare(
+            self.plant,
+            &solution.states,
+            &solution.controls,
+            &policy_of(solution),
+            &tvlqr.gains,
+            &self.settings.evaluation,
+            &|| {},
+        )?)
+    }
+
+    /// Episode `e`'s data: rollouts of the deployed policy on the plant, added to `data`.
     fn collect(
         &self,
         previous: &EpisodeOutcome<NX, NU>,

@@ -59,7 +59,7 @@ pub use episode::{
     Episode, EpisodeOutcome, LearnObserver, LearnSettings, Learned, Phase, final_error, run,
 };
 pub use gp::{Gp, GpError, GpSettings, Kernel};
-pub use plant::{Actuator, ModelPlant, Plant, SimulatedPlant, Unmodelled};
+pub use plant::{Actuator, ActuatorStates, ModelPlant, Plant, SimulatedPlant, Unmodelled};
 pub use residual::{MeanDerivatives, ResidualModel, Transitions};
 pub use trust::TrustRegion;
 
@@ -143,6 +143,20 @@ pub enum LearnError {
         trust_region: f64,
         /// The tube.
         tube: f64,
+    },
+    /// Actuator states that are not one distinct state index of each kind per control.
+    #[error(
+        "actuator states {applied:?} (lag outputs) and {next_input:?} (next inputs) are not one distinct index below {states} of each per control ({controls})"
+    )]
+    ActuatorStates {
+        /// The model's states.
+        states: usize,
+        /// The model's controls.
+        controls: usize,
+        /// The lag outputs' indices given.
+        applied: Vec<usize>,
+        /// The next inputs' indices given.
+        next_input: Vec<usize>,
     },
     /// Keeping the gain asked of a policy class other than the constant gain.
     #[error("keeping the gain in the re-solves needs the constant gain, not a policy class")]
