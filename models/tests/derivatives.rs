@@ -8,7 +8,8 @@
 //! real part against the `f64` step.
 //!
 //! The error measure is `|exact - fd| <= 1e-6 * max(1, |exact|)` on each entry, with the step
-//! `h = 1e-5 * max(1, |z_j|)`.
+//! `h = 1e-5 * max(1, |z_j|)` (and `h / 2` for the Richardson-extrapolated differences of the
+//! Jacobians).
 
 use nalgebra::{SMatrix, SVector};
 use rand::{RngExt, SeedableRng};
@@ -104,7 +105,10 @@ fn moved<const N: usize>(v: &[f64; N], j: usize, s: f64) -> ([f64; N], f64) {
     (w, h)
 }
 
-/// Central difference of the Jacobians along `x_j` (`wrt_u = false`) or `u_j`.
+/// Central difference of the Jacobians along `x_j` (`wrt_u = false`) or `u_j`, Richardson
+/// extrapolated from the steps `h` and `h / 2` (error `O(h^4)`: the smoothed dry friction's
+/// `tanh(xdot / 0.01)` of the ball and beam has derivatives of order `100^n`, and a plain
+/// central difference at a velocity of a few `v_eps` misses by its truncation error).
 fn jacobian_difference<M: Model<NX, NU>, const NX: usize, const NU: usize>(
     m: &M,
     d: &Discretization,
@@ -113,14 +117,18 @@ fn jacobian_difference<M: Model<NX, NU>, const NX: usize, const NU: usize>(
     j: usize,
     wrt_u: bool,
 ) -> (SMatrix<f64, NX, NX>, SMatrix<f64, NX, NU>) {
-    let (p, q, h): (Jacobians<NX, NU>, Jacobians<NX, NU>, f64) = if wrt_u {
-        let ((up, h), (um, _)) = (moved(u, j, 1.0), moved(u, j, -1.0));
-        (jacobians(m, d, x, &up), jacobians(m, d, x, &um), h)
-    } else {
-        let ((xp, h), (xm, _)) = (moved(x, j, 1.0), moved(x, j, -1.0));
-        (jacobians(m, d, &xp, u), jacobians(m, d, &xm, u), h)
+    let central = |step: f64| {
+        let (p, q, h): (Jacobians<NX, NU>, Jacobians<NX, NU>, f64) = if wrt_u {
+            let ((up, h), (um, _)) = (moved(u, j, step), moved(u, j, -step));
+            (jacobians(m, d, x, &up), jacobians(m, d, x, &um), h * step)
+        } else {
+            let ((xp, h), (xm, _)) = (moved(x, j, step), moved(x, j, -step));
+            (jacobians(m, d, &xp, u), jacobians(m, d, &xm, u), h * step)
+        };
+        ((p.a - q.a) / (2.0 * h), (p.b - q.b) / (2.0 * h))
     };
-    ((p.a - q.a) / (2.0 * h), (p.b - q.b) / (2.0 * h))
+    let ((a1, b1), (a2, b2)) = (central(1.0), central(0.5));
+    ((a2 * 4.0 - a1) / 3.0, (b2 * 4.0 - b1) / 3.0)
 }
 
 impl ModelVisitor for &mut Checker<'_> {
