@@ -54,6 +54,7 @@ fn learn_writes_one_record_per_episode_and_the_figures() {
     for key in [
         "episode",
         "status",
+        "deployed",
         "iterations",
         "objective",
         "gain",
@@ -78,6 +79,12 @@ fn learn_writes_one_record_per_episode_and_the_figures() {
     let norm = episodes[1]["closed_loop_final_error"].as_f64().unwrap();
     assert!(norm <= sum + 1e-12, "{norm} > {sum}");
     assert!(out.contains("final |dx_i|: closed ["), "{out}");
+    // Episode 0 is always deployed; a re-solve when it converged.
+    assert_eq!(episodes[0]["deployed"], true);
+    let converged = ["optimal", "solved_to_acceptable_level"]
+        .contains(&episodes[1]["status"].as_str().unwrap());
+    assert_eq!(episodes[1]["deployed"], converged);
+    assert!(out.contains("deployed"), "{out}");
     for figure in ["learn_errors.svg", "learn_ellipsoids.png"] {
         assert!(dir.join(figure).is_file(), "no {figure}");
     }
