@@ -17,6 +17,7 @@ mod properties;
 mod real_solves;
 mod robust_term;
 mod scenarios;
+mod servo;
 mod sim;
 mod smoothed_solves;
 mod solver_behaviour;
