@@ -1,5 +1,7 @@
 //! Every feature of the macro in one model that compiles and runs (a plain test: the ui cases
 //! of `compile_fail.rs` then only need `cargo check` of the dependencies).
+// The bodies write `return` on purpose: the macro must leave a closure's own alone.
+#![allow(clippy::needless_return)]
 
 use robust_core::Model;
 
