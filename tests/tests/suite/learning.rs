@@ -423,16 +423,20 @@ impl LearnObserver<2, 1> for Quiet {
     }
 }
 
-#[test]
-fn the_loop_learns_a_heavier_pendulum_on_a_short_horizon() {
-    // A short hold of the pendulum at a tilt on a heavier plant: the nominal model's torque
-    // is too weak, the learned one's is right.
+/// A short hold of the pendulum at a tilt on a heavier plant (the nominal model's torque is
+/// too weak, the learned one's is right), and two learning episodes of `rollouts` rollouts,
+/// `samples` evaluation draws and `points` inducing and marginal-likelihood points.
+fn heavier_pendulum_hold(
+    samples: usize,
+    rollouts: usize,
+    points: usize,
+) -> (
+    robust_core::transcription::Scenario,
+    ModelPlant<Pendulum>,
+    LearnSettings,
+) {
     let mut scenario =
         robust_core::transcription::Scenario::new(20, 0.05, vec![0.3, 0.0], vec![0.6, 0.0]);
-    scenario.cost.q = Some(robust_core::transcription::Weight::Diagonal(vec![
-        10.0, 0.1,
-    ]));
-    scenario.cost.r = Some(robust_core::transcription::Weight::Diagonal(vec![0.01]));
     scenario.terminal_constraint = true;
     scenario.robust.form = robust_core::transcription::RobustForm::Objective;
     scenario.robust.alpha = 0.1;
@@ -441,16 +445,26 @@ fn the_loop_learns_a_heavier_pendulum_on_a_short_horizon() {
     heavy.set_param("m", 1.4).unwrap();
     let plant = ModelPlant { model: heavy, disc };
     let mut settings = LearnSettings::new(MonteCarloSettings {
-        samples: 20,
+        samples,
         noise: NoiseModel::Uniform {
             half_width: vec![0.01, 0.02],
         },
         ..MonteCarloSettings::default()
     });
     settings.episodes = 2;
-    settings.rollouts = 8;
-    settings.gp.inducing = 60;
-    settings.gp.hyper_points = 60;
+    settings.rollouts = rollouts;
+    settings.gp.inducing = points;
+    settings.gp.hyper_points = points;
+    (scenario, plant, settings)
+}
+
+#[test]
+fn the_loop_learns_a_heavier_pendulum_on_a_short_horizon() {
+    let (mut scenario, plant, mut settings) = heavier_pendulum_hold(20, 8, 60);
+    scenario.cost.q = Some(robust_core::transcription::Weight::Diagonal(vec![
+        10.0, 0.1,
+    ]));
+    scenario.cost.r = Some(robust_core::transcription::Weight::Diagonal(vec![0.01]));
     // The loop from the nominal pendulum, with the solver's and TVLQR's defaults.
     let run = |scenario: &robust_core::transcription::Scenario, settings: &LearnSettings| {
         learn::run(
@@ -516,26 +530,7 @@ fn the_loop_learns_a_heavier_pendulum_on_a_short_horizon() {
 
 #[test]
 fn a_re_solve_that_does_not_converge_is_not_deployed() {
-    let mut scenario =
-        robust_core::transcription::Scenario::new(20, 0.05, vec![0.3, 0.0], vec![0.6, 0.0]);
-    scenario.terminal_constraint = true;
-    scenario.robust.form = robust_core::transcription::RobustForm::Objective;
-    scenario.robust.alpha = 0.1;
-    let disc = Discretization::new(Integrator::Euler, 0.05).unwrap();
-    let mut heavy = Pendulum::default();
-    heavy.set_param("m", 1.4).unwrap();
-    let plant = ModelPlant { model: heavy, disc };
-    let mut settings = LearnSettings::new(MonteCarloSettings {
-        samples: 10,
-        noise: NoiseModel::Uniform {
-            half_width: vec![0.01, 0.02],
-        },
-        ..MonteCarloSettings::default()
-    });
-    settings.episodes = 2;
-    settings.rollouts = 4;
-    settings.gp.inducing = 30;
-    settings.gp.hyper_points = 30;
+    let (scenario, plant, mut settings) = heavier_pendulum_hold(10, 4, 30);
     // Three iterations: no solve converges; episode 0's is deployed all the same (there is
     // nothing before it).
     let solver = Settings {
