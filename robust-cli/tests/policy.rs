@@ -44,6 +44,8 @@ fn scheduled_policy_reports_its_parameters_and_gains() {
     assert_eq!(gains.len(), 120);
     // `gain` is the first stage's linearisation.
     assert_eq!(r["gain"], gains[0]);
+    // The class started at the constant gain's optimum.
+    assert!(r["start_iterations"].as_u64().is_some_and(|i| i > 0), "{r}");
 }
 
 #[test]
@@ -61,6 +63,7 @@ fn simulation_report_names_the_class() {
         ],
     );
     assert_eq!(r["policy"]["class"], "time-varying");
+    assert!(r["start_iterations"].as_u64().is_some_and(|i| i > 0), "{r}");
     assert_eq!(
         r["policy"]["theta_stages"]
             .as_array()
@@ -75,6 +78,7 @@ fn simulation_report_names_the_class() {
 fn constant_policy_reports_have_no_policy_field() {
     let r = run_json("policy-constant", "solve", &["--policy", "constant"]);
     assert!(r.get("policy").is_none());
+    assert!(r.get("start_iterations").is_none());
     let objective = r["objective"].as_f64().expect("objective");
     assert!((objective - 2468.1723158).abs() < 1e-6, "{objective}");
 }

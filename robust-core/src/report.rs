@@ -87,6 +87,10 @@ pub struct SolveReport {
     pub status: String,
     /// Interior-point iterations.
     pub iterations: usize,
+    /// The iterations of the constant gain's solve that a policy class started from (omitted
+    /// when there was none: the constant gain itself, or a warm start given in the settings).
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub start_iterations: Option<usize>,
     /// The final objective value.
     pub objective: f64,
     /// The gain `W`: `nu` rows of `nx`.
@@ -195,6 +199,10 @@ pub struct SimulationReport {
     /// The solve's iterations.
     #[serde(default)]
     pub iterations: usize,
+    /// The iterations of the constant gain's solve that a policy class started from (omitted
+    /// when there was none).
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub start_iterations: Option<usize>,
     /// TVLQR with the weights of a grid that tracked best on draws of their own, on the same
     /// draws as the policies above (omitted when not run).
     #[serde(skip_serializing_if = "Option::is_none", default)]
@@ -224,6 +232,13 @@ impl<const NX: usize, const NU: usize> From<&TunedBaseline<NX, NU>> for TunedRep
             outcome: (&t.monte_carlo).into(),
         }
     }
+}
+
+/// The constant gain's iterations before a policy class's solve, if it had that start.
+fn start_iterations<const NX: usize, const NU: usize>(
+    solution: &TrajectorySolution<NX, NU>,
+) -> Option<usize> {
+    (solution.start_iterations > 0).then_some(solution.start_iterations)
 }
 
 fn write_json_file<T: Serialize>(value: &T, path: &Path) -> Result<(), ReportError> {
@@ -298,6 +313,7 @@ impl SolveReport {
             },
             status: status_name(solution.status),
             iterations: solution.iterations,
+            start_iterations: start_iterations(solution),
             objective: solution.objective,
             gain: matrix_rows(&solution.gain),
             states: rows(&solution.states),
@@ -351,6 +367,7 @@ impl SimulationReport {
             tvlqr: (&comparison.tvlqr).into(),
             status: status_name(solution.status),
             iterations: solution.iterations,
+            start_iterations: start_iterations(solution),
             tvlqr_tuned: None,
         }
     }

@@ -343,6 +343,7 @@ fn solve_report(eps: Option<Vec<f64>>, s: StageMatrices) -> SolveReport {
         },
         status: "optimal".into(),
         iterations: 24,
+        start_iterations: None,
         traces: None,
         margins: None,
         policy: None,
@@ -435,6 +436,7 @@ fn simulation_report_has_statistics_per_step_for_each_policy() {
         tvlqr: PolicyReport::from(&e.comparison.tvlqr),
         status: "optimal".into(),
         iterations: 24,
+        start_iterations: None,
         tvlqr_tuned: None,
     };
     let dir = scratch("sim-report");
