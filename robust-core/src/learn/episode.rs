@@ -159,7 +159,7 @@ pub struct EpisodeOutcome<const NX: usize, const NU: usize> {
 }
 
 impl<const NX: usize, const NU: usize> EpisodeOutcome<NX, NU> {
-    /// A deployed episode's outcome (no data points yet).
+    /// An episode's outcome, recorded as deployed with no data points (the loop sets both).
     fn new(
         episode: usize,
         solution: TrajectorySolution<NX, NU>,
@@ -317,22 +317,16 @@ where
             )
         });
         let solution = step.solve(&residual, &next, trust, observer)?;
-        let mut outcome = if settings.deploy_unconverged || solution.status.is_success() {
+        let deploy = settings.deploy_unconverged || solution.status.is_success();
+        let comparison = if deploy {
             observer.phase(e, Phase::Evaluate);
-            let comparison = step.evaluate(&residual, &next, &solution)?;
-            EpisodeOutcome::new(e, solution, comparison, Some(s_stages), fit_seconds)
+            step.evaluate(&residual, &next, &solution)?
         } else {
             // The last deployed policy stays on the plant: its evaluation is this episode's.
-            let mut kept = EpisodeOutcome::new(
-                e,
-                solution,
-                deployed.comparison.clone(),
-                Some(s_stages),
-                fit_seconds,
-            );
-            kept.record.deployed = false;
-            kept
+            deployed.comparison.clone()
         };
+        let mut outcome = EpisodeOutcome::new(e, solution, comparison, Some(s_stages), fit_seconds);
+        outcome.record.deployed = deploy;
         outcome.record.data_points = data.len();
         observer.episode(&outcome);
         if outcome.record.deployed {
