@@ -4,8 +4,8 @@
 //! `robust_models::plants`), the number of episodes and rollouts, the evaluation's samples and
 //! seed. Out: one table row per episode on stdout (solver status, whether the solution was
 //! deployed, gain, final errors on the plant of the deployed policy, open loop and TVLQR,
-//! data points, fit time), a spinner with the
-//! phase on stderr, the JSON report (`--json`) and the figures (`--out`): the final errors over
+//! data points, fit time), the solver's iteration log of every solve before its episode's row
+//! (unless `--quiet`), a spinner with the phase on stderr, the JSON report (`--json`) and the figures (`--out`): the final errors over
 //! the episodes and the learned ellipsoids' half-axes `c sqrt(Sigma_k)` along the trajectory.
 
 use crate::args::ProblemArgs;
@@ -14,7 +14,7 @@ use crate::problem;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use robust_core::derivatives::Discretization;
-use robust_core::ipm::{IterationRecord, Observer};
+use robust_core::ipm::{IterationRecord, LogWriter, Observer};
 use robust_core::learn::{self, EpisodeOutcome, LearnObserver, LearnSettings, Phase};
 use robust_core::plot::{self, BarFigure, CurveFigure};
 use robust_core::sim::{MonteCarloSettings, NoiseModel, Saturation};
@@ -180,8 +180,10 @@ impl ModelVisitor for Learn<'_> {
             "evaluation   {} samples, seed {}, noise {:?}",
             args.samples, args.seed, settings.evaluation.noise
         );
-        print_header(NX);
-        let mut observer = Progress::new();
+        let mut observer = Progress::new(!args.problem.quiet, NX);
+        if args.problem.quiet {
+            print_header(NX);
+        }
         let learned = learn::run(
             &model,
             &plant,
@@ -314,14 +316,17 @@ fn print_row(e: &learn::Episode) {
     let _ = std::io::stdout().flush();
 }
 
-/// The spinner on stderr (drawn only on a terminal) and the table rows on stdout.
+/// The spinner on stderr (drawn only on a terminal) and the table rows on stdout; with a log,
+/// each solve's iteration log before its episode's row, which then repeats the header.
 struct Progress {
     bar: ProgressBar,
     phase: String,
+    log: Option<LogWriter<std::io::Stdout>>,
+    nx: usize,
 }
 
 impl Progress {
-    fn new() -> Self {
+    fn new(log: bool, nx: usize) -> Self {
         let bar = ProgressBar::new_spinner().with_style(
             ProgressStyle::with_template("{spinner} {msg} ({elapsed})")
                 .unwrap_or_else(|_| ProgressStyle::default_spinner()),
@@ -329,18 +334,29 @@ impl Progress {
         Progress {
             bar,
             phase: String::new(),
+            log: log.then(|| LogWriter::new(std::io::stdout())),
+            nx,
         }
     }
 }
 
 impl Observer for Progress {
     fn iteration(&mut self, r: &IterationRecord) -> ControlFlow<()> {
+        if let Some(log) = &mut self.log {
+            return self.bar.suspend(|| log.iteration(r));
+        }
         self.bar.set_message(format!(
             "{}: iteration {:>4}  objective {:.6e}  inf_pr {:.1e}",
             self.phase, r.iter, r.objective, r.inf_pr
         ));
         self.bar.tick();
         ControlFlow::Continue(())
+    }
+
+    fn message(&mut self, line: &str) {
+        if let Some(log) = &mut self.log {
+            self.bar.suspend(|| log.message(line));
+        }
     }
 }
 
@@ -356,12 +372,23 @@ impl<const NX: usize, const NU: usize> LearnObserver<NX, NU> for Progress {
             Phase::Solve => format!("episode {episode}: solving"),
             Phase::Evaluate => format!("episode {episode}: evaluating on the plant"),
         };
+        if let (Phase::Solve, Some(log)) = (phase, &mut self.log) {
+            // A fresh writer per solve, so each log starts with its own header.
+            *log = LogWriter::new(std::io::stdout());
+            self.bar.suspend(|| println!("\n{}", self.phase));
+        }
         self.bar.set_message(self.phase.clone());
         self.bar.tick();
     }
 
     fn episode(&mut self, outcome: &EpisodeOutcome<NX, NU>) {
-        self.bar.suspend(|| print_row(&outcome.record));
+        let header = self.log.is_some();
+        self.bar.suspend(|| {
+            if header {
+                print_header(self.nx);
+            }
+            print_row(&outcome.record)
+        });
     }
 }
 

@@ -65,6 +65,7 @@ fn learn_writes_one_record_per_episode_and_the_figures() {
         "open_loop_final_state_errors",
         "tvlqr_final_state_errors",
         "data_points",
+        "kernels",
         "fit_seconds",
     ] {
         assert!(episodes[1].get(key).is_some(), "missing {key}");
@@ -79,6 +80,13 @@ fn learn_writes_one_record_per_episode_and_the_figures() {
     let norm = episodes[1]["closed_loop_final_error"].as_f64().unwrap();
     assert!(norm <= sum + 1e-12, "{norm} > {sum}");
     assert!(out.contains("final |dx_i|: closed ["), "{out}");
+    // Without --quiet every solve's log comes before its row.
+    assert_eq!(out.matches("EXIT:").count(), 2, "{out}");
+    // One fitted kernel per state, one length scale per input (x, u).
+    let kernels = episodes[1]["kernels"].as_array().unwrap();
+    assert_eq!(kernels.len(), 2);
+    assert_eq!(kernels[0]["length_scales"].as_array().unwrap().len(), 3);
+    assert_eq!(episodes[0]["kernels"].as_array().unwrap().len(), 0);
     // Episode 0 is always deployed; a re-solve when it converged.
     assert_eq!(episodes[0]["deployed"], true);
     let converged = ["optimal", "solved_to_acceptable_level"]

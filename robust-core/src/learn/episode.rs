@@ -139,6 +139,10 @@ pub struct Episode {
     pub tvlqr_final_state_errors: Vec<f64>,
     /// Transitions the residual was fitted on (0 in episode 0).
     pub data_points: usize,
+    /// The fitted kernel of each state's residual process, in state order (empty in episode
+    /// 0): its length scales over `(x, u)` say how fast the learned mean may bend.
+    #[serde(default)]
+    pub kernels: Vec<super::Kernel>,
     /// Seconds of the Gaussian-process fit (0 in episode 0).
     pub fit_seconds: f64,
     /// Seconds of the solve.
@@ -181,6 +185,7 @@ impl<const NX: usize, const NU: usize> EpisodeOutcome<NX, NU> {
             open_loop_final_state_errors: comparison.open_loop.final_state_errors(),
             tvlqr_final_state_errors: comparison.tvlqr.final_state_errors(),
             data_points: 0,
+            kernels: Vec::new(),
             fit_seconds,
             solve_seconds: solution.solve_seconds,
         };
@@ -328,6 +333,11 @@ where
         let mut outcome = EpisodeOutcome::new(e, solution, comparison, Some(s_stages), fit_seconds);
         outcome.record.deployed = deploy;
         outcome.record.data_points = data.len();
+        outcome.record.kernels = residual
+            .gps()
+            .iter()
+            .map(|gp| gp.kernel().clone())
+            .collect();
         observer.episode(&outcome);
         if outcome.record.deployed {
             deployed = outcome.clone();
