@@ -58,7 +58,9 @@ pub struct LearnArgs {
     #[arg(long)]
     pub saturate: bool,
     /// The learned mean's derivatives in the solves: `exact` (every order, through the kernel
-    /// sum) or `first-order` (the mean linearised at each point: exact Jacobians, no curvature).
+    /// sum), `second-order` (the mean expanded to second order at each point: exact gradients
+    /// of every robust form, no third derivatives of the mean) or `first-order` (linearised:
+    /// exact Jacobians of the dynamics, no curvature; only without a robust term).
     #[arg(long, value_enum, default_value_t = MeanDerivativesArg::Exact)]
     pub mean_derivatives: MeanDerivativesArg,
     /// Take the learned covariance from processes that also see the previous command
@@ -87,7 +89,11 @@ pub struct LearnArgs {
 pub enum MeanDerivativesArg {
     /// Every order, through the kernel sum over dual numbers.
     Exact,
-    /// The mean's value and gradient at each point (exact Jacobians, no curvature of the mean).
+    /// The mean's value, gradient and Hessian at each point (exact gradients of every robust
+    /// form, no third derivatives of the mean).
+    SecondOrder,
+    /// The mean's value and gradient at each point (exact Jacobians, no curvature of the mean;
+    /// only without a robust term, e.g. with `--keep-gain`).
     FirstOrder,
 }
 
@@ -95,6 +101,7 @@ impl From<MeanDerivativesArg> for learn::MeanDerivatives {
     fn from(a: MeanDerivativesArg) -> Self {
         match a {
             MeanDerivativesArg::Exact => learn::MeanDerivatives::Exact,
+            MeanDerivativesArg::SecondOrder => learn::MeanDerivatives::SecondOrder,
             MeanDerivativesArg::FirstOrder => learn::MeanDerivatives::FirstOrder,
         }
     }

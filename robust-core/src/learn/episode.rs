@@ -271,6 +271,10 @@ where
     if settings.keep_gain && scenario.has_policy_class() {
         return Err(LearnError::KeepGainWithPolicy);
     }
+    let robust_re_solves = !settings.keep_gain && scenario.robust.form != RobustForm::Off;
+    if settings.mean_derivatives == MeanDerivatives::FirstOrder && robust_re_solves {
+        return Err(LearnError::FirstOrderMeanWithRobustTerm);
+    }
     let disc = Discretization::new(scenario.integrator, scenario.dt)?;
     let step = Step {
         plant,

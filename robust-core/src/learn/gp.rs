@@ -344,6 +344,42 @@ impl Gp {
         (value, gradient)
     }
 
+    /// The posterior mean at `z`, its gradient and its Hessian in `z` (row-major, `d x d`), in
+    /// `f64` (one pass over the centres).
+    pub fn mean_gradient_hessian(&self, z: &[f64]) -> (f64, Vec<f64>, Vec<f64>) {
+        let d = z.len();
+        let (mut value, mut gradient, mut hessian) = (self.offset, vec![0.0; d], vec![0.0; d * d]);
+        let mut g = vec![0.0; d];
+        for (c, weight) in self
+            .centres
+            .chunks_exact(self.dim.max(1))
+            .zip(&self.weights)
+        {
+            // g_i = (z_i - c_i) / l_i^2; the term t = w exp(-s/2) has gradient -t g and
+            // Hessian t (g g^T - diag(1 / l^2)).
+            for (((gi, a), b), w) in g.iter_mut().zip(z).zip(c).zip(&self.inv_sq) {
+                *gi = (a - b) * w;
+            }
+            let s: f64 = g
+                .iter()
+                .zip(z)
+                .zip(c)
+                .map(|((gi, a), b)| gi * (a - b))
+                .sum();
+            let term = weight * (-0.5 * s).exp();
+            value += term;
+            for i in 0..d {
+                gradient[i] -= term * g[i];
+                let row = &mut hessian[i * d..(i + 1) * d];
+                for (h, gj) in row.iter_mut().zip(&g) {
+                    *h += term * g[i] * gj;
+                }
+                row[i] -= term * self.inv_sq[i];
+            }
+        }
+        (value, gradient, hessian)
+    }
+
     /// The predictive variance of the latent function at `z` (output units, noise excluded).
     pub fn variance(&self, z: &[f64]) -> f64 {
         let Some((kmm, a)) = &self.factors else {
@@ -629,6 +665,40 @@ fn fit_hyperparameters(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_mean_hessian_is_the_gradient_differentiated() {
+        let z: Vec<Vec<f64>> = (0..30)
+            .map(|i| {
+                let t = i as f64 * 0.37;
+                vec![t.sin(), (0.7 * t).cos(), 0.1 * t]
+            })
+            .collect();
+        let y: Vec<f64> = z.iter().map(|p| (2.0 * p[0]).sin() * p[1] + p[2]).collect();
+        let gp = Gp::fit(&z, &y, &GpSettings::default()).unwrap();
+        let at = [0.3, -0.2, 0.5];
+        let (value, gradient, hessian) = gp.mean_gradient_hessian(&at);
+        let (v, g) = gp.mean_and_gradient(&at);
+        assert!((value - v).abs() < 1e-12);
+        assert!(gradient.iter().zip(&g).all(|(a, b)| (a - b).abs() < 1e-12));
+        let h = 1e-5;
+        for j in 0..3 {
+            let shifted = |s: f64| {
+                let mut p = at;
+                p[j] += s;
+                gp.mean_and_gradient(&p).1
+            };
+            let (plus, minus) = (shifted(h), shifted(-h));
+            for i in 0..3 {
+                let difference = (plus[i] - minus[i]) / (2.0 * h);
+                let given = hessian[i * 3 + j];
+                assert!(
+                    (given - difference).abs() < 1e-6 * given.abs().max(1.0),
+                    "H[{i}][{j}] = {given} against {difference}"
+                );
+            }
+        }
+    }
 
     #[test]
     fn subsets_are_spread_and_complete_when_small() {

@@ -161,6 +161,13 @@ pub enum LearnError {
     /// Keeping the gain asked of a policy class other than the constant gain.
     #[error("keeping the gain in the re-solves needs the constant gain, not a policy class")]
     KeepGainWithPolicy,
+    /// The first-order mean asked of re-solves with a robust term, whose gradients need the
+    /// mean's second derivatives.
+    #[error(
+        "the first-order mean leaves the robust term's gradients without the mean's second \
+         derivatives; use the second-order or the exact mean, or keep the gain"
+    )]
+    FirstOrderMeanWithRobustTerm,
     /// Learning episodes with no rollouts to learn from.
     #[error("a learning episode needs at least one rollout")]
     NoRollouts,

@@ -177,9 +177,17 @@ pub enum MeanDerivatives {
     /// Every order, through the kernel sum over dual numbers (the default).
     #[default]
     Exact,
+    /// The value, the gradient and the Hessian at the point, the mean expanded to second
+    /// order there: exact Jacobians and second derivatives of the dynamics, so every robust
+    /// form's gradient is exact; no third derivatives of the mean (the exact Hessian of a
+    /// robust term leaves out the mean's part). The kernel sum runs once in `f64` instead of
+    /// over dual numbers.
+    SecondOrder,
     /// The value and the gradient at the point, the mean linearised there: exact Jacobians,
     /// no curvature of the mean in the second and third derivatives (a Gauss-Newton model of
-    /// the residual). The kernel sum runs once in `f64` instead of over dual numbers.
+    /// the residual). Only for programs without a robust term: the robust terms' gradients
+    /// take the dynamics' second derivatives, which this leaves without the mean's (the
+    /// learning loop refuses it with a robust form).
     FirstOrder,
 }
 
@@ -386,6 +394,24 @@ impl<M: Model<NX, NU>, const NX: usize, const NU: usize> Model<NX, NU> for Resid
         let inv_dt = 1.0 / self.dt;
         match self.derivatives {
             MeanDerivatives::Exact => std::array::from_fn(|i| f[i] + self.gps[i].mean(&z) * inv_dt),
+            MeanDerivatives::SecondOrder => {
+                let at: Vec<f64> = z.iter().map(|v| v.re()).collect();
+                let dz: Vec<D> = z.iter().zip(&at).map(|(v, a)| *v - *a).collect();
+                std::array::from_fn(|i| {
+                    let (value, gradient, hessian) = self.gps[i].mean_gradient_hessian(&at);
+                    let d = dz.len();
+                    let mut taylor = D::from(value);
+                    for (j, dj) in dz.iter().enumerate() {
+                        // g_j + 1/2 H_jj dz_j + sum_{l > j} H_jl dz_l, times dz_j.
+                        let mut inner = D::from(gradient[j]) + *dj * (0.5 * hessian[j * d + j]);
+                        for (l, dl) in dz.iter().enumerate().skip(j + 1) {
+                            inner += *dl * hessian[j * d + l];
+                        }
+                        taylor += inner * *dj;
+                    }
+                    f[i] + taylor * inv_dt
+                })
+            }
             MeanDerivatives::FirstOrder => {
                 let at: Vec<f64> = z.iter().map(|v| v.re()).collect();
                 std::array::from_fn(|i| {

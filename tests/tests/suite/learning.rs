@@ -2,7 +2,9 @@
 //! mean's derivatives against differences, plants, bad data, and the loop on a short horizon.
 
 use nalgebra::{DMatrix, DVector};
-use robust_core::derivatives::{Discretization, Integrator, jacobians, second_derivatives};
+use robust_core::derivatives::{
+    Discretization, Integrator, jacobians, second_derivatives, third_derivatives,
+};
 use robust_core::ipm::{Settings, Silent};
 use robust_core::learn::{
     self, Gp, GpError, GpSettings, Kernel, LearnError, LearnObserver, LearnSettings,
@@ -204,10 +206,10 @@ fn the_residual_model_learns_a_parameter_change_and_its_derivatives_are_exact() 
     }
 }
 
-#[test]
-fn the_first_order_mean_keeps_the_step_and_the_jacobians_and_drops_the_curvature() {
+/// A pendulum's transitions with a residual curved in theta, `0.02 sin(2 theta)` on the rate,
+/// and the residual model fitted to them (exact mean).
+fn curved_residual() -> (Discretization, ResidualModel<Pendulum>) {
     let disc = Discretization::new(Integrator::Euler, 0.05).unwrap();
-    // A residual curved in theta: 0.02 sin(2 theta) on the rate.
     let model = Pendulum::default();
     let mut data = Transitions::new();
     for i in 0..150 {
@@ -218,25 +220,39 @@ fn the_first_order_mean_keeps_the_step_and_the_jacobians_and_drops_the_curvature
         data.push(x, u, next);
     }
     let exact = ResidualModel::fit(model, &disc, &data, &GpSettings::default()).unwrap();
+    (disc, exact)
+}
+
+/// The step and the Jacobians of `a` and `b` at one point agree to rounding.
+fn same_step_and_jacobians(
+    disc: &Discretization,
+    a: &ResidualModel<Pendulum>,
+    b: &ResidualModel<Pendulum>,
+    x: &[f64; 2],
+    u: &[f64; 1],
+) {
+    let (sa, sb): ([f64; 2], [f64; 2]) = (disc.step(a, x, u), disc.step(b, x, u));
+    for i in 0..2 {
+        assert!(
+            (sa[i] - sb[i]).abs() < 1e-12,
+            "step {i}: {} vs {}",
+            sa[i],
+            sb[i]
+        );
+    }
+    let (ja, jb) = (jacobians(a, disc, x, u), jacobians(b, disc, x, u));
+    assert!((ja.a - jb.a).abs().max() < 1e-10, "{} vs {}", ja.a, jb.a);
+    assert!((ja.b - jb.b).abs().max() < 1e-10, "{} vs {}", ja.b, jb.b);
+}
+
+#[test]
+fn the_first_order_mean_keeps_the_step_and_the_jacobians_and_drops_the_curvature() {
+    let (disc, exact) = curved_residual();
     let linear = exact
         .clone()
         .with_mean_derivatives(MeanDerivatives::FirstOrder);
     let (x, u) = ([0.4, -0.3], [0.2]);
-    let (a, b): ([f64; 2], [f64; 2]) = (disc.step(&exact, &x, &u), disc.step(&linear, &x, &u));
-    for i in 0..2 {
-        assert!(
-            (a[i] - b[i]).abs() < 1e-12,
-            "step {i}: {} vs {}",
-            a[i],
-            b[i]
-        );
-    }
-    let (ja, jb) = (
-        jacobians(&exact, &disc, &x, &u),
-        jacobians(&linear, &disc, &x, &u),
-    );
-    assert!((ja.a - jb.a).abs().max() < 1e-10, "{} vs {}", ja.a, jb.a);
-    assert!((ja.b - jb.b).abs().max() < 1e-10, "{} vs {}", ja.b, jb.b);
+    same_step_and_jacobians(&disc, &exact, &linear, &x, &u);
     // Second derivatives: the base model's alone (the pendulum's -g/l sin(theta) term) with
     // the first-order mean, the mean's curvature added with the exact one.
     let base = second_derivatives(&Pendulum::default(), &disc, &x, &u);
@@ -248,6 +264,98 @@ fn the_first_order_mean_keeps_the_step_and_the_jacobians_and_drops_the_curvature
     // d2/dtheta2 of 0.02 sin(2 theta) at 0.4: -0.08 sin(0.8) = -0.057.
     let curvature = (sa.fxx[1] - base.fxx[1])[(0, 0)];
     assert!((curvature + 0.057).abs() < 0.01, "{curvature}");
+}
+
+#[test]
+fn the_second_order_mean_keeps_the_curvature_and_drops_the_third_derivatives() {
+    let (disc, exact) = curved_residual();
+    let quadratic = exact
+        .clone()
+        .with_mean_derivatives(MeanDerivatives::SecondOrder);
+    let (x, u) = ([0.4, -0.3], [0.2]);
+    same_step_and_jacobians(&disc, &exact, &quadratic, &x, &u);
+    let (sa, sb) = (
+        second_derivatives(&exact, &disc, &x, &u),
+        second_derivatives(&quadratic, &disc, &x, &u),
+    );
+    for i in 0..2 {
+        assert!((sa.fxx[i] - sb.fxx[i]).abs().max() < 1e-10, "fxx[{i}]");
+        assert!((sa.fxu[i] - sb.fxu[i]).abs().max() < 1e-10, "fxu[{i}]");
+        assert!((sa.fuu[i] - sb.fuu[i]).abs().max() < 1e-10, "fuu[{i}]");
+    }
+    // Third derivatives: the base model's alone. d3/dtheta3 of 0.02 sin(2 theta) at 0.4 is
+    // -0.16 cos(0.8) = -0.11, which the exact mean carries.
+    let base = third_derivatives(&Pendulum::default(), &disc, &x, &u);
+    let (ta, tb) = (
+        third_derivatives(&exact, &disc, &x, &u),
+        third_derivatives(&quadratic, &disc, &x, &u),
+    );
+    for l in 0..2 {
+        assert!(
+            (tb.fxxx[1][l] - base.fxxx[1][l]).abs().max() < 1e-10,
+            "fxxx[1][{l}]"
+        );
+    }
+    let third = (ta.fxxx[1][0] - base.fxxx[1][0])[(0, 0)];
+    assert!((third + 0.11).abs() < 0.03, "{third}");
+}
+
+/// The derivative checker's verdict on the propagated program of `model` (no iterations).
+fn derivative_test_of_the_propagated_form(model: &ResidualModel<Pendulum>) -> String {
+    struct Lines(Vec<String>);
+    impl Observer for Lines {
+        fn message(&mut self, line: &str) {
+            self.0.push(line.to_string());
+        }
+    }
+    let mut scenario =
+        robust_core::transcription::Scenario::new(10, 0.05, vec![0.3, 0.0], vec![0.6, 0.0]);
+    scenario.robust.form = robust_core::transcription::RobustForm::Propagated;
+    scenario.robust.alpha = 0.1;
+    // E_0 = S^-1 = I: ellipsoids large enough for the missing curvature to show.
+    scenario.robust.s = Some(robust_core::transcription::Weight::Diagonal(vec![1.0, 1.0]));
+    scenario.noise = NoiseModel::Gaussian {
+        variance: vec![1e-2, 1e-2],
+    };
+    let solver = Settings {
+        max_iter: 0,
+        derivative_test: robust_core::ipm::DerivativeTest::FirstOrder,
+        ..Settings::default()
+    };
+    let mut lines = Lines(Vec::new());
+    let _ = robust_core::transcription::solve_trajectory(model, &scenario, &solver, &mut lines);
+    lines
+        .0
+        .into_iter()
+        .find(|l| l.contains("detected"))
+        .expect("the derivative checker's summary")
+}
+
+#[test]
+fn the_propagated_program_on_the_second_order_mean_passes_the_derivative_test() {
+    // The propagation rows E_k+1 - M E_k M^T differentiate M = A + B W in x: the dynamics'
+    // second derivatives, which the second-order mean carries.
+    let (_, exact) = curved_residual();
+    let quadratic = exact.with_mean_derivatives(MeanDerivatives::SecondOrder);
+    let verdict = derivative_test_of_the_propagated_form(&quadratic);
+    assert!(verdict.starts_with("No errors detected"), "{verdict}");
+}
+
+#[test]
+fn the_loop_refuses_the_first_order_mean_with_a_robust_term() {
+    let (scenario, plant, mut settings) = heavier_pendulum_hold(4, 1, 10);
+    settings.mean_derivatives = MeanDerivatives::FirstOrder;
+    let err = learn::run(
+        &Pendulum::default(),
+        &plant,
+        &scenario,
+        &Settings::default(),
+        &settings,
+        &LqrWeights::default(),
+        &mut Quiet(Silent),
+    )
+    .unwrap_err();
+    assert_eq!(err, LearnError::FirstOrderMeanWithRobustTerm);
 }
 
 #[test]

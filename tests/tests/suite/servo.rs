@@ -274,7 +274,7 @@ fn the_loop_runs_on_the_servo_model_over_a_short_horizon() {
     settings.rollouts = 3;
     settings.gp.inducing = 20;
     settings.gp.hyper_points = 20;
-    settings.mean_derivatives = learn::MeanDerivatives::FirstOrder;
+    settings.mean_derivatives = learn::MeanDerivatives::SecondOrder;
     // The nominal solve takes 17 iterations; the re-solve is cut short (CI time), deployed
     // or not by its status.
     let solver = Settings {
