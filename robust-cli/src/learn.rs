@@ -5,8 +5,9 @@
 //! seed. Out: one table row per episode on stdout (solver status, whether the solution was
 //! deployed, gain, final errors on the plant of the deployed policy, open loop and TVLQR,
 //! data points, fit time), the solver's iteration log of every solve before its episode's row
-//! (unless `--quiet`), a spinner with the phase on stderr, the JSON report (`--json`) and the figures (`--out`): the final errors over
-//! the episodes and the learned ellipsoids' half-axes `c sqrt(Sigma_k)` along the trajectory.
+//! (unless `--quiet`), a spinner with the phase on stderr, the JSON report (`--json`) and the
+//! figures (`--out`): the final errors over the episodes and the learned ellipsoids'
+//! half-axes `c sqrt(Sigma_k)` along the trajectory.
 
 use crate::args::ProblemArgs;
 use crate::error::CliError;

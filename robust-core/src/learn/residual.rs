@@ -399,17 +399,7 @@ impl<M: Model<NX, NU>, const NX: usize, const NU: usize> Model<NX, NU> for Resid
                 let dz: Vec<D> = z.iter().zip(&at).map(|(v, a)| *v - *a).collect();
                 std::array::from_fn(|i| {
                     let (value, gradient, hessian) = self.gps[i].mean_gradient_hessian(&at);
-                    let d = dz.len();
-                    let mut taylor = D::from(value);
-                    for (j, dj) in dz.iter().enumerate() {
-                        // g_j + 1/2 H_jj dz_j + sum_{l > j} H_jl dz_l, times dz_j.
-                        let mut inner = D::from(gradient[j]) + *dj * (0.5 * hessian[j * d + j]);
-                        for (l, dl) in dz.iter().enumerate().skip(j + 1) {
-                            inner += *dl * hessian[j * d + l];
-                        }
-                        taylor += inner * *dj;
-                    }
-                    f[i] + taylor * inv_dt
+                    f[i] + quadratic(value, &gradient, &hessian, &dz) * inv_dt
                 })
             }
             MeanDerivatives::FirstOrder => {
@@ -426,6 +416,21 @@ impl<M: Model<NX, NU>, const NX: usize, const NU: usize> Model<NX, NU> for Resid
             }
         }
     }
+}
+
+/// `value + g^T dz + 1/2 dz^T H dz` for the row-major symmetric `H`, over any scalar.
+fn quadratic<D: Scalar>(value: f64, g: &[f64], h: &[f64], dz: &[D]) -> D {
+    let d = dz.len();
+    let mut sum = D::from(value);
+    for (j, dj) in dz.iter().enumerate() {
+        // (g_j + 1/2 H_jj dz_j + sum_{l > j} H_jl dz_l) dz_j: each pair once.
+        let mut inner = D::from(g[j]) + *dj * (0.5 * h[j * d + j]);
+        for (l, dl) in dz.iter().enumerate().skip(j + 1) {
+            inner += *dl * h[j * d + l];
+        }
+        sum += inner * *dj;
+    }
+    sum
 }
 
 /// One Gaussian process per state, fitted to that state's residuals on `inputs` (in parallel).
