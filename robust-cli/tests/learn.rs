@@ -109,6 +109,15 @@ fn bad_plant_options_are_one_line_errors() {
     );
     let o = robust(&["learn", "pendulum", "--plant", "lag"]);
     assert!(String::from_utf8_lossy(&o.stderr).contains("not NAME=VALUE"));
+    // The robust term's gradients need the mean's curvature: refused before any solve.
+    let o = robust(&["learn", "pendulum", "--mean-derivatives", "first-order"]);
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("use the second-order or the exact mean"),
+        "{err}"
+    );
+    assert!(!String::from_utf8_lossy(&o.stdout).contains("EXIT:"));
     // simulate refuses it before the solve: no iteration log, no summary.
     let o = robust(&["simulate", "pendulum", "--plant", "spin=2"]);
     assert_eq!(o.status.code(), Some(1));
