@@ -168,6 +168,10 @@ pub struct ProblemArgs {
     /// the smoothed maximum over 2M fixed directions on each robust stage's ellipsoid boundary.
     #[arg(long, value_name = "M")]
     pub worst_case_samples: Option<usize>,
+    /// Add `RHO / 2 |theta|^2` to the objective, a weight on the policy class's shared
+    /// parameters (a class other than the constant gain).
+    #[arg(long, value_name = "RHO")]
+    pub policy_weight: Option<f64>,
     /// Set a model parameter, e.g. `--param m=1.2` (repeatable).
     #[arg(long = "param", value_name = "NAME=VALUE")]
     pub params: Vec<String>,

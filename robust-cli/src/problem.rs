@@ -61,6 +61,9 @@ pub fn scenario(args: &ProblemArgs) -> Result<Scenario, CliError> {
     if let Some(m) = args.worst_case_samples {
         scenario.worst_case_samples = Some(m);
     }
+    if let Some(rho) = args.policy_weight {
+        scenario.policy_weight = Some(rho);
+    }
     Ok(scenario)
 }
 

@@ -62,6 +62,7 @@ pub const SCENARIO_KEYS: &[&str] = &[
     "hessian",
     "policy",
     "worst_case_samples",
+    "policy_weight",
     "noise",
     "initial_guess",
 ];
@@ -446,6 +447,7 @@ fn set_field(scenario: &mut Scenario, key: &str, v: &Value) -> Result<(), String
         "hessian" => s.hessian = value(key, v)?,
         "policy" => s.policy = Some(value(key, v)?),
         "worst_case_samples" => s.worst_case_samples = Some(value(key, v)?),
+        "policy_weight" => s.policy_weight = Some(value(key, v)?),
         "noise" => s.noise = value(key, v)?,
         "initial_guess" => s.initial_guess = value(key, v)?,
         other => return Err(format!("`{other}` is not a sweep key")),
@@ -749,6 +751,7 @@ mod tests {
             ("hessian", serde_json::json!("exact")),
             ("policy", serde_json::json!("time-varying")),
             ("worst_case_samples", serde_json::json!(3)),
+            ("policy_weight", serde_json::json!(0.01)),
             (
                 "noise",
                 serde_json::json!({ "kind": "gaussian", "variance": [0.1, 0.1] }),
@@ -771,6 +774,7 @@ mod tests {
                         "P": [[1.0, 0.0], [0.0, 2.0]], "eps": 0.3, "stages": [1, 5],
                         "margin": 1.5, "smoothing": 0.01 },
             "hessian": "exact", "policy": "time-varying", "worst_case_samples": 3,
+            "policy_weight": 0.01,
             "noise": { "kind": "gaussian", "variance": [0.1, 0.1] },
             "initial_guess": { "trajectory": "linear" }
         }))

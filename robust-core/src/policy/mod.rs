@@ -127,7 +127,7 @@ pub fn check_params<C: PolicyClass<NX, NU>, const NX: usize, const NU: usize>(
     Ok(())
 }
 
-fn check_vector(what: &str, expected: usize, v: &[f64]) -> Result<(), PolicyError> {
+pub(crate) fn check_vector(what: &str, expected: usize, v: &[f64]) -> Result<(), PolicyError> {
     if v.len() != expected {
         return Err(PolicyError::ParamCount {
             what: what.to_string(),

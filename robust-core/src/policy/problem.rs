@@ -14,7 +14,7 @@
 //! which keeps the expansion a plain list of terms.
 
 use super::sampled::WorstCaseTerm;
-use super::{PolicyClass, gain_hessian, gain_jacobian};
+use super::{PolicyClass, PolicyError, gain_hessian, gain_jacobian};
 use crate::nlp::{EvalError, NlpProblem};
 use nalgebra::{DMatrix, SMatrix};
 use rayon::prelude::*;
@@ -110,6 +110,10 @@ pub struct PolicyProblem<P, C, const NX: usize, const NU: usize> {
     inner_hess: Vec<f64>,
     inner_grad: Vec<f64>,
     worst_case: Option<WorstCase<NX, NU>>,
+    /// The weight `rho` of `rho / 2 |theta - centre|^2` in the objective (zero: none).
+    param_weight: f64,
+    /// The centre of the weight (empty without it).
+    param_centre: Vec<f64>,
 }
 
 impl<P, C, const NX: usize, const NU: usize> PolicyProblem<P, C, NX, NU>
@@ -191,6 +195,8 @@ where
             inner_hess: Vec::new(),
             inner_grad: vec![0.0; n_inner],
             worst_case: None,
+            param_weight: 0.0,
+            param_centre: Vec::new(),
         };
         p.jk = vec![DMatrix::zeros(nw, ny); p.stages.len()];
         p.plan();
@@ -313,6 +319,57 @@ where
         }
         self.worst_case = Some(WorstCase { term, entries });
         self
+    }
+
+    /// Adds `rho / 2 |theta - centre|^2` to the objective: a weight on the shared parameters
+    /// `theta` (not the per-stage ones) around `centre` (the class's starting parameters, so
+    /// that the weight pulls towards the nested constant gain, not towards no feedback). It
+    /// gives curvature to the directions of `theta` that the robust terms hardly see (a
+    /// network's hidden units trade scale between layers), on which the solver otherwise
+    /// takes long steps for a tiny decrease. Its Hessian entries (the diagonal of `theta`)
+    /// come with an exact Hessian only; `rho = 0` removes the term. An error when `centre`
+    /// does not have one entry per shared parameter or is not finite, or `rho` is negative
+    /// or not finite.
+    pub fn with_param_weight(mut self, rho: f64, centre: &[f64]) -> Result<Self, PolicyError> {
+        let nth = self.class.shared_params();
+        super::check_vector("the weight's centre", nth, centre)?;
+        if !(rho.is_finite() && rho >= 0.0) {
+            return Err(PolicyError::InvalidClass(format!(
+                "the weight on the parameters must be finite and non-negative, got {rho}"
+            )));
+        }
+        let at = self.hess_terms.len() + self.stages.len() * self.k_pairs.len();
+        let old = self.param_weight_entries();
+        self.hess_struct.drain(at..at + old);
+        self.param_weight = rho;
+        self.param_centre = centre.to_vec();
+        if self.param_weight_entries() > 0 {
+            let diagonal = (self.theta0..self.theta0 + nth).map(|i| (i, i));
+            self.hess_struct.splice(at..at, diagonal);
+        }
+        Ok(self)
+    }
+
+    /// The weight `rho` on the shared parameters ([`Self::with_param_weight`]; zero: none).
+    pub fn param_weight(&self) -> f64 {
+        self.param_weight
+    }
+
+    /// The number of Hessian entries of the weight on the parameters.
+    fn param_weight_entries(&self) -> usize {
+        if self.param_weight != 0.0 && self.inner.has_exact_hessian() {
+            self.class.shared_params()
+        } else {
+            0
+        }
+    }
+
+    /// `theta - centre` at an outer point (empty without the weight).
+    fn param_offsets<'a>(&'a self, x: &'a [f64]) -> impl Iterator<Item = f64> + 'a {
+        self.theta(x)
+            .iter()
+            .zip(&self.param_centre)
+            .map(|(t, c)| t - c)
     }
 
     /// Whether the program carries the sampled worst case ([`Self::with_worst_case`]).
@@ -619,7 +676,8 @@ where
         let v = std::mem::take(&mut self.v);
         let f = self.inner.objective(&v);
         self.v = v;
-        let f = f? + self.worst_case_objective(x);
+        let weight = 0.5 * self.param_weight * self.param_offsets(x).map(|d| d * d).sum::<f64>();
+        let f = f? + self.worst_case_objective(x) + weight;
         if f.is_finite() {
             Ok(f)
         } else {
@@ -652,6 +710,10 @@ where
             }
         }
         self.worst_case_gradient(x, grad);
+        let rho = self.param_weight;
+        for (g, d) in grad[self.theta0..].iter_mut().zip(self.param_offsets(x)) {
+            *g += rho * d;
+        }
         Ok(())
     }
 
@@ -736,8 +798,10 @@ where
                 }
             });
         let nk = nt + self.stages.len() * np;
+        let n_weight = self.param_weight_entries();
+        values[nk..nk + n_weight].fill(obj_factor * self.param_weight);
         if self.inner.has_exact_hessian() {
-            self.worst_case_hessian(x, obj_factor, &mut values[nk..]);
+            self.worst_case_hessian(x, obj_factor, &mut values[nk + n_weight..]);
         }
         if values.iter().any(|v| !v.is_finite()) {
             return Err(EvalError::new("non-finite Hessian of the policy"));

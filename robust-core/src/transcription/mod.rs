@@ -211,6 +211,14 @@ where
     if let Some(term) = worst_case()? {
         problem = problem.with_worst_case(term);
     }
+    if let Some(rho) = scenario.policy_weight.filter(|&rho| rho > 0.0) {
+        // Centred on the class's start: the nested constant gain's optimum where there is one.
+        let centre = match &optimum {
+            Some(o) => class.initial_params(o.gain()).0,
+            None => theta0.clone(),
+        };
+        problem = problem.with_param_weight(rho, &centre)?;
+    }
     let warm_settings = match &optimum {
         Some(o) => Some(o.warm_settings(&problem, settings)?),
         None => None,

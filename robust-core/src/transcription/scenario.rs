@@ -341,6 +341,11 @@ pub struct Scenario {
     /// optimised through [`crate::policy::PolicyProblem`]. Absent: off.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub worst_case_samples: Option<usize>,
+    /// A weight `rho` on the policy's shared parameters: the objective gains
+    /// `rho / 2 |theta - theta_start|^2`, `theta_start` the class's starting parameters (see [`crate::policy::PolicyProblem::with_param_weight`]). For a
+    /// class other than the constant gain only; absent or zero: none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub policy_weight: Option<f64>,
     /// Path constraints `g_i(x_k, u_k) >= 0` at `k = 0..N-1` as expressions of the model's
     /// states, controls and parameters (see [`crate::expr`]), e.g. `["omega + 8"]`. Compiled by
     /// [`super::solve_trajectory`]; [`super::solve_trajectory_with`] takes its constraints as an
@@ -626,6 +631,7 @@ impl Scenario {
             noise: NoiseModel::None,
             policy: None,
             worst_case_samples: None,
+            policy_weight: None,
             path: Vec::new(),
             stage_cost: None,
         }
@@ -868,6 +874,18 @@ impl Scenario {
             if self.robust.form == RobustForm::Off {
                 return Err(ScenarioError::InvalidPolicy(
                     "the sampled worst case needs a robust form (its stages and weights)".into(),
+                ));
+            }
+        }
+        if let Some(rho) = self.policy_weight {
+            if !(rho.is_finite() && rho >= 0.0) {
+                return Err(ScenarioError::InvalidPolicy(format!(
+                    "policy_weight must be finite and non-negative, got {rho}"
+                )));
+            }
+            if rho > 0.0 && !self.has_policy_class() {
+                return Err(ScenarioError::InvalidPolicy(
+                    "policy_weight needs a policy class other than the constant gain".into(),
                 ));
             }
         }

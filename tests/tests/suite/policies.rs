@@ -683,6 +683,91 @@ fn composed_program_with_the_worst_case_matches_differences() {
 }
 
 #[test]
+fn the_weight_on_the_parameters_adds_its_square_and_matches_differences() {
+    let sc = small_scenario(RobustForm::Propagated, 0.0);
+    let res = sc.resolve::<2, 1>(Pendulum::info()).expect("scenario");
+    let class = Builtin::Mlp(Mlp::new(2).expect("mlp"));
+    let program = || {
+        let inner = TrajectoryProblem::with_stage_gains(
+            Pendulum::default(),
+            res.clone(),
+            NoCost,
+            NoConstraints,
+        );
+        PolicyProblem::new(inner, class)
+    };
+    let centre = numbers(PolicyClass::<2, 1>::shared_params(&class), 3);
+    let (rho, term) = (0.3, || worst_case_term(&sc, 3));
+    let weighted =
+        |p: PolicyProblem<_, _, 2, 1>, rho| p.with_param_weight(rho, &centre).expect("weight");
+    // Before and after the sampled term, and replaced by a second call: the same program.
+    let variants = [
+        weighted(program(), rho).with_worst_case(term()),
+        weighted(program().with_worst_case(term()), rho),
+        weighted(weighted(program(), 2.0).with_worst_case(term()), rho),
+    ];
+    let mut plain = program().with_worst_case(term());
+    let mut x = moved_start(&plain, 5);
+    for k in 1..=4 {
+        if let Some(e) = plain.inner().ellipsoid_index(k) {
+            for (q, v) in [0.8, 0.1, 0.6].into_iter().enumerate() {
+                x[plain.outer_index(e + q).expect("E entry")] = v;
+            }
+        }
+    }
+    let f0 = plain.objective(&x).expect("objective");
+    let square: f64 = plain
+        .theta(&x)
+        .iter()
+        .zip(&centre)
+        .map(|(t, c)| (t - c) * (t - c))
+        .sum();
+    let lambda = numbers(plain.num_constraints(), 9);
+    for mut p in variants {
+        assert_eq!(p.param_weight(), rho);
+        let f = p.objective(&x).expect("objective");
+        let added = 0.5 * rho * square;
+        assert!(
+            (f - f0 - added).abs() <= 1e-12 * f0.abs(),
+            "{f} - {f0} vs {added}"
+        );
+        let errs = check_derivatives(&mut p, &x, 0.7, &lambda).expect("derivatives");
+        assert!(errs.max() < 1e-5, "{errs:?}");
+    }
+    // A weight of zero is no term at all.
+    let mut none = weighted(weighted(program(), rho), 0.0);
+    assert_eq!(none.hessian_structure(), program().hessian_structure());
+    let f = none.objective(&x).expect("objective");
+    assert_eq!(f, program().objective(&x).expect("objective"));
+    // A centre of the wrong length, a negative weight: typed errors.
+    assert!(matches!(
+        program().with_param_weight(rho, &centre[1..]),
+        Err(PolicyError::ParamCount { .. })
+    ));
+    assert!(matches!(
+        program().with_param_weight(-1.0, &centre),
+        Err(PolicyError::InvalidClass(_))
+    ));
+}
+
+#[test]
+fn a_weight_on_the_parameters_needs_a_class_and_a_finite_value() {
+    let settings = Settings::default();
+    for (policy, rho) in [
+        (None, 0.1),
+        (Some(Builtin::Mlp(Mlp::new(2).expect("mlp"))), -1.0),
+    ] {
+        let mut sc = small_scenario(RobustForm::Objective, 0.0);
+        sc.policy = policy;
+        sc.policy_weight = Some(rho);
+        assert!(matches!(
+            solve_trajectory(&Pendulum::default(), &sc, &settings, &mut Silent),
+            Err(TrajectoryError::Scenario(ScenarioError::InvalidPolicy(_)))
+        ));
+    }
+}
+
+#[test]
 fn sampled_worst_case_of_a_linear_loop_approaches_d_max() {
     use robust_core::derivatives::{Integrator, jacobians};
     use robust_core::robust::{StageWeights, spectrum};
