@@ -951,3 +951,35 @@ fn a_gain_schedule_converges_with_the_sampled_worst_case_on_three_robots() {
         short_sampled_task("ball-and-beam", 25, 0.08),
     );
 }
+
+/// A two-unit network with the weight on its parameters solves to `optimal` from the nested
+/// start in at most 300 iterations (without the weight these programs end at the iteration
+/// limit, or in an invalid number for the propagated pendulum).
+fn network_converges<M: Model<NX, NU>, const NX: usize, const NU: usize>(
+    model: M,
+    mut sc: Scenario,
+) {
+    let settings = Settings {
+        max_iter: 300,
+        ..Settings::default()
+    };
+    sc.policy = Some(Builtin::Mlp(Mlp::new(2).expect("mlp")));
+    sc.policy_weight = Some(0.1);
+    let sol = solve_trajectory(&model, &sc, &settings, &mut Silent).expect("network");
+    assert_eq!(sol.status, Status::Optimal, "{:?}", sc.robust.form);
+    assert!(sol.start_iterations > 0, "started at the constant gain");
+    let policy = sol.policy.expect("the network's policy");
+    assert_eq!(policy.name(), "mlp:2");
+}
+
+#[test]
+fn a_network_with_a_weight_on_its_parameters_converges() {
+    network_converges(Pendulum::default(), short_sampled_task("pendulum", 40, 0.1));
+    let mut propagated = short_sampled_task("pendulum", 40, 0.1);
+    propagated.robust.form = RobustForm::Propagated;
+    network_converges(Pendulum::default(), propagated);
+    network_converges(
+        robust_models::CartPole::default(),
+        short_sampled_task("cart-pole", 15, 0.2),
+    );
+}
