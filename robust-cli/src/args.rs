@@ -168,8 +168,9 @@ pub struct ProblemArgs {
     /// the smoothed maximum over 2M fixed directions on each robust stage's ellipsoid boundary.
     #[arg(long, value_name = "M")]
     pub worst_case_samples: Option<usize>,
-    /// Add `RHO / 2 |theta|^2` to the objective, a weight on the policy class's shared
-    /// parameters (a class other than the constant gain).
+    /// Add `RHO / 2 |theta - theta_start|^2` to the objective: a weight on the policy class's
+    /// shared parameters around its start, the nested constant gain (a class other than the
+    /// constant gain; off by default).
     #[arg(long, value_name = "RHO")]
     pub policy_weight: Option<f64>,
     /// Set a model parameter, e.g. `--param m=1.2` (repeatable).

@@ -69,6 +69,9 @@ pub enum PolicyError {
     /// A class that cannot be built (e.g. zero hidden units) or a name that is not a class.
     #[error("invalid policy class: {0}")]
     InvalidClass(String),
+    /// A weight on the parameters that is negative or not finite.
+    #[error("the weight on the policy's parameters must be finite and non-negative, got {0}")]
+    InvalidWeight(f64),
 }
 
 /// A parametric feedback policy `du = pi(theta, theta_k, x_k, dx)`, `dx = x_hat - x_k`.

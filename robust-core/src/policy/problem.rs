@@ -334,9 +334,7 @@ where
         let nth = self.class.shared_params();
         super::check_vector("the weight's centre", nth, centre)?;
         if !(rho.is_finite() && rho >= 0.0) {
-            return Err(PolicyError::InvalidClass(format!(
-                "the weight on the parameters must be finite and non-negative, got {rho}"
-            )));
+            return Err(PolicyError::InvalidWeight(rho));
         }
         let at = self.hess_terms.len() + self.stages.len() * self.k_pairs.len();
         let old = self.param_weight_entries();
@@ -364,7 +362,7 @@ where
         }
     }
 
-    /// `theta - centre` at an outer point (empty without the weight).
+    /// `theta - centre` at an outer point (nothing before the first weight).
     fn param_offsets<'a>(&'a self, x: &'a [f64]) -> impl Iterator<Item = f64> + 'a {
         self.theta(x)
             .iter()

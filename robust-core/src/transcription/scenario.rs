@@ -342,8 +342,9 @@ pub struct Scenario {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub worst_case_samples: Option<usize>,
     /// A weight `rho` on the policy's shared parameters: the objective gains
-    /// `rho / 2 |theta - theta_start|^2`, `theta_start` the class's starting parameters (see [`crate::policy::PolicyProblem::with_param_weight`]). For a
-    /// class other than the constant gain only; absent or zero: none.
+    /// `rho / 2 |theta - theta_start|^2`, `theta_start` the class's starting parameters (see
+    /// [`crate::policy::PolicyProblem::with_param_weight`]). For a class other than the
+    /// constant gain only; absent or zero: none.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub policy_weight: Option<f64>,
     /// Path constraints `g_i(x_k, u_k) >= 0` at `k = 0..N-1` as expressions of the model's

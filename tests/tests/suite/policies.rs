@@ -746,7 +746,7 @@ fn the_weight_on_the_parameters_adds_its_square_and_matches_differences() {
     ));
     assert!(matches!(
         program().with_param_weight(-1.0, &centre),
-        Err(PolicyError::InvalidClass(_))
+        Err(PolicyError::InvalidWeight(v)) if v == -1.0
     ));
 }
 
