@@ -69,6 +69,9 @@ pub enum PolicyError {
     /// A class that cannot be built (e.g. zero hidden units) or a name that is not a class.
     #[error("invalid policy class: {0}")]
     InvalidClass(String),
+    /// A weight on the parameters that is negative or not finite.
+    #[error("the weight on the policy's parameters must be finite and non-negative, got {0}")]
+    InvalidWeight(f64),
 }
 
 /// A parametric feedback policy `du = pi(theta, theta_k, x_k, dx)`, `dx = x_hat - x_k`.
@@ -127,7 +130,7 @@ pub fn check_params<C: PolicyClass<NX, NU>, const NX: usize, const NU: usize>(
     Ok(())
 }
 
-fn check_vector(what: &str, expected: usize, v: &[f64]) -> Result<(), PolicyError> {
+pub(crate) fn check_vector(what: &str, expected: usize, v: &[f64]) -> Result<(), PolicyError> {
     if v.len() != expected {
         return Err(PolicyError::ParamCount {
             what: what.to_string(),
