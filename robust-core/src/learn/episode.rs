@@ -27,7 +27,7 @@ use super::plant::{self, Plant};
 use super::residual::{MeanDerivatives, ResidualModel, Transitions};
 use super::trust::TrustRegion;
 use crate::derivatives::Discretization;
-use crate::ipm::{Observer, Settings};
+use crate::ipm::{Observer, Settings, Solution, WarmStart};
 use crate::lqr::{self, LqrWeights};
 use crate::model::Model;
 use crate::sim::{Comparison, MonteCarloSettings, NoiseModel, Policy, Rollout};
@@ -288,7 +288,7 @@ where
             .map_or_else(SMatrix::identity, |w| w.matrix()),
     };
     observer.phase(0, Phase::Solve);
-    let solution = step.solve(model, scenario, None, observer)?;
+    let solution = step.solve(model, scenario, None, None, observer)?;
     observer.phase(0, Phase::Evaluate);
     let comparison = step.evaluate(model, scenario, &solution)?;
     // The policy on the plant: the rollouts run it and the re-solves start from it.
@@ -325,7 +325,13 @@ where
                 settings.trust_region,
             )
         });
-        let solution = step.solve(&residual, &next, trust, observer)?;
+        // The previous solve's variables and multipliers start the re-solve where the two
+        // programs share their layout (the constant gain, its robust form kept): restarted
+        // from the trajectory and gain alone, at the default barrier and with the ellipsoids
+        // at Sigma_w, the propagated form of ball-and-beam-servo does not even come back to
+        // the nominal model's optimum.
+        let start = (!settings.keep_gain && !scenario.has_policy_class()).then_some(&prev.ipm);
+        let solution = step.solve(&residual, &next, trust, start, observer)?;
         let deploy = settings.deploy_unconverged || solution.status.is_success();
         let comparison = if deploy {
             observer.phase(e, Phase::Evaluate);
@@ -403,14 +409,31 @@ struct Step<'a, P, const NX: usize, const NU: usize> {
 }
 
 impl<P: Plant<NX, NU>, const NX: usize, const NU: usize> Step<'_, P, NX, NU> {
-    /// Solve `scenario` on `model`, inside the trust region if one is given.
+    /// Solve `scenario` on `model`, inside the trust region if one is given, started at the
+    /// primal-dual point `start` if one is given (a program of the same layout).
     fn solve<N: Model<NX, NU>>(
         &self,
         model: &N,
         scenario: &Scenario,
         trust: Option<TrustRegion<NX, NU>>,
+        start: Option<&Solution>,
         observer: &mut dyn LearnObserver<NX, NU>,
     ) -> Result<TrajectorySolution<NX, NU>, LearnError> {
+        let warm;
+        let solver = match start {
+            Some(s) => {
+                let point = WarmStart {
+                    x: s.x.clone(),
+                    lambda: s.lambda.clone(),
+                    z_lower: s.z_lower.clone(),
+                    z_upper: s.z_upper.clone(),
+                };
+                let sampled = scenario.worst_case_samples.is_some_and(|m| m > 0);
+                warm = transcription::warm_settings(self.solver, point, sampled);
+                &warm
+            }
+            None => self.solver,
+        };
         Ok(match trust {
             Some(trust) if scenario.path.is_empty() && scenario.stage_cost.is_none() => {
                 transcription::solve_trajectory_with(
@@ -418,11 +441,11 @@ impl<P: Plant<NX, NU>, const NX: usize, const NU: usize> Step<'_, P, NX, NU> {
                     scenario,
                     trust,
                     NoConstraints,
-                    self.solver,
+                    solver,
                     observer.solver(),
                 )?
             }
-            _ => transcription::solve_trajectory(model, scenario, self.solver, observer.solver())?,
+            _ => transcription::solve_trajectory(model, scenario, solver, observer.solver())?,
         })
     }
 

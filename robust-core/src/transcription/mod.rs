@@ -21,7 +21,7 @@ mod user_terms;
 /// The propagated form and the input margins, now part of the robust term.
 pub use crate::robust::propagated;
 
-pub use nested::{ConstantOptimum, warm_mu};
+pub use nested::{ConstantOptimum, warm_mu, warm_settings};
 pub use problem::TrajectoryProblem;
 pub use scenario::{
     Bounds, Costs, Eps, HessianMode, InitialGuess, MAX_HORIZON, Resolved, RobustForm, RobustSpec,

@@ -77,10 +77,7 @@ impl<const NX: usize, const NU: usize> ConstantOptimum<NX, NU> {
         })
     }
 
-    /// `settings` with the warm start of `target` at this optimum, its variables and bound
-    /// multipliers kept where they are (IPOPT's warm-start advice: a push of `1e-9` instead
-    /// of `1e-3`, which would move the controls at a bound off the optimum), and the barrier
-    /// parameter of [`warm_mu`].
+    /// `settings` with the warm start of `target` at this optimum ([`warm_settings`]).
     pub fn warm_settings<P, C>(
         &self,
         target: &PolicyProblem<P, C, NX, NU>,
@@ -90,14 +87,26 @@ impl<const NX: usize, const NU: usize> ConstantOptimum<NX, NU> {
         P: StageGainLayout<NX, NU>,
         C: PolicyClass<NX, NU>,
     {
-        Ok(Settings {
-            warm_start: Some(self.warm_start(target)?),
-            warm_start_bound_push: WARM_PUSH,
-            warm_start_bound_frac: WARM_PUSH,
-            warm_start_mult_bound_push: WARM_PUSH,
-            mu_init: warm_mu(target.has_worst_case(), settings.mu_init),
-            ..settings.clone()
-        })
+        Ok(warm_settings(
+            settings,
+            self.warm_start(target)?,
+            target.has_worst_case(),
+        ))
+    }
+}
+
+/// `settings` started at `warm` (a primal-dual point of the program to solve), its variables
+/// and bound multipliers kept where they are (IPOPT's warm-start advice: a push of `1e-9`
+/// instead of `1e-3`, which would move the controls at a bound off the optimum), and the
+/// barrier parameter of [`warm_mu`].
+pub fn warm_settings(settings: &Settings, warm: WarmStart, with_worst_case: bool) -> Settings {
+    Settings {
+        warm_start: Some(warm),
+        warm_start_bound_push: WARM_PUSH,
+        warm_start_bound_frac: WARM_PUSH,
+        warm_start_mult_bound_push: WARM_PUSH,
+        mu_init: warm_mu(with_worst_case, settings.mu_init),
+        ..settings.clone()
     }
 }
 
