@@ -236,6 +236,19 @@ pub struct Solution {
     pub message: String,
 }
 
+impl Solution {
+    /// The final iterate with its multipliers, to start another solve of a program of the
+    /// same layout ([`super::Settings::warm_start`]).
+    pub fn warm_start(&self) -> super::WarmStart {
+        super::WarmStart {
+            x: self.x.clone(),
+            lambda: self.lambda.clone(),
+            z_lower: self.z_lower.clone(),
+            z_upper: self.z_upper.clone(),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::StepTag;

@@ -510,12 +510,7 @@ fn empty_problem_solves_trivially() {
 #[test]
 fn warm_start_from_the_solution_is_fast() {
     let sol = solve(&mut hs071(), &Settings::default()).unwrap();
-    let ws = WarmStart {
-        x: sol.x.clone(),
-        lambda: sol.lambda.clone(),
-        z_lower: sol.z_lower.clone(),
-        z_upper: sol.z_upper.clone(),
-    };
+    let ws = sol.warm_start();
     let s = Settings {
         warm_start: Some(ws),
         mu_init: 1e-6,

@@ -27,7 +27,7 @@ use super::plant::{self, Plant};
 use super::residual::{MeanDerivatives, ResidualModel, Transitions};
 use super::trust::TrustRegion;
 use crate::derivatives::Discretization;
-use crate::ipm::{Observer, Settings, Solution, WarmStart};
+use crate::ipm::{Observer, Settings, Solution};
 use crate::lqr::{self, LqrWeights};
 use crate::model::Model;
 use crate::sim::{Comparison, MonteCarloSettings, NoiseModel, Policy, Rollout};
@@ -419,21 +419,10 @@ impl<P: Plant<NX, NU>, const NX: usize, const NU: usize> Step<'_, P, NX, NU> {
         start: Option<&Solution>,
         observer: &mut dyn LearnObserver<NX, NU>,
     ) -> Result<TrajectorySolution<NX, NU>, LearnError> {
-        let warm;
-        let solver = match start {
-            Some(s) => {
-                let point = WarmStart {
-                    x: s.x.clone(),
-                    lambda: s.lambda.clone(),
-                    z_lower: s.z_lower.clone(),
-                    z_upper: s.z_upper.clone(),
-                };
-                let sampled = scenario.worst_case_samples.is_some_and(|m| m > 0);
-                warm = transcription::warm_settings(self.solver, point, sampled);
-                &warm
-            }
-            None => self.solver,
-        };
+        let sampled = scenario.worst_case_samples.is_some_and(|m| m > 0);
+        let warm =
+            start.map(|s| transcription::warm_settings(self.solver, s.warm_start(), sampled));
+        let solver = warm.as_ref().unwrap_or(self.solver);
         Ok(match trust {
             Some(trust) if scenario.path.is_empty() && scenario.stage_cost.is_none() => {
                 transcription::solve_trajectory_with(

@@ -392,29 +392,24 @@ impl<M: Model<NX, NU>, const NX: usize, const NU: usize> Model<NX, NU> for Resid
         let f = self.base.dynamics(x, u);
         let z: Vec<D> = x.iter().chain(u).copied().collect();
         let inv_dt = 1.0 / self.dt;
-        match self.derivatives {
-            MeanDerivatives::Exact => std::array::from_fn(|i| f[i] + self.gps[i].mean(&z) * inv_dt),
-            MeanDerivatives::SecondOrder => {
-                let at: Vec<f64> = z.iter().map(|v| v.re()).collect();
-                let dz: Vec<D> = z.iter().zip(&at).map(|(v, a)| *v - *a).collect();
-                std::array::from_fn(|i| {
-                    let (value, gradient, hessian) = self.gps[i].mean_gradient_hessian(&at);
-                    f[i] + quadratic(value, &gradient, &hessian, &dz) * inv_dt
-                })
-            }
-            MeanDerivatives::FirstOrder => {
-                let at: Vec<f64> = z.iter().map(|v| v.re()).collect();
-                std::array::from_fn(|i| {
-                    let (value, gradient) = self.gps[i].mean_and_gradient(&at);
-                    let linear = z
-                        .iter()
-                        .zip(&at)
-                        .zip(&gradient)
-                        .fold(D::from(value), |acc, ((v, a), g)| acc + (*v - *a) * *g);
-                    f[i] + linear * inv_dt
-                })
-            }
+        if self.derivatives == MeanDerivatives::Exact {
+            return std::array::from_fn(|i| f[i] + self.gps[i].mean(&z) * inv_dt);
         }
+        // The mean expanded in f64 at the real parts; dz carries the dual parts.
+        let at: Vec<f64> = z.iter().map(|v| v.re()).collect();
+        let dz: Vec<D> = z.iter().zip(&at).map(|(v, a)| *v - *a).collect();
+        std::array::from_fn(|i| {
+            let expansion = if self.derivatives == MeanDerivatives::SecondOrder {
+                let (value, gradient, hessian) = self.gps[i].mean_gradient_hessian(&at);
+                quadratic(value, &gradient, &hessian, &dz)
+            } else {
+                let (value, gradient) = self.gps[i].mean_and_gradient(&at);
+                dz.iter()
+                    .zip(&gradient)
+                    .fold(D::from(value), |acc, (d, g)| acc + *d * *g)
+            };
+            f[i] + expansion * inv_dt
+        })
     }
 }
 

@@ -10,7 +10,7 @@ use std::sync::atomic::{AtomicUsize, Ordering::Relaxed};
 
 use robust_core::ipm::{
     self, AdaptiveMuGlobalization, DerivativeTest, HessianApproximation, IterationRecord,
-    LogWriter, MuOracle, MuStrategy, Observer, Settings, Solution, SolveError, Status, WarmStart,
+    LogWriter, MuOracle, MuStrategy, Observer, Settings, Solution, SolveError, Status,
 };
 use robust_core::nlp::{EvalError, NlpProblem};
 use robust_tests::chain::Chain;
@@ -758,12 +758,7 @@ fn problem_without_hessian_falls_back_to_limited_memory() {
 fn warm_start_from_the_solution_converges_in_few_iterations() {
     let cold = assert_solves_hs(71, &Settings::default(), false);
     let settings = Settings {
-        warm_start: Some(WarmStart {
-            x: cold.x.clone(),
-            lambda: cold.lambda.clone(),
-            z_lower: cold.z_lower.clone(),
-            z_upper: cold.z_upper.clone(),
-        }),
+        warm_start: Some(cold.warm_start()),
         mu_init: 1e-9,
         warm_start_bound_push: 1e-9,
         warm_start_bound_frac: 1e-9,
