@@ -206,16 +206,19 @@ fn third<const NX: usize, const NU: usize>(
     r: usize,
     idx: [usize; 3],
 ) -> f64 {
-    let mut xs = Vec::with_capacity(3);
-    let mut us = Vec::with_capacity(3);
+    // The x indices first, then the u ones, each in the given order.
+    let (mut xs, mut us) = ([0; 3], [0; 3]);
+    let (mut nx, mut nu) = (0, 0);
     for i in idx {
         if i < NX {
-            xs.push(i);
+            xs[nx] = i;
+            nx += 1;
         } else {
-            us.push(i - NX);
+            us[nu] = i - NX;
+            nu += 1;
         }
     }
-    match (xs.as_slice(), us.as_slice()) {
+    match (&xs[..nx], &us[..nu]) {
         ([j, k, l], []) => td.fxxx[r][*l][(*j, *k)],
         ([j, k], [l]) => td.fxxu[r][*l][(*j, *k)],
         ([j], [k, l]) => td.fxuu[r][*l][(*j, *k)],
@@ -247,19 +250,31 @@ pub fn add_propagation_hessian<const NX: usize, const NU: usize>(
     let dz = dm_dz(sd, w);
     let dbz = db_dz(sd);
     let dw = dm_dw(&sd.first.b);
-    let eb: Vec<SMatrix<f64, NX, NX>> = pairs.iter().map(|(i, j)| basis(*i, *j)).collect();
-    // G = tr(L M E M^T); the Lagrangian term is -G.
+    // G = tr(L M E M^T); the Lagrangian term is -G, and
     // d2G[d1, d2] = 2 tr(L d1 E d2^T) + 2 tr(L d12 E M^T).
-    let bilinear = |a: &SMatrix<f64, NX, NX>, b: &SMatrix<f64, NX, NX>| {
-        -2.0 * (l * a * e * b.transpose()).trace()
+    // tr(L d1 E d2^T) is the entrywise product of L d1 E with d2, and the derivative in E's
+    // packed entry (i, j), 2 tr(L d E_ij M^T) = 2 tr(M^T L d E_ij), two entries of M^T L d:
+    // two matrix products per direction instead of two per pair of directions.
+    let mlt = m.transpose() * l;
+    let left = |d: &SMatrix<f64, NX, NX>| (l * d * e, mlt * d);
+    let (lz, mz): (Vec<_>, Vec<_>) = dz.iter().map(left).unzip();
+    let (lw, mw): (Vec<_>, Vec<_>) = dw.iter().map(left).unzip();
+    let bilinear = |a: &SMatrix<f64, NX, NX>, b: &SMatrix<f64, NX, NX>| -2.0 * a.dot(b);
+    let packed = |q: &SMatrix<f64, NX, NX>, (i, j): (usize, usize)| {
+        let t = if i == j {
+            q[(i, i)]
+        } else {
+            q[(i, j)] + q[(j, i)]
+        };
+        -2.0 * t
     };
     // 2 tr(L M_ij E M^T) = 2 sum_r sum_m d3F_r/dz_m dz_i dz_j v_r[m], with
     // v_r = (Y[:, r], (W Y)[:, r]) and Y = E M^T L.
-    let y = e * m.transpose() * l;
+    let y = e * mlt;
     let wy = w * y;
     for i in 0..NX + NU {
         for j in 0..NX + NU {
-            out.zz[(i, j)] += bilinear(&dz[i], &dz[j]);
+            out.zz[(i, j)] += bilinear(&lz[i], &dz[j]);
             if let Some(td) = td {
                 let mut t = 0.0;
                 for r in 0..NX {
@@ -273,25 +288,23 @@ pub fn add_propagation_hessian<const NX: usize, const NU: usize>(
                 out.zz[(i, j)] -= 2.0 * t;
             }
         }
-        for (q, ebq) in eb.iter().enumerate() {
-            out.ze[(i, q)] += -2.0 * (l * dz[i] * ebq * m.transpose()).trace();
+        for (q, &pair) in pairs.iter().enumerate() {
+            out.ze[(i, q)] += packed(&mz[i], pair);
         }
     }
-    for (q, dwq) in dw.iter().enumerate() {
+    for q in 0..dw.len() {
         let (a, c) = (q / NX, q % NX);
         for i in 0..NX + NU {
-            // d2M / dz_i dW_{a c}: column a of dB/dz_i placed in column c.
-            let mut d12 = SMatrix::<f64, NX, NX>::zeros();
-            for r in 0..NX {
-                d12[(r, c)] = dbz[i][(r, a)];
-            }
-            out.wz[(q, i)] += bilinear(dwq, &dz[i]) - 2.0 * (l * d12 * e * m.transpose()).trace();
+            // d2M / dz_i dW_{a c} is column a of dB/dz_i placed in column c:
+            // tr(L d12 E M^T) = tr(Y d12) = sum_r Y[c, r] dB/dz_i[r, a].
+            let t: f64 = (0..NX).map(|r| y[(c, r)] * dbz[i][(r, a)]).sum();
+            out.wz[(q, i)] += bilinear(&lw[q], &dz[i]) - 2.0 * t;
         }
-        for (p, ebp) in eb.iter().enumerate() {
-            out.we[(q, p)] += -2.0 * (l * dwq * ebp * m.transpose()).trace();
+        for (p, &pair) in pairs.iter().enumerate() {
+            out.we[(q, p)] += packed(&mw[q], pair);
         }
         for (s, dws) in dw.iter().enumerate() {
-            out.ww[(q, s)] += bilinear(dwq, dws);
+            out.ww[(q, s)] += bilinear(&lw[q], dws);
         }
     }
 }
