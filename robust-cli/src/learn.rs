@@ -55,14 +55,21 @@ pub struct LearnArgs {
     /// Inducing points of each Gaussian process.
     #[arg(long, default_value_t = 200, value_name = "M")]
     pub inducing: usize,
+    /// The shortest length scale the processes' fit may choose, in standard deviations of the
+    /// input over the data (at most 1): a smoothness prior on the learned mean, whose Hessian
+    /// the re-solves take.
+    #[arg(long, default_value_t = learn::LOOP_MIN_LENGTH_SCALE, value_name = "L")]
+    pub min_length_scale: f64,
     /// Clip the applied controls to the control bounds.
     #[arg(long)]
     pub saturate: bool,
-    /// The learned mean's derivatives in the solves: `exact` (every order, through the kernel
-    /// sum), `second-order` (the mean expanded to second order at each point: exact gradients
-    /// of every robust form, no third derivatives of the mean) or `first-order` (linearised:
-    /// exact Jacobians of the dynamics, no curvature; only without a robust term).
-    #[arg(long, value_enum, default_value_t = MeanDerivativesArg::Exact)]
+    /// The learned mean's derivatives in the solves: `third-order` (the default: the mean
+    /// expanded to third order at each point, every derivative the solver takes the exact
+    /// one), `exact` (every order, through the kernel sum over dual numbers: the reference,
+    /// slower), `second-order` (exact gradients of every robust form, no third derivatives of
+    /// the mean) or `first-order` (linearised: exact Jacobians of the dynamics, no curvature;
+    /// only without a robust term).
+    #[arg(long, value_enum, default_value_t = MeanDerivativesArg::ThirdOrder)]
     pub mean_derivatives: MeanDerivativesArg,
     /// Take the learned covariance from processes that also see the previous command
     /// `u_{k-1}` (for plants whose actuator delays or lags).
@@ -90,6 +97,9 @@ pub struct LearnArgs {
 pub enum MeanDerivativesArg {
     /// Every order, through the kernel sum over dual numbers.
     Exact,
+    /// The mean expanded to third order at each point (the exact mode's derivatives up to the
+    /// third, which every solve takes, with the kernel sum once in `f64`).
+    ThirdOrder,
     /// The mean's value, gradient and Hessian at each point (exact gradients of every robust
     /// form, no third derivatives of the mean).
     SecondOrder,
@@ -102,6 +112,7 @@ impl From<MeanDerivativesArg> for learn::MeanDerivatives {
     fn from(a: MeanDerivativesArg) -> Self {
         match a {
             MeanDerivativesArg::Exact => learn::MeanDerivatives::Exact,
+            MeanDerivativesArg::ThirdOrder => learn::MeanDerivatives::ThirdOrder,
             MeanDerivativesArg::SecondOrder => learn::MeanDerivatives::SecondOrder,
             MeanDerivativesArg::FirstOrder => learn::MeanDerivatives::FirstOrder,
         }
@@ -167,6 +178,7 @@ impl ModelVisitor for Learn<'_> {
         settings.rollouts = args.rollouts;
         settings.confidence = args.confidence;
         settings.gp.inducing = args.inducing;
+        settings.gp.min_length_scale = args.min_length_scale;
         settings.mean_derivatives = args.mean_derivatives.into();
         settings.history_covariance = args.history_covariance;
         settings.trust_region = args.trust_region;

@@ -51,14 +51,15 @@ pub struct LearnSettings {
     /// Added to `c^2 Sigma_k` on the diagonal, so `S_k` stays finite where a state's residual
     /// has no variance. Default `1e-12`.
     pub variance_floor: f64,
-    /// The Gaussian processes.
+    /// The Gaussian processes. Default: [`GpSettings::default`] with the length scales at
+    /// least [`LOOP_MIN_LENGTH_SCALE`].
     pub gp: GpSettings,
     /// The evaluation of every episode on the plant (the same draws each time); its noise and
     /// saturation also drive the data rollouts.
     pub evaluation: MonteCarloSettings,
     /// Seed of the data rollouts: episode `e` uses `data_seed + e`. Default 1000.
     pub data_seed: u64,
-    /// The learned mean's derivatives in the solves. Default [`MeanDerivatives::Exact`].
+    /// The learned mean's derivatives in the solves. Default [`MeanDerivatives::ThirdOrder`].
     pub mean_derivatives: MeanDerivatives,
     /// Take `Sigma_k` from processes that also see the previous command `u_{k-1}`
     /// ([`ResidualModel::with_history_covariance`]). Default `false`.
@@ -209,18 +210,30 @@ pub struct Learned<M, const NX: usize, const NU: usize> {
     pub data: Transitions<NX, NU>,
 }
 
+/// The loop's floor on the processes' length scales, in standard deviations of each input
+/// ([`GpSettings::min_length_scale`]; a plain fit's default is 0.01): the solver takes the
+/// learned mean's Hessian, and on residuals that are mostly noise the likelihood alone picks
+/// length scales a tenth of the data's spread, a mean whose re-solves fail
+/// (`docs/learning.md`).
+pub const LOOP_MIN_LENGTH_SCALE: f64 = 1.0;
+
 impl LearnSettings {
-    /// Defaults, with the evaluation's Monte Carlo given.
+    /// Defaults, with the evaluation's Monte Carlo given: the processes' length scales at
+    /// least [`LOOP_MIN_LENGTH_SCALE`], the mean's derivatives [`MeanDerivatives::ThirdOrder`]
+    /// (the exact ones the solver takes, without the kernel sum over dual numbers).
     pub fn new(evaluation: MonteCarloSettings) -> Self {
         Self {
             episodes: 3,
             rollouts: 20,
             confidence: 2.0,
             variance_floor: 1e-12,
-            gp: GpSettings::default(),
+            gp: GpSettings {
+                min_length_scale: LOOP_MIN_LENGTH_SCALE,
+                ..GpSettings::default()
+            },
             evaluation,
             data_seed: 1000,
-            mean_derivatives: MeanDerivatives::Exact,
+            mean_derivatives: MeanDerivatives::ThirdOrder,
             history_covariance: false,
             trust_region: 0.0,
             tube: 10.0,

@@ -83,6 +83,12 @@ pub struct GpSettings {
     pub hyper_points: usize,
     /// Rprop iterations of the hyperparameter fit (0 keeps the starting values). Default 60.
     pub iterations: usize,
+    /// The shortest length scale the fit may choose, in standard deviations of the input over
+    /// the data (at most 1, the fit's start). Default `0.01`. A larger floor is a smoothness
+    /// prior: on residuals that are mostly noise the marginal likelihood can pick length
+    /// scales far below the data's spread, and a mean that bends that fast is one the
+    /// solver's Newton steps cannot follow.
+    pub min_length_scale: f64,
 }
 
 impl Default for GpSettings {
@@ -91,6 +97,7 @@ impl Default for GpSettings {
             inducing: 200,
             hyper_points: 100,
             iterations: 60,
+            min_length_scale: 0.01,
         }
     }
 }
@@ -105,6 +112,12 @@ impl GpSettings {
             return Err(GpError::Settings(format!(
                 "hyper_points must be at least {MIN_POINTS}, got {}",
                 self.hyper_points
+            )));
+        }
+        if !(self.min_length_scale > 0.0 && self.min_length_scale <= 1.0) {
+            return Err(GpError::Settings(format!(
+                "min_length_scale must be in (0, 1] input standard deviations, got {}",
+                self.min_length_scale
             )));
         }
         Ok(())
@@ -380,6 +393,87 @@ impl Gp {
         (value, gradient, hessian)
     }
 
+    /// The posterior mean's expansion to `order` (at most 3) at `z`, in `f64` (one pass over
+    /// the centres): what [`MeanExpansion::at`] needs to give the mean at `z + dz` with every
+    /// derivative up to `order` exact.
+    pub fn mean_expansion(&self, z: &[f64], order: usize) -> MeanExpansion {
+        let d = z.len();
+        let order = order.min(3);
+        // The moments sum_c t_c, sum_c t_c g_c, g_c g_c^T and g_c g_c g_c (entries i <= j <= k).
+        let (mut m0, mut m1, mut m2, mut m3) =
+            (0.0, vec![0.0; d], vec![0.0; d * d], vec![0.0; d * d * d]);
+        let mut g = vec![0.0; d];
+        for (c, weight) in self
+            .centres
+            .chunks_exact(self.dim.max(1))
+            .zip(&self.weights)
+        {
+            for (((gi, a), b), w) in g.iter_mut().zip(z).zip(c).zip(&self.inv_sq) {
+                *gi = (a - b) * w;
+            }
+            let s: f64 = g
+                .iter()
+                .zip(z)
+                .zip(c)
+                .map(|((gi, a), b)| gi * (a - b))
+                .sum();
+            let t = weight * (-0.5 * s).exp();
+            m0 += t;
+            for i in 0..d {
+                m1[i] += t * g[i];
+                if order < 2 {
+                    continue;
+                }
+                for j in i..d {
+                    let tij = t * g[i] * g[j];
+                    m2[i * d + j] += tij;
+                    if order < 3 {
+                        continue;
+                    }
+                    for k in j..d {
+                        m3[(i * d + j) * d + k] += tij * g[k];
+                    }
+                }
+            }
+        }
+        // sum_c t_c (1 - p_c - q + p_c^2 / 2 + p_c q - p_c^3 / 6), p_c = g_c.dz and
+        // q = 1/2 sum_i dz_i^2 / l_i^2, as coefficients of the monomials dz_i dz_j (dz_k),
+        // i <= j <= k: a symmetric form counts an entry with two distinct indices twice, with
+        // two equal ones of three three times, with three distinct ones six times.
+        let mut quadratic = vec![0.0; d * d];
+        let mut cubic = vec![0.0; d * d * d];
+        for i in 0..d {
+            quadratic[i * d + i] = 0.5 * (m2[i * d + i] - m0 * self.inv_sq[i]);
+            for j in i + 1..d {
+                quadratic[i * d + j] = m2[i * d + j];
+            }
+            for j in i..d {
+                for k in j..d {
+                    let times = match (i == j, j == k) {
+                        (true, true) => 1.0,
+                        (false, false) => 6.0,
+                        _ => 3.0,
+                    };
+                    cubic[(i * d + j) * d + k] = -times / 6.0 * m3[(i * d + j) * d + k];
+                }
+            }
+        }
+        // p q: the monomial dz_i^2 dz_k has 1/2 m1_k / l_i^2.
+        for i in 0..d {
+            for k in 0..d {
+                let (a, b, c) = if k < i { (k, i, i) } else { (i, i, k) };
+                cubic[(a * d + b) * d + c] += 0.5 * self.inv_sq[i] * m1[k];
+            }
+        }
+        MeanExpansion {
+            order,
+            value: self.offset + m0,
+            linear: m1.iter().map(|v| -v).collect(),
+            quadratic,
+            cubic,
+        }
+    }
+
     /// The predictive variance of the latent function at `z` (output units, noise excluded).
     pub fn variance(&self, z: &[f64]) -> f64 {
         let Some((kmm, a)) = &self.factors else {
@@ -425,6 +519,63 @@ impl Gp {
     /// outputs; NaN for an output without variation).
     pub fn log_likelihood(&self) -> f64 {
         self.log_likelihood
+    }
+}
+
+/// The posterior mean expanded to third order or less at a point ([`Gp::mean_expansion`]). One
+/// centre's term at `z + dz` is `t exp(-p - q)`, with `t` its value at `z`, `p = g.dz`,
+/// `g = (z - c) / l^2` and `q = 1/2 dz^T diag(1 / l^2) dz`; to third order in `dz`,
+/// `exp(-p - q) = 1 - p - q + p^2 / 2 + p q - p^3 / 6`, summed over the centres into a cubic
+/// polynomial in `dz`.
+#[derive(Debug, Clone)]
+pub struct MeanExpansion {
+    /// The highest power of `dz` kept (the terms above it are zero).
+    order: usize,
+    /// The mean at the point.
+    value: f64,
+    /// The coefficients of `dz_i`.
+    linear: Vec<f64>,
+    /// Of `dz_i dz_j`, `i <= j`, row-major.
+    quadratic: Vec<f64>,
+    /// Of `dz_i dz_j dz_k`, `i <= j <= k`, row-major.
+    cubic: Vec<f64>,
+}
+
+impl MeanExpansion {
+    /// The highest derivative the expansion has exact.
+    pub fn order(&self) -> usize {
+        self.order
+    }
+
+    /// The mean at the point plus `dz`, over any scalar: exact in value and in every
+    /// derivative up to the expansion's order when `dz` carries the derivative parts (zero
+    /// real part). The terms whose derivatives up to `D`'s order vanish at `dz = 0` are left
+    /// out.
+    pub fn at<D: Scalar>(&self, dz: &[D]) -> D {
+        let d = dz.len();
+        let order = D::NDERIV.min(self.order);
+        // Horner's scheme over the monomials: the products of two scalars with derivative
+        // parts, the dear ones, are d (d + 3) / 2 at most; the rest scale by an `f64`.
+        let mut sum = D::from(self.value);
+        if order == 0 {
+            return sum;
+        }
+        for i in 0..d {
+            let mut inner = D::from(self.linear[i]);
+            if order >= 2 {
+                for j in i..d {
+                    let mut innermost = D::from(self.quadratic[i * d + j]);
+                    if order >= 3 {
+                        for k in j..d {
+                            innermost += dz[k] * self.cubic[(i * d + j) * d + k];
+                        }
+                    }
+                    inner += dz[j] * innermost;
+                }
+            }
+            sum += dz[i] * inner;
+        }
+        sum
     }
 }
 
@@ -550,12 +701,13 @@ fn cholesky_with_jitter(
     Err(GpError::NotPositiveDefinite(what))
 }
 
-/// The box on the logarithms of the hyperparameters: length scales within `1e-2..1e3` input
-/// standard deviations, `sf^2` within `1e-6..1e3`, `sn^2` within `1e-8..10` (scaled outputs).
-fn log_bounds(input_scales: &[f64]) -> Vec<(f64, f64)> {
+/// The box on the logarithms of the hyperparameters: length scales within
+/// `min_length_scale..1e3` input standard deviations, `sf^2` within `1e-6..1e3`, `sn^2` within
+/// `1e-8..10` (scaled outputs).
+fn log_bounds(input_scales: &[f64], min_length_scale: f64) -> Vec<(f64, f64)> {
     let mut b: Vec<(f64, f64)> = input_scales
         .iter()
-        .map(|s| ((1e-2 * s).ln(), (1e3 * s).ln()))
+        .map(|s| ((min_length_scale * s).ln(), (1e3 * s).ln()))
         .collect();
     b.push((0.5 * 1e-6f64.ln(), 0.5 * 1e3f64.ln()));
     b.push((0.5 * 1e-8f64.ln(), 0.5 * 10f64.ln()));
@@ -617,7 +769,7 @@ fn fit_hyperparameters(
 ) -> Result<(Kernel, f64), GpError> {
     let points: Vec<&[f64]> = subset.iter().map(|&j| z[j].as_slice()).collect();
     let y = DVector::from_iterator(subset.len(), subset.iter().map(|&j| yn[j]));
-    let bounds = log_bounds(input_scales);
+    let bounds = log_bounds(input_scales, settings.min_length_scale);
     // Start: length scales at the inputs' spreads, sf^2 = 1, sn^2 = 0.1.
     let mut theta: Vec<f64> = input_scales.iter().map(|s| s.ln()).collect();
     theta.push(0.0);

@@ -56,9 +56,10 @@ pub mod residual;
 pub mod trust;
 
 pub use episode::{
-    Episode, EpisodeOutcome, LearnObserver, LearnSettings, Learned, Phase, final_error, run,
+    Episode, EpisodeOutcome, LOOP_MIN_LENGTH_SCALE, LearnObserver, LearnSettings, Learned, Phase,
+    final_error, run,
 };
-pub use gp::{Gp, GpError, GpSettings, Kernel};
+pub use gp::{Gp, GpError, GpSettings, Kernel, MeanExpansion};
 pub use plant::{Actuator, ActuatorStates, ModelPlant, Plant, SimulatedPlant, Unmodelled};
 pub use residual::{MeanDerivatives, ResidualModel, Transitions};
 pub use trust::TrustRegion;

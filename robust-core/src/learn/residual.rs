@@ -13,7 +13,7 @@
 //! term's per-stage `S_stages` ([`ResidualModel::s_stages`]).
 
 use super::LearnError;
-use super::gp::{Gp, GpSettings};
+use super::gp::{Gp, GpSettings, MeanExpansion};
 use crate::derivatives::Discretization;
 use crate::model::{Model, ModelError, ModelInfo, Scalar};
 use crate::sim::Rollout;
@@ -21,7 +21,9 @@ use crate::transcription::Weight;
 use nalgebra::SMatrix;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
+use std::cell::RefCell;
 use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
 
 /// Observed transitions `(x_k, u_k) -> x_{k+1}`, in any order.
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -163,9 +165,28 @@ pub struct ResidualModel<M> {
     base: M,
     dt: f64,
     gps: Arc<Vec<Gp>>,
+    /// Names `gps` for the expansions' memo (clones share it with the processes).
+    gps_id: u64,
     derivatives: MeanDerivatives,
     /// Processes on `(x, u, u_prev)` for the covariance, if fitted.
     history: Option<Arc<Vec<Gp>>>,
+}
+
+/// The next [`ResidualModel`]'s name for its processes.
+static NEXT_GPS_ID: AtomicU64 = AtomicU64::new(0);
+
+/// The expansions of every state's mean at one point.
+struct Expansions {
+    /// The processes' name ([`ResidualModel`]'s `gps_id`).
+    gps_id: u64,
+    point: Vec<f64>,
+    means: Vec<MeanExpansion>,
+}
+
+thread_local! {
+    /// The expansions at the last point this thread asked for: the solver takes the second
+    /// and third derivatives at one point in turn, and the expansion is the dear part of each.
+    static LAST_EXPANSIONS: RefCell<Option<Expansions>> = const { RefCell::new(None) };
 }
 
 /// Which derivatives of the learned mean the dynamics carry to the solver.
@@ -177,6 +198,11 @@ pub enum MeanDerivatives {
     /// Every order, through the kernel sum over dual numbers (the default).
     #[default]
     Exact,
+    /// The mean expanded to third order at the point ([`Gp::mean_expansion`]): the value and
+    /// every derivative the solver takes (up to the third, which the exact Hessian of a robust
+    /// term needs) equal the exact mode's to rounding, with the kernel sum run once in `f64`
+    /// instead of over dual numbers.
+    ThirdOrder,
     /// The value, the gradient and the Hessian at the point, the mean expanded to second
     /// order there: exact Jacobians and second derivatives of the dynamics, so every robust
     /// form's gradient is exact; no third derivatives of the mean (the exact Hessian of a
@@ -288,8 +314,39 @@ impl<M> ResidualModel<M> {
             base,
             dt: disc.dt,
             gps: Arc::new(gps),
+            gps_id: NEXT_GPS_ID.fetch_add(1, Ordering::Relaxed),
             derivatives: MeanDerivatives::Exact,
             history: None,
+        })
+    }
+
+    /// `body` of the expansions of every state's mean at `at` to `order`, from this
+    /// thread's memo when its last point was the same and expanded as far.
+    fn with_expansions<R>(
+        &self,
+        at: &[f64],
+        order: usize,
+        body: impl FnOnce(&[MeanExpansion]) -> R,
+    ) -> R {
+        LAST_EXPANSIONS.with_borrow_mut(|last| {
+            let hit = |e: &Expansions| {
+                e.gps_id == self.gps_id
+                    && e.point == at
+                    && e.means.iter().all(|m| m.order() >= order)
+            };
+            if !last.as_ref().is_some_and(hit) {
+                *last = None;
+            }
+            let expansions = last.get_or_insert_with(|| Expansions {
+                gps_id: self.gps_id,
+                point: at.to_vec(),
+                means: self
+                    .gps
+                    .iter()
+                    .map(|g| g.mean_expansion(at, order))
+                    .collect(),
+            });
+            body(&expansions.means)
         })
     }
 
@@ -392,21 +449,31 @@ impl<M: Model<NX, NU>, const NX: usize, const NU: usize> Model<NX, NU> for Resid
         let f = self.base.dynamics(x, u);
         let z: Vec<D> = x.iter().chain(u).copied().collect();
         let inv_dt = 1.0 / self.dt;
-        if self.derivatives == MeanDerivatives::Exact {
+        // Values alone (no derivative parts) take the kernel sum in any mode.
+        if self.derivatives == MeanDerivatives::Exact || D::NDERIV == 0 {
             return std::array::from_fn(|i| f[i] + self.gps[i].mean(&z) * inv_dt);
         }
         // The mean expanded in f64 at the real parts; dz carries the dual parts.
         let at: Vec<f64> = z.iter().map(|v| v.re()).collect();
         let dz: Vec<D> = z.iter().zip(&at).map(|(v, a)| *v - *a).collect();
+        if self.derivatives == MeanDerivatives::ThirdOrder {
+            return self.with_expansions(&at, D::NDERIV.min(3), |e| {
+                std::array::from_fn(|i| f[i] + e[i].at(&dz) * inv_dt)
+            });
+        }
         std::array::from_fn(|i| {
-            let expansion = if self.derivatives == MeanDerivatives::SecondOrder {
-                let (value, gradient, hessian) = self.gps[i].mean_gradient_hessian(&at);
-                quadratic(value, &gradient, &hessian, &dz)
-            } else {
-                let (value, gradient) = self.gps[i].mean_and_gradient(&at);
-                dz.iter()
-                    .zip(&gradient)
-                    .fold(D::from(value), |acc, (d, g)| acc + *d * *g)
+            let expansion = match self.derivatives {
+                MeanDerivatives::SecondOrder => {
+                    let (value, gradient, hessian) = self.gps[i].mean_gradient_hessian(&at);
+                    quadratic(value, &gradient, &hessian, &dz)
+                }
+                // The first-order mean (the exact and third-order ones returned above).
+                _ => {
+                    let (value, gradient) = self.gps[i].mean_and_gradient(&at);
+                    dz.iter()
+                        .zip(&gradient)
+                        .fold(D::from(value), |acc, (d, g)| acc + *d * *g)
+                }
             };
             f[i] + expansion * inv_dt
         })

@@ -95,6 +95,45 @@ fn the_fit_raises_the_marginal_likelihood_and_predicts_held_out_points() {
 }
 
 #[test]
+fn the_fit_keeps_its_length_scales_above_the_floor() {
+    // A wiggle in the first input: the fit settles below its spread (0.72 standard
+    // deviations).
+    let z: Vec<Vec<f64>> = (0..80)
+        .map(|i| {
+            vec![
+                (i as f64 * 0.618_034).fract() * 2.0 - 1.0,
+                (i as f64 * 0.3).cos(),
+            ]
+        })
+        .collect();
+    let y: Vec<f64> = z.iter().map(|p| (10.0 * p[0]).sin() + 0.2 * p[1]).collect();
+    let sd = {
+        let mean = z.iter().map(|p| p[0]).sum::<f64>() / z.len() as f64;
+        (z.iter().map(|p| (p[0] - mean).powi(2)).sum::<f64>() / z.len() as f64).sqrt()
+    };
+    let fitted = |min_length_scale: f64| {
+        let settings = GpSettings {
+            min_length_scale,
+            ..GpSettings::default()
+        };
+        Gp::fit(&z, &y, &settings).unwrap().kernel().length_scales[0] / sd
+    };
+    let free = fitted(0.01);
+    assert!(free < 0.8, "{free}");
+    let floored = fitted(1.0);
+    assert!(floored >= 1.0 - 1e-12, "{floored}");
+    for bad in [0.0, 1.5, f64::NAN] {
+        let settings = GpSettings {
+            min_length_scale: bad,
+            ..GpSettings::default()
+        };
+        let e = Gp::fit(&z, &y, &settings).unwrap_err();
+        assert!(matches!(e, GpError::Settings(_)), "{bad}: {e}");
+        assert!(e.to_string().contains("min_length_scale"), "{e}");
+    }
+}
+
+#[test]
 fn bad_data_is_rejected_with_a_clear_error() {
     let (z, y) = small_data();
     let settings = GpSettings::default();
@@ -298,6 +337,51 @@ fn the_second_order_mean_keeps_the_curvature_and_drops_the_third_derivatives() {
     }
     let third = (ta.fxxx[1][0] - base.fxxx[1][0])[(0, 0)];
     assert!((third + 0.11).abs() < 0.03, "{third}");
+}
+
+#[test]
+fn the_third_order_mean_has_the_exact_means_derivatives_up_to_the_third() {
+    let (disc, exact) = curved_residual();
+    let cubic = exact
+        .clone()
+        .with_mean_derivatives(MeanDerivatives::ThirdOrder);
+    for (x, u) in [([0.4, -0.3], [0.2]), ([-1.7, 1.1], [-0.6])] {
+        same_step_and_jacobians(&disc, &exact, &cubic, &x, &u);
+        let (ta, tb) = (
+            third_derivatives(&exact, &disc, &x, &u),
+            third_derivatives(&cubic, &disc, &x, &u),
+        );
+        let same = |a: &[f64], b: &[f64]| {
+            a.iter()
+                .zip(b)
+                .all(|(a, b)| (a - b).abs() < 1e-10 * (1.0 + a.abs()))
+        };
+        let (sa, sb) = (&ta.second, &tb.second);
+        for i in 0..2 {
+            assert!(same(sa.fxx[i].as_slice(), sb.fxx[i].as_slice()), "fxx[{i}]");
+            assert!(same(sa.fxu[i].as_slice(), sb.fxu[i].as_slice()), "fxu[{i}]");
+            assert!(same(sa.fuu[i].as_slice(), sb.fuu[i].as_slice()), "fuu[{i}]");
+            for l in 0..2 {
+                let (a, b) = (&ta.fxxx[i][l], &tb.fxxx[i][l]);
+                assert!(same(a.as_slice(), b.as_slice()), "fxxx[{i}][{l}]");
+            }
+            assert!(
+                same(ta.fxxu[i][0].as_slice(), tb.fxxu[i][0].as_slice()),
+                "fxxu[{i}]"
+            );
+            assert!(
+                same(ta.fxuu[i][0].as_slice(), tb.fxuu[i][0].as_slice()),
+                "fxuu[{i}]"
+            );
+            assert!(
+                same(ta.fuuu[i][0].as_slice(), tb.fuuu[i][0].as_slice()),
+                "fuuu[{i}]"
+            );
+        }
+        // The mean's own third derivative is there (the base model's alone would differ).
+        let base = third_derivatives(&Pendulum::default(), &disc, &x, &u);
+        assert!((tb.fxxx[1][0] - base.fxxx[1][0])[(0, 0)].abs() > 1e-3);
+    }
 }
 
 /// The derivative checker's verdict on the propagated program of `model` (no iterations).
