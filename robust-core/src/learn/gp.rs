@@ -362,14 +362,30 @@ impl Gp {
     pub fn mean_gradient_hessian(&self, z: &[f64]) -> (f64, Vec<f64>, Vec<f64>) {
         let d = z.len();
         let (mut value, mut gradient, mut hessian) = (self.offset, vec![0.0; d], vec![0.0; d * d]);
-        let mut g = vec![0.0; d];
+        // The term t has gradient -t g and Hessian t (g g^T - diag(1 / l^2)).
+        self.for_each_centre(z, |term, g| {
+            value += term;
+            for i in 0..d {
+                gradient[i] -= term * g[i];
+                let row = &mut hessian[i * d..(i + 1) * d];
+                for (h, gj) in row.iter_mut().zip(g) {
+                    *h += term * g[i] * gj;
+                }
+                row[i] -= term * self.inv_sq[i];
+            }
+        });
+        (value, gradient, hessian)
+    }
+
+    /// `each(t, g)` for every centre `c`: its term `t = w exp(-s / 2)` of the mean at `z`,
+    /// `s = sum_i (z_i - c_i)^2 / l_i^2`, and `g = (z - c) / l^2`.
+    fn for_each_centre(&self, z: &[f64], mut each: impl FnMut(f64, &[f64])) {
+        let mut g = vec![0.0; z.len()];
         for (c, weight) in self
             .centres
             .chunks_exact(self.dim.max(1))
             .zip(&self.weights)
         {
-            // g_i = (z_i - c_i) / l_i^2; the term t = w exp(-s/2) has gradient -t g and
-            // Hessian t (g g^T - diag(1 / l^2)).
             for (((gi, a), b), w) in g.iter_mut().zip(z).zip(c).zip(&self.inv_sq) {
                 *gi = (a - b) * w;
             }
@@ -379,18 +395,8 @@ impl Gp {
                 .zip(c)
                 .map(|((gi, a), b)| gi * (a - b))
                 .sum();
-            let term = weight * (-0.5 * s).exp();
-            value += term;
-            for i in 0..d {
-                gradient[i] -= term * g[i];
-                let row = &mut hessian[i * d..(i + 1) * d];
-                for (h, gj) in row.iter_mut().zip(&g) {
-                    *h += term * g[i] * gj;
-                }
-                row[i] -= term * self.inv_sq[i];
-            }
+            each(weight * (-0.5 * s).exp(), &g);
         }
-        (value, gradient, hessian)
     }
 
     /// The posterior mean's expansion to `order` (at most 3) at `z`, in `f64` (one pass over
@@ -402,22 +408,7 @@ impl Gp {
         // The moments sum_c t_c, sum_c t_c g_c, g_c g_c^T and g_c g_c g_c (entries i <= j <= k).
         let (mut m0, mut m1, mut m2, mut m3) =
             (0.0, vec![0.0; d], vec![0.0; d * d], vec![0.0; d * d * d]);
-        let mut g = vec![0.0; d];
-        for (c, weight) in self
-            .centres
-            .chunks_exact(self.dim.max(1))
-            .zip(&self.weights)
-        {
-            for (((gi, a), b), w) in g.iter_mut().zip(z).zip(c).zip(&self.inv_sq) {
-                *gi = (a - b) * w;
-            }
-            let s: f64 = g
-                .iter()
-                .zip(z)
-                .zip(c)
-                .map(|((gi, a), b)| gi * (a - b))
-                .sum();
-            let t = weight * (-0.5 * s).exp();
+        self.for_each_centre(z, |t, g| {
             m0 += t;
             for i in 0..d {
                 m1[i] += t * g[i];
@@ -435,7 +426,7 @@ impl Gp {
                     }
                 }
             }
-        }
+        });
         // sum_c t_c (1 - p_c - q + p_c^2 / 2 + p_c q - p_c^3 / 6), p_c = g_c.dz and
         // q = 1/2 sum_i dz_i^2 / l_i^2, as coefficients of the monomials dz_i dz_j (dz_k),
         // i <= j <= k: a symmetric form counts an entry with two distinct indices twice, with
