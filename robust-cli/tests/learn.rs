@@ -114,9 +114,15 @@ fn bad_plant_options_are_one_line_errors() {
     assert_eq!(o.status.code(), Some(1));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(
-        err.contains("use the second-order or the exact mean"),
+        err.contains("use the third-order (the default), second-order or exact mean"),
         "{err}"
     );
+    assert!(!String::from_utf8_lossy(&o.stdout).contains("EXIT:"));
+    // A floor on the length scales above the fit's start is refused before any solve.
+    let o = robust(&["learn", "pendulum", "--min-length-scale", "2"]);
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("min_length_scale must be in (0, 1]"), "{err}");
     assert!(!String::from_utf8_lossy(&o.stdout).contains("EXIT:"));
     // simulate refuses it before the solve: no iteration log, no summary.
     let o = robust(&["simulate", "pendulum", "--plant", "spin=2"]);

@@ -166,7 +166,7 @@ pub enum LearnError {
     /// mean's second derivatives.
     #[error(
         "the first-order mean leaves the robust term's gradients without the mean's second \
-         derivatives; use the second-order or the exact mean, or keep the gain"
+         derivatives; use the third-order (the default), second-order or exact mean, or keep the gain"
     )]
     FirstOrderMeanWithRobustTerm,
     /// Learning episodes with no rollouts to learn from.
