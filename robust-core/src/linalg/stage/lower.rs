@@ -3,7 +3,7 @@
 //! on the other thread.
 //!
 //! In: its stages' blocks (`Q`, `S`, `R`, `C`, `A`, `B`, the dynamics rows' diagonal, the
-//! border coupling) and its stage rows' coefficients, written by the factorisation's scatter;
+//! border coupling) and its stage rows' coefficients, written by the factorisation's gather;
 //! the rows' pivots shifted by their condensed slacks. Out: the pivots' inertia and the
 //! segment's Schur complement on `x_m` and the border (`pf`, `pwf`, `sww`), which join the
 //! backward recursion's at the separator; then the forward and backward halves of a solve on

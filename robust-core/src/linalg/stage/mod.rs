@@ -233,8 +233,13 @@ pub struct StageLdlt<const NX: usize, const NU: usize> {
     rows: Vec<StageRowAt>,
     row_start: Vec<usize>,
     slacks: Vec<SlackAt>,
-    /// Per slot of the pattern, up to two places in `blocks` its value is added to.
-    scatter: Vec<[u32; 2]>,
+    /// The pattern's number of slots (the length of the values the factorisation takes).
+    slots: usize,
+    /// Per place of `blocks`, the slot of the pattern whose value it holds, or [`NONE`] (a
+    /// place no entry reaches, always zero): the factorisation's copy of the values is one
+    /// gather (with the lower segment's `low_source` for its storage).
+    source: Vec<u32>,
+    low_source: Vec<u32>,
     off: StageOffsets,
     /// The matrix's blocks: stage `k`'s at `(k - m) * off.len` (`k = m..=N`, `m` the
     /// separator stage), then those stages' rows, the slacks, the border's own block (the
@@ -321,7 +326,9 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
             rows: Vec::new(),
             row_start: Vec::new(),
             slacks: Vec::new(),
-            scatter: Vec::new(),
+            slots: 0,
+            source: Vec::new(),
+            low_source: Vec::new(),
             off: StageOffsets::new(NX, NU, border),
             blocks: Vec::new(),
             ww_at: 0,
@@ -624,7 +631,7 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
         inertia.negative > rows + NX * (self.horizon - k)
     }
 
-    /// The numeric factorisation after the scatter: the recursion of the module's
+    /// The numeric factorisation after the gather: the recursion of the module's
     /// documentation, with the lower segment `low` (a split factorisation's stages `0..m`)
     /// on a second thread; why it ended early, with the pivots counted so far.
     fn recursion(&mut self, low: Option<&mut Lower<NX, NU>>) -> Result<Inertia, Halt> {
@@ -1213,6 +1220,18 @@ fn eliminate_rows<const NX: usize, const NU: usize>(
     true
 }
 
+/// Every place of `blocks` from its slot of `values` (`source`), zero where no slot reaches:
+/// `0.0 + value`, the bits of adding each value into zeroed storage.
+fn gather(blocks: &mut [f64], source: &[u32], values: &[f64]) {
+    for (b, &p) in blocks.iter_mut().zip(source) {
+        *b = if p == NONE {
+            0.0
+        } else {
+            0.0 + values[p as usize]
+        };
+    }
+}
+
 /// Column `g` of the column-major `R x nw` block `m`.
 fn column<const R: usize>(m: &[f64], g: usize) -> SVector<f64, R> {
     SVector::from_column_slice(&m[g * R..(g + 1) * R])
@@ -1332,15 +1351,34 @@ impl<const NX: usize, const NU: usize> SymmetricFactorization for StageLdlt<NX, 
         if self.blocks.len().max(low_len) >= LOW {
             return refuse("the block storage exceeds 31-bit offsets");
         }
-        self.scatter = Vec::with_capacity(pattern.nnz());
+        self.slots = pattern.nnz();
+        let mut source = vec![NONE; self.blocks.len()];
+        let mut low_source = vec![NONE; low_len];
         for j in 0..pattern.n {
-            for &i in &pattern.row_idx[pattern.col_ptr[j]..pattern.col_ptr[j + 1]] {
+            for (p, &i) in pattern.row_idx[pattern.col_ptr[j]..pattern.col_ptr[j + 1]]
+                .iter()
+                .enumerate()
+            {
+                let slot = (pattern.col_ptr[j] + p) as u32;
                 let d = self
                     .destination(i, j, &number)
                     .map_err(LinsolveError::NoStageStructure)?;
-                self.scatter.push(d);
+                for at in d.into_iter().filter(|&at| at != NONE) {
+                    let at = at as usize;
+                    let place = if at & LOW != 0 {
+                        &mut low_source[at & !LOW]
+                    } else {
+                        &mut source[at]
+                    };
+                    if *place != NONE {
+                        return refuse(format!("two entries at one place ({i}, {j})"));
+                    }
+                    *place = slot;
+                }
             }
         }
+        self.source = source;
+        self.low_source = low_source;
         self.allocate();
         self.analysed = true;
         Ok(())
@@ -1351,9 +1389,9 @@ impl<const NX: usize, const NU: usize> SymmetricFactorization for StageLdlt<NX, 
         if !self.analysed {
             return Err(LinsolveError::NotFactored);
         }
-        if values.len() != self.scatter.len() {
+        if values.len() != self.slots {
             return Err(LinsolveError::WrongLength {
-                expected: self.scatter.len(),
+                expected: self.slots,
                 got: values.len(),
             });
         }
@@ -1362,21 +1400,9 @@ impl<const NX: usize, const NU: usize> SymmetricFactorization for StageLdlt<NX, 
             return Err(LinsolveError::NonFinite { index, col: 0 });
         }
         let mut low = self.low.take();
-        self.blocks.fill(0.0);
+        gather(&mut self.blocks, &self.source, values);
         if let Some(l) = &mut low {
-            l.blocks.fill(0.0);
-        }
-        for (d, &v) in self.scatter.iter().zip(values) {
-            for &at in d {
-                if at == NONE {
-                    continue;
-                }
-                let at = at as usize;
-                match &mut low {
-                    Some(l) if at & LOW != 0 => l.blocks[at & !LOW] += v,
-                    _ => self.blocks[at] += v,
-                }
-            }
+            gather(&mut l.blocks, &self.low_source, values);
         }
         let outcome = self.recursion(low.as_mut());
         self.low = low;

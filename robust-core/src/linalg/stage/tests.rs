@@ -513,3 +513,39 @@ fn two_segments_give_the_same_bits_on_one_thread_and_on_two() {
     assert_eq!(one.0.zero, 0);
     assert_eq!(one, two);
 }
+
+#[test]
+fn a_factorisation_after_another_gives_the_bits_of_a_fresh_one() {
+    // The factorisation gathers every place of its block storage from the values (zero where
+    // no entry reaches): nothing of the previous values is left, in one sweep or two segments.
+    for split in [false, true] {
+        let s = Shape {
+            horizon: 12,
+            rows: 2,
+            slacks: true,
+            split,
+            ..BASE
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let (dim, e, roles) = case::<2, 1>(&mut rng, s);
+        let (pattern, values) = setup(dim, &e);
+        let other: Vec<f64> = values.iter().map(|v| 3.0 * v - 0.25).collect();
+        let run = |f: &mut StageLdlt<2, 1>, values: &[f64]| {
+            let inertia = f.factor(values).unwrap();
+            let mut y: Vec<f64> = (0..dim).map(|i| (0.7 * i as f64).cos()).collect();
+            f.solve_in_place(&mut y).unwrap();
+            (inertia, y.iter().map(|v| v.to_bits()).collect::<Vec<_>>())
+        };
+        let analysed = || {
+            let mut f = factorisation::<2, 1>(s);
+            f.set_roles(roles.clone());
+            f.analyze(&pattern, &Ordering::default()).unwrap();
+            f
+        };
+        let mut reused = analysed();
+        reused.factor(&other).unwrap();
+        let (again, fresh) = (run(&mut reused, &values), run(&mut analysed(), &values));
+        assert_eq!(again.0.zero, 0, "split {split}");
+        assert_eq!(again, fresh, "split {split}");
+    }
+}
