@@ -132,10 +132,12 @@ pub struct KktSystem {
 const GATHER_CHUNK: usize = 16_384;
 
 /// Assembly as a gather: slot `p` of the matrix is the sum of the entries
-/// `entry[start[p]..start[p + 1]]`, indices into the list of entries the pattern was built from
-/// (diagonal, Hessian, Jacobian), in increasing order. That is the order in which adding the
-/// entries one by one into zeroed slots reaches each slot, so the gather gives the same bits
-/// as that scatter, and its slots can be filled in parallel.
+/// `entry[start[p]..start[p + 1]]`, entries of the list the pattern was built from (diagonal,
+/// Hessian, Jacobian), in increasing order. That is the order in which adding the entries one
+/// by one into zeroed slots reaches each slot, so the gather gives the same bits as that
+/// scatter, and its slots can be filled in parallel. Each entry is stored as its source (the
+/// top two bits, [`Sources::value`]) and its index there, so a slot reads its values without
+/// searching which part of the list they are in.
 #[derive(Debug)]
 struct Gather {
     start: Vec<u32>,
@@ -145,23 +147,63 @@ struct Gather {
     diagonal: Vec<u32>,
 }
 
+/// Where an entry of a [`Gather`] comes from: its top two bits (one of the `FROM_*`), then
+/// its index in that source.
+const SOURCE_SHIFT: u32 = 30;
+const FROM_VARIABLE: u32 = 0;
+const FROM_ROW: u32 = 1;
+const FROM_HESSIAN: u32 = 2;
+const FROM_JACOBIAN: u32 = 3;
+
+/// The values an assembly gathers from: the variables' diagonal (with `delta_w`), the
+/// constraint rows' (`-delta_c`, less the condensed slacks' shifts), the Hessian and the
+/// Jacobian entries.
+struct Sources<'a> {
+    diagonal: &'a [f64],
+    delta_w: f64,
+    delta_c: f64,
+    shift: Option<&'a [f64]>,
+    hessian: &'a [f64],
+    jacobian: &'a [f64],
+}
+
+impl Sources<'_> {
+    /// The value of the tagged entry `e` (see [`SOURCE_SHIFT`]).
+    #[inline(always)]
+    fn value(&self, e: u32) -> f64 {
+        let i = (e & ((1 << SOURCE_SHIFT) - 1)) as usize;
+        match e >> SOURCE_SHIFT {
+            FROM_HESSIAN => self.hessian[i],
+            FROM_JACOBIAN => self.jacobian[i],
+            FROM_VARIABLE => self.diagonal[i] + self.delta_w,
+            _ => match self.shift {
+                Some(sh) => -self.delta_c - sh[i],
+                None => -self.delta_c,
+            },
+        }
+    }
+}
+
 impl Gather {
-    /// The gather for `slot[k]`, the slot of entry `k`, over the entries `gathered` keeps; the
-    /// first `diagonal_entries` are the diagonal's, one per slot.
+    /// The gather for `slot[k]`, the slot of entry `k`, over the entries `source` keeps
+    /// (`Some` of the tagged entry, see [`SOURCE_SHIFT`]); the first `diagonal_entries` are
+    /// the diagonal's, one per slot.
     fn new(
         nnz: usize,
         slot: &[usize],
-        gathered: impl Fn(usize) -> bool,
+        source: impl Fn(usize) -> Option<(u32, usize)>,
         diagonal_entries: usize,
     ) -> Result<Self, LinsolveError> {
         let too_many = || {
-            LinsolveError::InvalidPattern(format!("{} entries exceed 32-bit indices", slot.len()))
+            LinsolveError::InvalidPattern(format!("{} entries exceed 30-bit indices", slot.len()))
         };
-        u32::try_from(slot.len()).map_err(|_| too_many())?;
+        if slot.len() >= 1 << SOURCE_SHIFT {
+            return Err(too_many());
+        }
         let kept = |g: &mut Grouping<u32>| {
             for (k, &s) in slot.iter().enumerate() {
-                if gathered(k) {
-                    g.push(s, k as u32);
+                if let Some((from, i)) = source(k) {
+                    g.push(s, (from << SOURCE_SHIFT) | i as u32);
                 }
             }
         };
@@ -177,19 +219,22 @@ impl Gather {
         })
     }
 
-    /// Writes every slot of `values` from `entry(k)`, the value of entry `k`, and returns the
-    /// largest magnitude written. In parallel on long matrices, with the same bits.
-    fn fill(&self, values: &mut [f64], entry: impl Fn(usize) -> f64 + Sync) -> f64 {
+    /// Writes every slot of `values` from `src` and returns the largest magnitude written. In
+    /// parallel on long matrices, with the same bits.
+    fn fill(&self, values: &mut [f64], src: &Sources<'_>) -> f64 {
         let fill_from = |first: usize, out: &mut [f64]| {
             let mut max_abs = 0.0_f64;
-            let bounds = self.start[first..=first + out.len()].windows(2);
-            for (x, b) in out.iter_mut().zip(bounds) {
+            let bounds = &self.start[first..=first + out.len()];
+            for (p, x) in out.iter_mut().enumerate() {
                 let mut sum = 0.0;
-                for &k in &self.entry[b[0] as usize..b[1] as usize] {
-                    sum += entry(k as usize);
+                for &e in &self.entry[bounds[p] as usize..bounds[p + 1] as usize] {
+                    sum += src.value(e);
                 }
                 *x = sum;
-                max_abs = max_abs.max(sum.abs());
+                // `f64::max` of a non-negative maximum, NaN ignored: a plain comparison.
+                if sum.abs() > max_abs {
+                    max_abs = sum.abs();
+                }
             }
             max_abs
         };
@@ -207,25 +252,19 @@ impl Gather {
     /// Writes the diagonal slots of `values` alone (the others keep what the last
     /// [`Self::fill`] wrote): the same bits as a full fill when only the diagonal entries
     /// changed.
-    fn fill_diagonal(&self, values: &mut [f64], entry: impl Fn(usize) -> f64 + Sync) {
-        self.fill_slots(&self.diagonal, values, 0, &entry);
+    fn fill_diagonal(&self, values: &mut [f64], src: &Sources<'_>) {
+        self.fill_slots(&self.diagonal, values, 0, src);
     }
 
     /// Writes `slots` (ascending) of the matrix whose values from slot `base` on are `values`:
     /// halves in parallel down to a chunk.
-    fn fill_slots(
-        &self,
-        slots: &[u32],
-        values: &mut [f64],
-        base: usize,
-        entry: &(impl Fn(usize) -> f64 + Sync),
-    ) {
+    fn fill_slots(&self, slots: &[u32], values: &mut [f64], base: usize, src: &Sources<'_>) {
         if slots.len() <= GATHER_CHUNK {
             for &p in slots {
                 let p = p as usize;
                 let mut sum = 0.0;
-                for &k in &self.entry[self.start[p] as usize..self.start[p + 1] as usize] {
-                    sum += entry(k as usize);
+                for &e in &self.entry[self.start[p] as usize..self.start[p + 1] as usize] {
+                    sum += src.value(e);
                 }
                 values[p - base] = sum;
             }
@@ -235,8 +274,8 @@ impl Gather {
         let cut = hi[0] as usize;
         let (values_lo, values_hi) = values.split_at_mut(cut - base);
         rayon::join(
-            || self.fill_slots(lo, values_lo, base, entry),
-            || self.fill_slots(hi, values_hi, cut, entry),
+            || self.fill_slots(lo, values_lo, base, src),
+            || self.fill_slots(hi, values_hi, cut, src),
         );
     }
 }
@@ -370,8 +409,15 @@ impl KktSystem {
         };
         let (pattern, slot) = pattern_from_fn(dim, len, entry)?;
         // The low-rank block's diagonal entries only place its slots (K's values fill them).
-        let gathered = |k: usize| k < n + m || (dim..j_end).contains(&k);
-        let gather = Gather::new(pattern.nnz(), &slot, gathered, n + m)?;
+        let source = |k: usize| match k {
+            _ if k < n => Some((FROM_VARIABLE, k)),
+            _ if k < n + m => Some((FROM_ROW, k - n)),
+            _ if k < dim => None,
+            _ if k < h_end => Some((FROM_HESSIAN, k - dim)),
+            _ if k < j_end => Some((FROM_JACOBIAN, k - h_end)),
+            _ => None,
+        };
+        let gather = Gather::new(pattern.nnz(), &slot, source, n + m)?;
         let v_slot = slot[j_end..v_end].to_vec();
         let k_slot = slot[v_end..].to_vec();
         let (solver, fallback) = Backend::choose(&pattern, n, low_rank, options, structured)?;
@@ -568,7 +614,7 @@ impl KktSystem {
         check(self.nnz_j + count, v.jacobian.len())?;
         check(self.n + count, v.diagonal.len())?;
         self.assembled = false;
-        let (n, dim) = (self.n, self.n + self.m + self.r);
+        let n = self.n;
         if let Some(c) = &mut self.condensed {
             c.shift.fill(0.0);
             c.positive = 0;
@@ -581,28 +627,19 @@ impl KktSystem {
                 c.shift[c.row[t]] += a * a / d;
             }
         }
-        let shift = self.condensed.as_ref().map(|c| &c.shift);
-        // Entry `k` of the list the pattern was built from (see `Gather`).
-        let (hess_start, jac_start) = (dim, dim + self.nnz_h);
-        let entry = |k: usize| {
-            if k >= jac_start {
-                v.jacobian[k - jac_start]
-            } else if k >= hess_start {
-                v.hessian[k - hess_start]
-            } else if k < n {
-                v.diagonal[k] + v.delta_w
-            } else {
-                match shift {
-                    Some(sh) => -v.delta_c - sh[k - n],
-                    None => -v.delta_c,
-                }
-            }
+        let src = Sources {
+            diagonal: v.diagonal,
+            delta_w: v.delta_w,
+            delta_c: v.delta_c,
+            shift: self.condensed.as_ref().map(|c| &c.shift[..]),
+            hessian: v.hessian,
+            jacobian: v.jacobian,
         };
         self.max_abs = if diagonal_only {
-            self.gather.fill_diagonal(&mut self.values, entry);
+            self.gather.fill_diagonal(&mut self.values, &src);
             None
         } else {
-            Some(self.gather.fill(&mut self.values, entry))
+            Some(self.gather.fill(&mut self.values, &src))
         };
         // The constraint rows' diagonal is `-delta_c - shift`, and every shift `a^2 / d` is at
         // least zero while the condensed pivots `d` are positive.
