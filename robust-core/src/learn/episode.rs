@@ -432,7 +432,7 @@ impl<P: Plant<NX, NU>, const NX: usize, const NU: usize> Step<'_, P, NX, NU> {
         start: Option<&Solution>,
         observer: &mut dyn LearnObserver<NX, NU>,
     ) -> Result<TrajectorySolution<NX, NU>, LearnError> {
-        let sampled = scenario.worst_case_samples.is_some_and(|m| m > 0);
+        let sampled = scenario.worst_case_samples.is_some();
         let warm =
             start.map(|s| transcription::warm_settings(self.solver, s.warm_start(), sampled));
         let solver = warm.as_ref().unwrap_or(self.solver);

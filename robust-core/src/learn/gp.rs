@@ -361,20 +361,18 @@ impl Gp {
     /// `f64` (one pass over the centres).
     pub fn mean_gradient_hessian(&self, z: &[f64]) -> (f64, Vec<f64>, Vec<f64>) {
         let d = z.len();
-        let (mut value, mut gradient, mut hessian) = (self.offset, vec![0.0; d], vec![0.0; d * d]);
-        // The term t has gradient -t g and Hessian t (g g^T - diag(1 / l^2)).
-        self.for_each_centre(z, |term, g| {
-            value += term;
-            for i in 0..d {
-                gradient[i] -= term * g[i];
-                let row = &mut hessian[i * d..(i + 1) * d];
-                for (h, gj) in row.iter_mut().zip(g) {
-                    *h += term * g[i] * gj;
-                }
-                row[i] -= term * self.inv_sq[i];
+        let e = self.mean_expansion(z, 2);
+        // The expansion's coefficient of dz_i dz_j is H_ij for i < j and H_ii / 2 on the
+        // diagonal.
+        let mut hessian = vec![0.0; d * d];
+        for i in 0..d {
+            hessian[i * d + i] = 2.0 * e.quadratic[i * d + i];
+            for j in i + 1..d {
+                hessian[i * d + j] = e.quadratic[i * d + j];
+                hessian[j * d + i] = e.quadratic[i * d + j];
             }
-        });
-        (value, gradient, hessian)
+        }
+        (e.value, e.linear, hessian)
     }
 
     /// `each(t, g)` for every centre `c`: its term `t = w exp(-s / 2)` of the mean at `z`,
@@ -538,13 +536,13 @@ impl MeanExpansion {
         self.order
     }
 
-    /// The mean at the point plus `dz`, over any scalar: exact in value and in every
-    /// derivative up to the expansion's order when `dz` carries the derivative parts (zero
-    /// real part). The terms whose derivatives up to `D`'s order vanish at `dz = 0` are left
-    /// out.
-    pub fn at<D: Scalar>(&self, dz: &[D]) -> D {
+    /// The mean at the point plus `dz`, over any scalar, the expansion cut at the powers of
+    /// `dz` up to `order` (and to the expansion's own): exact in value and in every
+    /// derivative up to that order when `dz` carries the derivative parts (zero real part).
+    /// Powers above `D`'s order are left out too, their derivatives up to it being zero.
+    pub fn at<D: Scalar>(&self, dz: &[D], order: usize) -> D {
         let d = dz.len();
-        let order = D::NDERIV.min(self.order);
+        let order = order.min(self.order).min(D::NDERIV);
         // Horner's scheme over the monomials: the products of two scalars with derivative
         // parts, the dear ones, are d (d + 3) / 2 at most; the rest scale by an `f64`.
         let mut sum = D::from(self.value);

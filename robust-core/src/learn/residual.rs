@@ -217,6 +217,18 @@ pub enum MeanDerivatives {
     FirstOrder,
 }
 
+impl MeanDerivatives {
+    /// The order of the mean's Taylor expansion at each point, `None` for the kernel sum.
+    fn expansion_order(self) -> Option<usize> {
+        match self {
+            Self::Exact => None,
+            Self::ThirdOrder => Some(3),
+            Self::SecondOrder => Some(2),
+            Self::FirstOrder => Some(1),
+        }
+    }
+}
+
 impl<M> ResidualModel<M> {
     /// The nominal model.
     pub fn base(&self) -> &M {
@@ -450,49 +462,17 @@ impl<M: Model<NX, NU>, const NX: usize, const NU: usize> Model<NX, NU> for Resid
         let z: Vec<D> = x.iter().chain(u).copied().collect();
         let inv_dt = 1.0 / self.dt;
         // Values alone (no derivative parts) take the kernel sum in any mode.
-        if self.derivatives == MeanDerivatives::Exact || D::NDERIV == 0 {
+        let Some(order) = self.derivatives.expansion_order().filter(|_| D::NDERIV > 0) else {
             return std::array::from_fn(|i| f[i] + self.gps[i].mean(&z) * inv_dt);
-        }
+        };
         // The mean expanded in f64 at the real parts; dz carries the dual parts.
         let at: Vec<f64> = z.iter().map(|v| v.re()).collect();
         let dz: Vec<D> = z.iter().zip(&at).map(|(v, a)| *v - *a).collect();
-        if self.derivatives == MeanDerivatives::ThirdOrder {
-            return self.with_expansions(&at, D::NDERIV.min(3), |e| {
-                std::array::from_fn(|i| f[i] + e[i].at(&dz) * inv_dt)
-            });
-        }
-        std::array::from_fn(|i| {
-            let expansion = match self.derivatives {
-                MeanDerivatives::SecondOrder => {
-                    let (value, gradient, hessian) = self.gps[i].mean_gradient_hessian(&at);
-                    quadratic(value, &gradient, &hessian, &dz)
-                }
-                // The first-order mean (the exact and third-order ones returned above).
-                _ => {
-                    let (value, gradient) = self.gps[i].mean_and_gradient(&at);
-                    dz.iter()
-                        .zip(&gradient)
-                        .fold(D::from(value), |acc, (d, g)| acc + *d * *g)
-                }
-            };
-            f[i] + expansion * inv_dt
+        let order = order.min(D::NDERIV);
+        self.with_expansions(&at, order, |e| {
+            std::array::from_fn(|i| f[i] + e[i].at(&dz, order) * inv_dt)
         })
     }
-}
-
-/// `value + g^T dz + 1/2 dz^T H dz` for the row-major symmetric `H`, over any scalar.
-fn quadratic<D: Scalar>(value: f64, g: &[f64], h: &[f64], dz: &[D]) -> D {
-    let d = dz.len();
-    let mut sum = D::from(value);
-    for (j, dj) in dz.iter().enumerate() {
-        // (g_j + 1/2 H_jj dz_j + sum_{l > j} H_jl dz_l) dz_j: each pair once.
-        let mut inner = D::from(g[j]) + *dj * (0.5 * h[j * d + j]);
-        for (l, dl) in dz.iter().enumerate().skip(j + 1) {
-            inner += *dl * h[j * d + l];
-        }
-        sum += inner * *dj;
-    }
-    sum
 }
 
 /// One Gaussian process per state, fitted to that state's residuals on `inputs` (in parallel).
