@@ -5,7 +5,9 @@
 //! `num-dual` run the same code (that is where the exact derivatives come from). Users normally
 //! write models with the [`crate::model!`] macro rather than implementing the trait by hand.
 
+use crate::derivatives::TaylorPolynomial;
 use num_dual::DualNum;
+use std::sync::Arc;
 use thiserror::Error;
 
 /// The scalar a model's dynamics are written over: `f64` or any `num-dual` dual number.
@@ -110,6 +112,28 @@ pub trait Model<const NX: usize, const NU: usize>: Clone + Send + Sync + 'static
 
     /// The continuous dynamics `xdot = f(x, u)`.
     fn dynamics<D: Scalar>(&self, x: &[D; NX], u: &[D; NU]) -> [D; NX];
+
+    /// A term the model adds to each discrete step after the integration rule,
+    /// `F(x, u) = rule(x, u) + term(x, u)` (a learned residual's mean, fitted to
+    /// `x_{k+1} - rule(x_k, u_k)`), over any scalar; `None`, the default, for a model of
+    /// continuous dynamics alone.
+    fn step_term<D: Scalar>(&self, _x: &[D; NX], _u: &[D; NU]) -> Option<[D; NX]> {
+        None
+    }
+
+    /// The step term's Taylor polynomials at `(x, u)`, one per state in the variables
+    /// `(x, u)`, exact to the derivatives of `order`, where the model has them cheaper than
+    /// through dual numbers: the derivative code then adds their coefficients to the rule's
+    /// derivatives instead of differentiating [`Model::step_term`]. They must agree with it.
+    /// `None`, the default: through dual numbers.
+    fn step_term_taylor(
+        &self,
+        _x: &[f64; NX],
+        _u: &[f64; NU],
+        _order: usize,
+    ) -> Option<Arc<[TaylorPolynomial]>> {
+        None
+    }
 }
 
 /// Code that runs on a model chosen at run time (for example by name from a registry), with the

@@ -9,12 +9,16 @@
 //! allocation. The measurements behind the choice of dual types are in `docs/derivatives.md`.
 
 pub mod seeding;
+pub mod taylor;
+
+pub use taylor::TaylorPolynomial;
 
 use crate::model::{Model, Scalar};
 use nalgebra::{SMatrix, SVector};
 use num_dual::{Dual2SVec64, DualSVec64};
 use seeding::{Nested, dual, dual2, nested, over_u, over_x, over_x_then_u};
 use std::array;
+use std::sync::Arc;
 use thiserror::Error;
 
 /// The integration rule that turns `xdot = f(x, u)` into `x_{k+1} = F(x_k, u_k)`. Read from
@@ -93,11 +97,26 @@ impl Discretization {
         }
     }
 
-    /// One step of the discrete map, `x_{k+1} = F(x_k, u_k)`, over any scalar.
+    /// One step of the discrete map, `x_{k+1} = F(x_k, u_k)`, over any scalar: the
+    /// integration rule plus the model's step term, if it has one ([`Model::step_term`]).
     ///
     /// With `D = f64` this is the plain evaluation; with a dual type it carries derivatives.
     /// The control is held constant over the step.
     pub fn step<M: Model<NX, NU>, D: Scalar, const NX: usize, const NU: usize>(
+        &self,
+        model: &M,
+        x: &[D; NX],
+        u: &[D; NU],
+    ) -> [D; NX] {
+        let f = self.rule(model, x, u);
+        match model.step_term(x, u) {
+            Some(term) => array::from_fn(|i| f[i] + term[i]),
+            None => f,
+        }
+    }
+
+    /// The integration rule alone over the model's continuous dynamics, without its step term.
+    pub fn rule<M: Model<NX, NU>, D: Scalar, const NX: usize, const NU: usize>(
         &self,
         model: &M,
         x: &[D; NX],
@@ -125,6 +144,98 @@ impl Discretization {
     }
 }
 
+/// The step the dual-number passes at one point differentiate: the whole step, or the rule
+/// alone when the model hands over its step term's Taylor polynomials there
+/// ([`Model::step_term_taylor`]), whose coefficients are then added to the passes' derivatives.
+pub(crate) struct DualPasses<'a, M> {
+    model: &'a M,
+    disc: &'a Discretization,
+    /// The step term's polynomials, one per state, when the passes leave the term out.
+    pub(crate) taylor: Option<Arc<[TaylorPolynomial]>>,
+}
+
+impl<'a, M> DualPasses<'a, M> {
+    /// The passes at `(x, u)` for derivatives up to `order`.
+    pub(crate) fn new<const NX: usize, const NU: usize>(
+        model: &'a M,
+        disc: &'a Discretization,
+        x: &[f64; NX],
+        u: &[f64; NU],
+        order: usize,
+    ) -> Self
+    where
+        M: Model<NX, NU>,
+    {
+        let taylor = model.step_term_taylor(x, u, order);
+        Self {
+            model,
+            disc,
+            taylor,
+        }
+    }
+
+    /// The step over dual numbers (without the step term when its polynomials are at hand).
+    pub(crate) fn step<D: Scalar, const NX: usize, const NU: usize>(
+        &self,
+        x: &[D; NX],
+        u: &[D; NU],
+    ) -> [D; NX]
+    where
+        M: Model<NX, NU>,
+    {
+        match self.taylor {
+            Some(_) => self.disc.rule(self.model, x, u),
+            None => self.disc.step(self.model, x, u),
+        }
+    }
+}
+
+/// `d F_i / dz_j` etc. of the step term, with `z = (x, u)`: `x_j` is variable `j`, `u_j`
+/// variable `NX + j`.
+fn add_taylor_first<const NX: usize, const NU: usize>(
+    taylor: &[TaylorPolynomial],
+    out: &mut Jacobians<NX, NU>,
+) {
+    for (i, t) in taylor.iter().enumerate() {
+        for j in 0..NX {
+            out.a[(i, j)] += t.first(j);
+        }
+        for j in 0..NU {
+            out.b[(i, j)] += t.first(NX + j);
+        }
+    }
+}
+
+/// The step term's first and second derivatives added to `out`'s.
+pub(crate) fn add_taylor_second<const NX: usize, const NU: usize>(
+    taylor: &[TaylorPolynomial],
+    out: &mut SecondDerivatives<NX, NU>,
+) {
+    add_taylor_first(taylor, &mut out.first);
+    for (i, t) in taylor.iter().enumerate() {
+        out.fxx[i] += SMatrix::from_fn(|j, k| t.second(j, k));
+        out.fxu[i] += SMatrix::from_fn(|j, k| t.second(j, NX + k));
+        out.fuu[i] += SMatrix::from_fn(|j, k| t.second(NX + j, NX + k));
+    }
+}
+
+/// The step term's third derivatives added to `out`'s (in [`ThirdDerivatives`]' layout).
+fn add_taylor_third<const NX: usize, const NU: usize>(
+    taylor: &[TaylorPolynomial],
+    out: &mut ThirdDerivatives<NX, NU>,
+) {
+    for (i, t) in taylor.iter().enumerate() {
+        for l in 0..NX {
+            out.fxxx[i][l] += SMatrix::from_fn(|j, k| t.third(j, k, l));
+        }
+        for l in 0..NU {
+            out.fxxu[i][l] += SMatrix::from_fn(|j, k| t.third(j, k, NX + l));
+            out.fxuu[i][l] += SMatrix::from_fn(|j, k| t.third(j, NX + k, NX + l));
+            out.fuuu[i][l] += SMatrix::from_fn(|j, k| t.third(NX + j, NX + k, NX + l));
+        }
+    }
+}
+
 /// `F`, `A` and `B` at `(x, u)`: two forward passes, one with `NX` directions over `x` and one
 /// with `NU` directions over `u` (measured faster than one hyper-dual pass: docs/derivatives.md).
 ///
@@ -142,19 +253,23 @@ pub fn jacobians<M: Model<NX, NU>, const NX: usize, const NU: usize>(
         a: SMatrix::zeros(),
         b: SMatrix::zeros(),
     };
+    let passes = DualPasses::new(model, disc, x, u, 1);
     let (xs, us): ([DualSVec64<NX>; NX], _) = over_x(x, u, dual);
-    let fx = disc.step(model, &xs, &us);
+    let fx = passes.step(&xs, &us);
     for (i, fi) in fx.iter().enumerate() {
         if let Some(g) = &fi.eps.0 {
             out.a.set_row(i, &g.transpose());
         }
     }
     let (xs, us): ([DualSVec64<NU>; NX], _) = over_u(x, u, dual);
-    let fu = disc.step(model, &xs, &us);
+    let fu = passes.step(&xs, &us);
     for (i, fi) in fu.iter().enumerate() {
         if let Some(g) = &fi.eps.0 {
             out.b.set_row(i, &g.transpose());
         }
+    }
+    if let Some(taylor) = &passes.taylor {
+        add_taylor_first(taylor, &mut out);
     }
     out
 }
@@ -171,9 +286,19 @@ pub fn second_derivatives<M: Model<NX, NU>, const NX: usize, const NU: usize>(
     x: &[f64; NX],
     u: &[f64; NU],
 ) -> SecondDerivatives<NX, NU> {
+    second_derivatives_by(&DualPasses::new(model, disc, x, u, 2), x, u)
+}
+
+/// [`second_derivatives`] by `passes` (at the same point, for derivatives up to the second or
+/// higher).
+fn second_derivatives_by<M: Model<NX, NU>, const NX: usize, const NU: usize>(
+    passes: &DualPasses<'_, M>,
+    x: &[f64; NX],
+    u: &[f64; NU],
+) -> SecondDerivatives<NX, NU> {
     let mut out: SecondDerivatives<NX, NU> = SecondDerivatives {
         first: Jacobians {
-            f: SVector::from(disc.step(model, x, u)),
+            f: SVector::from(passes.disc.step(passes.model, x, u)),
             a: SMatrix::zeros(),
             b: SMatrix::zeros(),
         },
@@ -183,7 +308,7 @@ pub fn second_derivatives<M: Model<NX, NU>, const NX: usize, const NU: usize>(
     };
 
     let (xs, us): ([Dual2SVec64<NX>; NX], _) = over_x(x, u, dual2);
-    let yx = disc.step(model, &xs, &us);
+    let yx = passes.step(&xs, &us);
     for (i, yi) in yx.iter().enumerate() {
         if let Some(g) = &yi.v1.0 {
             out.first.a.set_row(i, g);
@@ -194,7 +319,7 @@ pub fn second_derivatives<M: Model<NX, NU>, const NX: usize, const NU: usize>(
     }
 
     let (xs, us) = over_x_then_u(x, u);
-    let yxu = disc.step(model, &xs, &us);
+    let yxu = passes.step(&xs, &us);
     for (i, yi) in yxu.iter().enumerate() {
         if let Some(g) = &yi.eps2.0 {
             out.first.b.set_row(i, g);
@@ -205,11 +330,14 @@ pub fn second_derivatives<M: Model<NX, NU>, const NX: usize, const NU: usize>(
     }
 
     let (xs, us): ([Dual2SVec64<NU>; NX], _) = over_u(x, u, dual2);
-    let yu = disc.step(model, &xs, &us);
+    let yu = passes.step(&xs, &us);
     for (i, yi) in yu.iter().enumerate() {
         if let Some(h) = &yi.v2.0 {
             out.fuu[i] = *h;
         }
+    }
+    if let Some(taylor) = &passes.taylor {
+        add_taylor_second(taylor, &mut out);
     }
     out
 }
@@ -324,8 +452,9 @@ pub fn third_derivatives<M: Model<NX, NU>, const NX: usize, const NU: usize>(
     x: &[f64; NX],
     u: &[f64; NU],
 ) -> ThirdDerivatives<NX, NU> {
+    let passes = DualPasses::new(model, disc, x, u, 3);
     let mut out: ThirdDerivatives<NX, NU> = ThirdDerivatives {
-        second: second_derivatives(model, disc, x, u),
+        second: second_derivatives_by(&passes, x, u),
         fxxx: [[SMatrix::zeros(); NX]; NX],
         fxxu: [[SMatrix::zeros(); NU]; NX],
         fxuu: [[SMatrix::zeros(); NU]; NX],
@@ -334,13 +463,13 @@ pub fn third_derivatives<M: Model<NX, NU>, const NX: usize, const NU: usize>(
 
     let xs: [Nested<NX, NX>; NX] = array::from_fn(|i| nested(x[i], Some(i), Some(i)));
     let us: [Nested<NX, NX>; NU] = array::from_fn(|i| nested(u[i], None, None));
-    for (i, yi) in disc.step(model, &xs, &us).iter().enumerate() {
+    for (i, yi) in passes.step(&xs, &us).iter().enumerate() {
         out.fxxx[i] = unpack_third(yi);
     }
 
     let xs: [Nested<NX, NU>; NX] = array::from_fn(|i| nested(x[i], Some(i), None));
     let us: [Nested<NX, NU>; NU] = array::from_fn(|i| nested(u[i], None, Some(i)));
-    for (i, yi) in disc.step(model, &xs, &us).iter().enumerate() {
+    for (i, yi) in passes.step(&xs, &us).iter().enumerate() {
         out.fxxu[i] = unpack_third(yi);
     }
 
@@ -348,7 +477,7 @@ pub fn third_derivatives<M: Model<NX, NU>, const NX: usize, const NU: usize>(
     // d3 F_i / du_k du_l dx_j = fxuu[i][l][(j, k)].
     let xs: [Nested<NU, NX>; NX] = array::from_fn(|i| nested(x[i], None, Some(i)));
     let us: [Nested<NU, NX>; NU] = array::from_fn(|i| nested(u[i], Some(i), None));
-    for (i, yi) in disc.step(model, &xs, &us).iter().enumerate() {
+    for (i, yi) in passes.step(&xs, &us).iter().enumerate() {
         let t = unpack_third(yi);
         for j in 0..NX {
             for k in 0..NU {
@@ -361,8 +490,11 @@ pub fn third_derivatives<M: Model<NX, NU>, const NX: usize, const NU: usize>(
 
     let xs: [Nested<NU, NU>; NX] = array::from_fn(|i| nested(x[i], None, None));
     let us: [Nested<NU, NU>; NU] = array::from_fn(|i| nested(u[i], Some(i), Some(i)));
-    for (i, yi) in disc.step(model, &xs, &us).iter().enumerate() {
+    for (i, yi) in passes.step(&xs, &us).iter().enumerate() {
         out.fuuu[i] = unpack_third(yi);
+    }
+    if let Some(taylor) = &passes.taylor {
+        add_taylor_third(taylor, &mut out);
     }
     out
 }

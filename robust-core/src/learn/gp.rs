@@ -20,6 +20,8 @@
 //! which is the exact GP posterior when the inducing points are all the data (`n <= inducing`).
 //! Its cost is `O(n m^2)`: 10,000 points with 200 inducing points fit in a fraction of a second.
 
+use crate::derivatives::TaylorPolynomial;
+use crate::derivatives::taylor::{pair_index, pairs, triple_index, triples};
 use crate::model::Scalar;
 use nalgebra::{Cholesky, DMatrix, DVector, Dyn};
 use serde::{Deserialize, Serialize};
@@ -362,17 +364,9 @@ impl Gp {
     pub fn mean_gradient_hessian(&self, z: &[f64]) -> (f64, Vec<f64>, Vec<f64>) {
         let d = z.len();
         let e = self.mean_expansion(z, 2);
-        // The expansion's coefficient of dz_i dz_j is H_ij for i < j and H_ii / 2 on the
-        // diagonal.
-        let mut hessian = vec![0.0; d * d];
-        for i in 0..d {
-            hessian[i * d + i] = 2.0 * e.quadratic[i * d + i];
-            for j in i + 1..d {
-                hessian[i * d + j] = e.quadratic[i * d + j];
-                hessian[j * d + i] = e.quadratic[i * d + j];
-            }
-        }
-        (e.value, e.linear, hessian)
+        let gradient = (0..d).map(|i| e.first(i)).collect();
+        let hessian = (0..d * d).map(|ij| e.second(ij / d, ij % d)).collect();
+        (e.value(), gradient, hessian)
     }
 
     /// `each(t, g)` for every centre `c`: its term `t = w exp(-s / 2)` of the mean at `z`,
@@ -397,31 +391,40 @@ impl Gp {
         }
     }
 
-    /// The posterior mean's expansion to `order` (at most 3) at `z`, in `f64` (one pass over
-    /// the centres): what [`MeanExpansion::at`] needs to give the mean at `z + dz` with every
-    /// derivative up to `order` exact.
-    pub fn mean_expansion(&self, z: &[f64], order: usize) -> MeanExpansion {
+    /// The posterior mean's Taylor polynomial to `order` (at most 3) at `z`, in `f64` (one
+    /// pass over the centres): every derivative up to `order` at `z`, and through
+    /// [`TaylorPolynomial::at`] the mean at `z + dz` with those derivatives exact. One
+    /// centre's term at `z + dz` is `t exp(-p - q)`, with `t` its value at `z`, `p = g.dz`,
+    /// `g = (z - c) / l^2` and `q = 1/2 dz^T diag(1 / l^2) dz`; to third order in `dz`,
+    /// `exp(-p - q) = 1 - p - q + p^2 / 2 + p q - p^3 / 6`, summed over the centres.
+    pub fn mean_expansion(&self, z: &[f64], order: usize) -> TaylorPolynomial {
         let d = z.len();
         let order = order.min(3);
-        // The moments sum_c t_c, sum_c t_c g_c, g_c g_c^T and g_c g_c g_c (entries i <= j <= k).
-        let (mut m0, mut m1, mut m2, mut m3) =
-            (0.0, vec![0.0; d], vec![0.0; d * d], vec![0.0; d * d * d]);
+        // The moments sum_c t_c, sum_c t_c g_c, t_c g_c g_c^T and t_c g_c g_c g_c, the last
+        // two packed (entries i <= j (<= k), in that order).
+        let (mut m0, mut m1) = (0.0, vec![0.0; d]);
+        let mut m2 = vec![0.0; if order >= 2 { pairs(d) } else { 0 }];
+        let mut m3 = vec![0.0; if order >= 3 { triples(d) } else { 0 }];
         self.for_each_centre(z, |t, g| {
             m0 += t;
+            let (mut pair, mut triple) = (0, 0);
             for i in 0..d {
-                m1[i] += t * g[i];
+                let ti = t * g[i];
+                m1[i] += ti;
                 if order < 2 {
                     continue;
                 }
                 for j in i..d {
-                    let tij = t * g[i] * g[j];
-                    m2[i * d + j] += tij;
+                    let tij = ti * g[j];
+                    m2[pair] += tij;
+                    pair += 1;
                     if order < 3 {
                         continue;
                     }
-                    for k in j..d {
-                        m3[(i * d + j) * d + k] += tij * g[k];
+                    for (m, gk) in m3[triple..triple + d - j].iter_mut().zip(&g[j..]) {
+                        *m += tij * gk;
                     }
+                    triple += d - j;
                 }
             }
         });
@@ -429,38 +432,44 @@ impl Gp {
         // q = 1/2 sum_i dz_i^2 / l_i^2, as coefficients of the monomials dz_i dz_j (dz_k),
         // i <= j <= k: a symmetric form counts an entry with two distinct indices twice, with
         // two equal ones of three three times, with three distinct ones six times.
-        let mut quadratic = vec![0.0; d * d];
-        let mut cubic = vec![0.0; d * d * d];
-        for i in 0..d {
-            quadratic[i * d + i] = 0.5 * (m2[i * d + i] - m0 * self.inv_sq[i]);
-            for j in i + 1..d {
-                quadratic[i * d + j] = m2[i * d + j];
+        let mut quadratic = m2;
+        if order >= 2 {
+            for i in 0..d {
+                let ii = pair_index(d, i, i);
+                quadratic[ii] = 0.5 * (quadratic[ii] - m0 * self.inv_sq[i]);
             }
-            for j in i..d {
-                for k in j..d {
-                    let times = match (i == j, j == k) {
-                        (true, true) => 1.0,
-                        (false, false) => 6.0,
-                        _ => 3.0,
-                    };
-                    cubic[(i * d + j) * d + k] = -times / 6.0 * m3[(i * d + j) * d + k];
+        }
+        let mut cubic = m3;
+        if order >= 3 {
+            let mut triple = 0;
+            for i in 0..d {
+                for j in i..d {
+                    for k in j..d {
+                        let times = match (i == j, j == k) {
+                            (true, true) => 1.0,
+                            (false, false) => 6.0,
+                            _ => 3.0,
+                        };
+                        cubic[triple] *= -times / 6.0;
+                        triple += 1;
+                    }
+                }
+            }
+            // p q: the monomial dz_i^2 dz_k has 1/2 m1_k / l_i^2.
+            for i in 0..d {
+                for k in 0..d {
+                    let (a, b, c) = if k < i { (k, i, i) } else { (i, i, k) };
+                    cubic[triple_index(d, a, b, c)] += 0.5 * self.inv_sq[i] * m1[k];
                 }
             }
         }
-        // p q: the monomial dz_i^2 dz_k has 1/2 m1_k / l_i^2.
-        for i in 0..d {
-            for k in 0..d {
-                let (a, b, c) = if k < i { (k, i, i) } else { (i, i, k) };
-                cubic[(a * d + b) * d + c] += 0.5 * self.inv_sq[i] * m1[k];
-            }
-        }
-        MeanExpansion {
+        TaylorPolynomial::new(
             order,
-            value: self.offset + m0,
-            linear: m1.iter().map(|v| -v).collect(),
+            self.offset + m0,
+            m1.iter().map(|v| -v).collect(),
             quadratic,
             cubic,
-        }
+        )
     }
 
     /// The predictive variance of the latent function at `z` (output units, noise excluded).
@@ -508,63 +517,6 @@ impl Gp {
     /// outputs; NaN for an output without variation).
     pub fn log_likelihood(&self) -> f64 {
         self.log_likelihood
-    }
-}
-
-/// The posterior mean expanded to third order or less at a point ([`Gp::mean_expansion`]). One
-/// centre's term at `z + dz` is `t exp(-p - q)`, with `t` its value at `z`, `p = g.dz`,
-/// `g = (z - c) / l^2` and `q = 1/2 dz^T diag(1 / l^2) dz`; to third order in `dz`,
-/// `exp(-p - q) = 1 - p - q + p^2 / 2 + p q - p^3 / 6`, summed over the centres into a cubic
-/// polynomial in `dz`.
-#[derive(Debug, Clone)]
-pub struct MeanExpansion {
-    /// The highest power of `dz` kept (the terms above it are zero).
-    order: usize,
-    /// The mean at the point.
-    value: f64,
-    /// The coefficients of `dz_i`.
-    linear: Vec<f64>,
-    /// Of `dz_i dz_j`, `i <= j`, row-major.
-    quadratic: Vec<f64>,
-    /// Of `dz_i dz_j dz_k`, `i <= j <= k`, row-major.
-    cubic: Vec<f64>,
-}
-
-impl MeanExpansion {
-    /// The highest derivative the expansion has exact.
-    pub fn order(&self) -> usize {
-        self.order
-    }
-
-    /// The mean at the point plus `dz`, over any scalar, the expansion cut at the powers of
-    /// `dz` up to `order` (and to the expansion's own): exact in value and in every
-    /// derivative up to that order when `dz` carries the derivative parts (zero real part).
-    /// Powers above `D`'s order are left out too, their derivatives up to it being zero.
-    pub fn at<D: Scalar>(&self, dz: &[D], order: usize) -> D {
-        let d = dz.len();
-        let order = order.min(self.order).min(D::NDERIV);
-        // Horner's scheme over the monomials: the products of two scalars with derivative
-        // parts, the dear ones, are d (d + 3) / 2 at most; the rest scale by an `f64`.
-        let mut sum = D::from(self.value);
-        if order == 0 {
-            return sum;
-        }
-        for i in 0..d {
-            let mut inner = D::from(self.linear[i]);
-            if order >= 2 {
-                for j in i..d {
-                    let mut innermost = D::from(self.quadratic[i * d + j]);
-                    if order >= 3 {
-                        for k in j..d {
-                            innermost += dz[k] * self.cubic[(i * d + j) * d + k];
-                        }
-                    }
-                    inner += dz[j] * innermost;
-                }
-            }
-            sum += dz[i] * inner;
-        }
-        sum
     }
 }
 

@@ -59,7 +59,7 @@ pub use episode::{
     Episode, EpisodeOutcome, LOOP_MIN_LENGTH_SCALE, LearnObserver, LearnSettings, Learned, Phase,
     final_error, run,
 };
-pub use gp::{Gp, GpError, GpSettings, Kernel, MeanExpansion};
+pub use gp::{Gp, GpError, GpSettings, Kernel};
 pub use plant::{Actuator, ActuatorStates, ModelPlant, Plant, SimulatedPlant, Unmodelled};
 pub use residual::{MeanDerivatives, ResidualModel, Transitions};
 pub use trust::TrustRegion;

@@ -5,16 +5,16 @@
 //! or a real system's logs, [`Transitions::push`]), the nominal [`Model`] and its
 //! [`Discretization`], and [`GpSettings`]. Out: a [`ResidualModel`]: one Gaussian process per
 //! state fitted to the residuals `r_k = x_{k+1} - F(x_k, u_k)` on the inputs `(x_k, u_k)`, and a
-//! [`Model`] whose dynamics add the learned mean, `f(x, u) + mean(x, u) / dt`, generic over the
-//! scalar (so the solver gets exact derivatives of it); with explicit Euler its discrete step is
-//! exactly `F(x, u) + mean(x, u)` (with RK4 the mean enters each stage of the rule, which agrees
-//! to first order in `dt`). Along a trajectory it gives the predictive covariance `Sigma_k`
+//! [`Model`] whose discrete step adds the learned mean to the rule's, `F(x, u) + mean(x, u)`
+//! (its [`Model::step_term`], with any integration rule), with exact derivatives of the mean
+//! for the solver: from its Taylor polynomial at each point ([`Model::step_term_taylor`]) or
+//! through dual numbers. Along a trajectory it gives the predictive covariance `Sigma_k`
 //! ([`ResidualModel::covariance`]) and the ellipsoids `S_k = (c^2 Sigma_k)^-1` for the robust
 //! term's per-stage `S_stages` ([`ResidualModel::s_stages`]).
 
 use super::LearnError;
-use super::gp::{Gp, GpSettings, MeanExpansion};
-use crate::derivatives::Discretization;
+use super::gp::{Gp, GpSettings};
+use crate::derivatives::{Discretization, TaylorPolynomial};
 use crate::model::{Model, ModelError, ModelInfo, Scalar};
 use crate::sim::Rollout;
 use crate::transcription::Weight;
@@ -156,14 +156,14 @@ impl<const NX: usize, const NU: usize> Transitions<NX, NU> {
     }
 }
 
-/// The nominal model plus a learned residual: `xdot = f(x, u) + mean(x, u) / dt`.
+/// The nominal model plus a learned residual: `x_{k+1} = F(x_k, u_k) + mean(x_k, u_k)`.
 ///
-/// A [`Model`] itself (the base model's info and parameters), so every part of the library that
-/// takes a model (the transcription, TVLQR, simulation) takes it too.
+/// A [`Model`] itself (the base model's info, parameters and continuous dynamics, the mean its
+/// step term), so every part of the library that takes a model (the transcription, TVLQR,
+/// simulation) takes it too.
 #[derive(Debug, Clone)]
 pub struct ResidualModel<M> {
     base: M,
-    dt: f64,
     gps: Arc<Vec<Gp>>,
     /// Names `gps` for the expansions' memo (clones share it with the processes).
     gps_id: u64,
@@ -175,12 +175,16 @@ pub struct ResidualModel<M> {
 /// The next [`ResidualModel`]'s name for its processes.
 static NEXT_GPS_ID: AtomicU64 = AtomicU64::new(0);
 
-/// The expansions of every state's mean at one point.
+/// The Taylor polynomials of every state's mean at one point.
 struct Expansions {
     /// The processes' name ([`ResidualModel`]'s `gps_id`).
     gps_id: u64,
+    /// The mode they were expanded for (clones of a model share its processes, not its mode,
+    /// and a polynomial must not carry more orders than its model's mode).
+    mode: MeanDerivatives,
     point: Vec<f64>,
-    means: Vec<MeanExpansion>,
+    order: usize,
+    means: Arc<[TaylorPolynomial]>,
 }
 
 thread_local! {
@@ -198,16 +202,15 @@ pub enum MeanDerivatives {
     /// Every order, through the kernel sum over dual numbers (the default).
     #[default]
     Exact,
-    /// The mean expanded to third order at the point ([`Gp::mean_expansion`]): the value and
-    /// every derivative the solver takes (up to the third, which the exact Hessian of a robust
-    /// term needs) equal the exact mode's to rounding, with the kernel sum run once in `f64`
-    /// instead of over dual numbers.
+    /// The mean's Taylor polynomial to third order at the point ([`Gp::mean_expansion`]),
+    /// its coefficients added to the rule's derivatives: every derivative the solver takes (up
+    /// to the third, which the exact Hessian of a robust term needs) equals the exact mode's
+    /// to rounding, from one `f64` pass over the centres instead of dual numbers.
     ThirdOrder,
-    /// The value, the gradient and the Hessian at the point, the mean expanded to second
-    /// order there: exact Jacobians and second derivatives of the dynamics, so every robust
-    /// form's gradient is exact; no third derivatives of the mean (the exact Hessian of a
-    /// robust term leaves out the mean's part). The kernel sum runs once in `f64` instead of
-    /// over dual numbers.
+    /// The value, the gradient and the Hessian at the point, the mean's Taylor polynomial to
+    /// second order there: exact Jacobians and second derivatives of the dynamics, so every
+    /// robust form's gradient is exact; no third derivatives of the mean (the exact Hessian of
+    /// a robust term leaves out the mean's part).
     SecondOrder,
     /// The value and the gradient at the point, the mean linearised there: exact Jacobians,
     /// no curvature of the mean in the second and third derivatives (a Gauss-Newton model of
@@ -218,7 +221,7 @@ pub enum MeanDerivatives {
 }
 
 impl MeanDerivatives {
-    /// The order of the mean's Taylor expansion at each point, `None` for the kernel sum.
+    /// The order of the mean's Taylor polynomial at each point, `None` for the kernel sum.
     fn expansion_order(self) -> Option<usize> {
         match self {
             Self::Exact => None,
@@ -273,7 +276,7 @@ impl<M> ResidualModel<M> {
         settings.validate()?;
         let residuals = data.residuals(&base, disc);
         let gps = fit_each_state(&data.inputs(), &residuals, settings)?;
-        Self::from_gps::<NX, NU>(base, disc, gps)
+        Self::from_gps::<NX, NU>(base, gps)
     }
 
     /// The same model with its covariance from processes on `(x_k, u_k, u_{k-1})` fitted to
@@ -302,11 +305,11 @@ impl<M> ResidualModel<M> {
         self.history.is_some()
     }
 
-    /// The residual model of given processes (one per state, on the inputs `(x, u)`), e.g. fitted
-    /// elsewhere on a real system's data.
+    /// The residual model of given processes (one per state, on the inputs `(x, u)`, fitted to
+    /// the residuals of `base` stepped by the discretisation the model is solved with), e.g.
+    /// fitted elsewhere on a real system's data.
     pub fn from_gps<const NX: usize, const NU: usize>(
         base: M,
-        disc: &Discretization,
         gps: Vec<Gp>,
     ) -> Result<Self, LearnError> {
         if gps.len() != NX {
@@ -324,7 +327,6 @@ impl<M> ResidualModel<M> {
         }
         Ok(Self {
             base,
-            dt: disc.dt,
             gps: Arc::new(gps),
             gps_id: NEXT_GPS_ID.fetch_add(1, Ordering::Relaxed),
             derivatives: MeanDerivatives::Exact,
@@ -332,33 +334,31 @@ impl<M> ResidualModel<M> {
         })
     }
 
-    /// `body` of the expansions of every state's mean at `at` to `order`, from this
-    /// thread's memo when its last point was the same and expanded as far.
-    fn with_expansions<R>(
-        &self,
-        at: &[f64],
-        order: usize,
-        body: impl FnOnce(&[MeanExpansion]) -> R,
-    ) -> R {
+    /// The Taylor polynomials of every state's mean at `at` to `order`, from this thread's
+    /// memo when its last point was the same and expanded as far.
+    fn expansions(&self, at: &[f64], order: usize) -> Arc<[TaylorPolynomial]> {
         LAST_EXPANSIONS.with_borrow_mut(|last| {
             let hit = |e: &Expansions| {
                 e.gps_id == self.gps_id
+                    && e.mode == self.derivatives
                     && e.point == at
-                    && e.means.iter().all(|m| m.order() >= order)
+                    && e.order >= order
             };
             if !last.as_ref().is_some_and(hit) {
                 *last = None;
             }
             let expansions = last.get_or_insert_with(|| Expansions {
                 gps_id: self.gps_id,
+                mode: self.derivatives,
                 point: at.to_vec(),
+                order,
                 means: self
                     .gps
                     .iter()
                     .map(|g| g.mean_expansion(at, order))
                     .collect(),
             });
-            body(&expansions.means)
+            expansions.means.clone()
         })
     }
 
@@ -458,20 +458,34 @@ impl<M: Model<NX, NU>, const NX: usize, const NU: usize> Model<NX, NU> for Resid
     }
 
     fn dynamics<D: Scalar>(&self, x: &[D; NX], u: &[D; NU]) -> [D; NX] {
-        let f = self.base.dynamics(x, u);
+        self.base.dynamics(x, u)
+    }
+
+    /// The learned mean.
+    fn step_term<D: Scalar>(&self, x: &[D; NX], u: &[D; NU]) -> Option<[D; NX]> {
         let z: Vec<D> = x.iter().chain(u).copied().collect();
-        let inv_dt = 1.0 / self.dt;
         // Values alone (no derivative parts) take the kernel sum in any mode.
         let Some(order) = self.derivatives.expansion_order().filter(|_| D::NDERIV > 0) else {
-            return std::array::from_fn(|i| f[i] + self.gps[i].mean(&z) * inv_dt);
+            return Some(std::array::from_fn(|i| self.gps[i].mean(&z)));
         };
-        // The mean expanded in f64 at the real parts; dz carries the dual parts.
+        // The polynomials in f64 at the real parts; dz carries the dual parts.
         let at: Vec<f64> = z.iter().map(|v| v.re()).collect();
         let dz: Vec<D> = z.iter().zip(&at).map(|(v, a)| *v - *a).collect();
         let order = order.min(D::NDERIV);
-        self.with_expansions(&at, order, |e| {
-            std::array::from_fn(|i| f[i] + e[i].at(&dz, order) * inv_dt)
-        })
+        let means = self.expansions(&at, order);
+        Some(std::array::from_fn(|i| means[i].at(&dz, order)))
+    }
+
+    /// The mean's Taylor polynomials in the expansion modes (none in the exact one).
+    fn step_term_taylor(
+        &self,
+        x: &[f64; NX],
+        u: &[f64; NU],
+        order: usize,
+    ) -> Option<Arc<[TaylorPolynomial]>> {
+        let order = order.min(self.derivatives.expansion_order()?);
+        let at: Vec<f64> = x.iter().chain(u).copied().collect();
+        Some(self.expansions(&at, order))
     }
 }
 

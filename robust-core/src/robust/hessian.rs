@@ -12,7 +12,9 @@ use super::gradient::{Direction, RobustDerivatives, curvature_cross};
 use super::spectrum::{Spectrum, StageWeights, closed_loop};
 use super::{CURVATURE_SHARE_MIN, RobustError};
 use crate::derivatives::seeding::{dual2, hyper};
-use crate::derivatives::{Discretization, Jacobians, SecondDerivatives};
+use crate::derivatives::{
+    Discretization, DualPasses, Jacobians, SecondDerivatives, TaylorPolynomial, add_taylor_second,
+};
 use crate::model::Model;
 use nalgebra::{Const, SMatrix, SVector};
 use num_dual::{Dual, Dual2SVec64, HyperDualSVec64};
@@ -213,13 +215,14 @@ fn second_with_curvature<M: Model<NX, NU>, const NX: usize, const NU: usize>(
         hxu: SMatrix::zeros(),
         huu: SMatrix::zeros(),
     };
+    let passes = DualPasses::new(model, disc, x, u, 3);
     // Every part stored, zeros included: absent parts make num-dual branch on each operation
     // (see `derivatives`).
     let xs: [Dual<Dual2SVec64<NX>>; NX] =
         std::array::from_fn(|i| Dual::new(dual2(x[i], Some(i)), dual2(dx[i], None)));
     let us: [Dual<Dual2SVec64<NX>>; NU] =
         std::array::from_fn(|a| Dual::new(dual2(u[a], None), dual2(du[a], None)));
-    for (i, fi) in disc.step(model, &xs, &us).iter().enumerate() {
+    for (i, fi) in passes.step(&xs, &us).iter().enumerate() {
         sd.first
             .a
             .set_row(i, &fi.re.v1.unwrap_generic(Const::<1>, Const::<NX>));
@@ -230,7 +233,7 @@ fn second_with_curvature<M: Model<NX, NU>, const NX: usize, const NU: usize>(
         std::array::from_fn(|i| Dual::new(hyper(x[i], Some(i), None), hyper(dx[i], None, None)));
     let us: [Dual<HyperDualSVec64<NX, NU>>; NU] =
         std::array::from_fn(|a| Dual::new(hyper(u[a], None, Some(a)), hyper(du[a], None, None)));
-    for (i, fi) in disc.step(model, &xs, &us).iter().enumerate() {
+    for (i, fi) in passes.step(&xs, &us).iter().enumerate() {
         sd.first
             .b
             .set_row(i, &fi.re.eps2.unwrap_generic(Const::<1>, Const::<NU>));
@@ -241,11 +244,34 @@ fn second_with_curvature<M: Model<NX, NU>, const NX: usize, const NU: usize>(
         std::array::from_fn(|i| Dual::new(dual2(x[i], None), dual2(dx[i], None)));
     let us: [Dual<Dual2SVec64<NU>>; NU] =
         std::array::from_fn(|a| Dual::new(dual2(u[a], Some(a)), dual2(du[a], None)));
-    for (i, fi) in disc.step(model, &xs, &us).iter().enumerate() {
+    for (i, fi) in passes.step(&xs, &us).iter().enumerate() {
         sd.fuu[i] = fi.re.v2.unwrap_generic(Const::<NU>, Const::<NU>);
         curv.huu += fi.eps.v2.unwrap_generic(Const::<NU>, Const::<NU>) * c[i];
     }
+    if let Some(taylor) = &passes.taylor {
+        add_taylor_curvature(taylor, &c, dx, &du, &mut sd, &mut curv);
+    }
     (sd, curv)
+}
+
+/// The step term's part of [`second_with_curvature`]'s results from its Taylor polynomials:
+/// its derivatives up to the second, and its third contracted with the direction `(dx, du)`
+/// and weighted by `c`.
+fn add_taylor_curvature<const NX: usize, const NU: usize>(
+    taylor: &[TaylorPolynomial],
+    c: &SVector<f64, NX>,
+    dx: &SVector<f64, NX>,
+    du: &SVector<f64, NU>,
+    sd: &mut SecondDerivatives<NX, NU>,
+    curv: &mut Curvature<NX, NU>,
+) {
+    add_taylor_second(taylor, sd);
+    let v: Vec<f64> = dx.iter().chain(du.iter()).copied().collect();
+    for (t, ci) in taylor.iter().zip(c.iter()) {
+        curv.hxx += SMatrix::from_fn(|j, k| t.third_along(j, k, &v) * ci);
+        curv.hxu += SMatrix::from_fn(|j, k| t.third_along(j, NX + k, &v) * ci);
+        curv.huu += SMatrix::from_fn(|j, k| t.third_along(NX + j, NX + k, &v) * ci);
+    }
 }
 
 /// The second derivatives of `F` at `(x, u)` and, where the top eigenvalue of `spectrum` is

@@ -1,7 +1,7 @@
 //! The learning API: the Gaussian process against the closed-form posterior, the learned
 //! mean's derivatives against differences, plants, bad data, and the loop on a short horizon.
 
-use nalgebra::{DMatrix, DVector};
+use nalgebra::{DMatrix, DVector, SMatrix, SVector};
 use robust_core::derivatives::{
     Discretization, Integrator, jacobians, second_derivatives, third_derivatives,
 };
@@ -11,6 +11,7 @@ use robust_core::learn::{
     MeanDerivatives, ModelPlant, ResidualModel, SimulatedPlant, Transitions, TrustRegion,
 };
 use robust_core::lqr::LqrWeights;
+use robust_core::robust::{self, StageWeights};
 use robust_core::sim::{self, MonteCarloSettings, NoiseModel, Policy};
 use robust_core::{Model, ipm::Observer};
 use robust_models::Pendulum;
@@ -248,7 +249,12 @@ fn the_residual_model_learns_a_parameter_change_and_its_derivatives_are_exact() 
 /// A pendulum's transitions with a residual curved in theta, `0.02 sin(2 theta)` on the rate,
 /// and the residual model fitted to them (exact mean).
 fn curved_residual() -> (Discretization, ResidualModel<Pendulum>) {
-    let disc = Discretization::new(Integrator::Euler, 0.05).unwrap();
+    curved_residual_by(Integrator::Euler)
+}
+
+/// [`curved_residual`] with the pendulum stepped by `integrator`.
+fn curved_residual_by(integrator: Integrator) -> (Discretization, ResidualModel<Pendulum>) {
+    let disc = Discretization::new(integrator, 0.05).unwrap();
     let model = Pendulum::default();
     let mut data = Transitions::new();
     for i in 0..150 {
@@ -340,8 +346,32 @@ fn the_second_order_mean_keeps_the_curvature_and_drops_the_third_derivatives() {
 }
 
 #[test]
+fn the_learned_mean_is_added_to_the_rules_step() {
+    for integrator in [Integrator::Euler, Integrator::Rk4] {
+        let (disc, exact) = curved_residual_by(integrator);
+        let (x, u) = ([0.4, -0.3], [0.2]);
+        let (rule, mean) = (disc.rule(&exact, &x, &u), exact.residual_mean(&x, &u));
+        let step: [f64; 2] = disc.step(&exact, &x, &u);
+        assert_eq!(
+            step,
+            [rule[0] + mean[0], rule[1] + mean[1]],
+            "{integrator:?}"
+        );
+        assert_eq!(rule, disc.step(&Pendulum::default(), &x, &u));
+    }
+}
+
+#[test]
 fn the_third_order_mean_has_the_exact_means_derivatives_up_to_the_third() {
-    let (disc, exact) = curved_residual();
+    for integrator in [Integrator::Euler, Integrator::Rk4] {
+        third_order_mean_matches_exact(integrator);
+    }
+}
+
+/// The third-order mode's derivatives (from the Taylor polynomials) against the exact mode's
+/// (through dual numbers) at two points, with `integrator`.
+fn third_order_mean_matches_exact(integrator: Integrator) {
+    let (disc, exact) = curved_residual_by(integrator);
     let cubic = exact
         .clone()
         .with_mean_derivatives(MeanDerivatives::ThirdOrder);
@@ -382,6 +412,82 @@ fn the_third_order_mean_has_the_exact_means_derivatives_up_to_the_third() {
         let base = third_derivatives(&Pendulum::default(), &disc, &x, &u);
         assert!((tb.fxxx[1][0] - base.fxxx[1][0])[(0, 0)].abs() > 1e-3);
     }
+}
+
+#[test]
+fn the_exact_hessians_curvature_has_the_third_order_means_part() {
+    // The curvature passes of the exact Hessian of d_max take the mean's Taylor polynomials
+    // in the third-order mode and its kernel sum over dual numbers in the exact one.
+    let (disc, exact) = curved_residual();
+    let cubic = exact
+        .clone()
+        .with_mean_derivatives(MeanDerivatives::ThirdOrder);
+    let weights = StageWeights::new(
+        &SMatrix::from_diagonal(&SVector::from([4.0, 1.0])),
+        &SMatrix::from_diagonal(&SVector::from([1.0, 2.0])),
+    )
+    .unwrap();
+    let (x, u, w) = ([0.4, -0.3], [0.2], SMatrix::<f64, 1, 2>::new(-1.3, -0.4));
+    let curvature = |model: &ResidualModel<Pendulum>| {
+        let j = jacobians(model, &disc, &x, &u);
+        let sp = robust::spectrum(&j.a, &j.b, &w, &weights, robust::DEFAULT_EIGENGAP_TOL);
+        let (sd, c) = robust::second_derivatives_with_curvature(
+            model,
+            &disc,
+            &x,
+            &u,
+            &j,
+            &w,
+            &weights,
+            &sp.unwrap(),
+        );
+        (sd, c.expect("a simple top eigenvalue"))
+    };
+    let ((sa, ca), (sb, cb)) = (curvature(&exact), curvature(&cubic));
+    let close = |a: &[f64], b: &[f64]| a.iter().zip(b).all(|(p, q)| (p - q).abs() < 1e-10);
+    assert!(close(sa.first.a.as_slice(), sb.first.a.as_slice()));
+    assert!(close(sa.first.b.as_slice(), sb.first.b.as_slice()));
+    for i in 0..2 {
+        assert!(
+            close(sa.fxx[i].as_slice(), sb.fxx[i].as_slice()),
+            "fxx[{i}]"
+        );
+        assert!(
+            close(sa.fxu[i].as_slice(), sb.fxu[i].as_slice()),
+            "fxu[{i}]"
+        );
+        assert!(
+            close(sa.fuu[i].as_slice(), sb.fuu[i].as_slice()),
+            "fuu[{i}]"
+        );
+    }
+    assert!(
+        close(ca.hxx.as_slice(), cb.hxx.as_slice()),
+        "{} vs {}",
+        ca.hxx,
+        cb.hxx
+    );
+    assert!(
+        close(ca.hxu.as_slice(), cb.hxu.as_slice()),
+        "{} vs {}",
+        ca.hxu,
+        cb.hxu
+    );
+    assert!(
+        close(ca.huu.as_slice(), cb.huu.as_slice()),
+        "{} vs {}",
+        ca.huu,
+        cb.huu
+    );
+    // The mean's third derivatives are in it: the second-order mean's curvature differs.
+    let quadratic = exact.with_mean_derivatives(MeanDerivatives::SecondOrder);
+    let (_, cq) = curvature(&quadratic);
+    assert!(
+        (cq.hxx - ca.hxx).abs().max() > 1e-6,
+        "{} vs {}",
+        cq.hxx,
+        ca.hxx
+    );
 }
 
 /// The derivative checker's verdict on the propagated program of `model` (no iterations).
