@@ -5,9 +5,9 @@
 //! network fed the nominal state and the deviation, and a gain scheduled on fixed features of
 //! the nominal state.
 
-use super::{PolicyClass, PolicyError};
+use super::{PolicyClass, PolicyError, gain_hessian_by_duals, gain_jacobian_by_duals};
 use crate::model::Scalar;
-use nalgebra::SMatrix;
+use nalgebra::{DMatrix, SMatrix};
 use serde::{Deserialize, Serialize};
 use std::str::FromStr;
 
@@ -121,6 +121,24 @@ impl Mlp {
         self.hidden
     }
 
+    /// The first three derivatives of `tanh` at unit `h`'s pre-activation at the nominal
+    /// state, `s_h = W1x_h x + b_h`: `(1 - t^2, -2 t (1 - t^2), (6 t^2 - 2) (1 - t^2))` with
+    /// `t = tanh(s_h)` (the slope `K` takes from the unit, and its derivatives in `s_h`).
+    fn slopes<const NX: usize>(
+        &self,
+        net: &MlpParams<'_>,
+        h: usize,
+        nominal: &[f64; NX],
+    ) -> [f64; 3] {
+        let s = net.bias[h]
+            + (0..NX)
+                .map(|i| net.w1x[h * NX + i] * nominal[i])
+                .sum::<f64>();
+        let t = s.tanh();
+        let d1 = 1.0 - t * t;
+        [d1, -2.0 * t * d1, (6.0 * t * t - 2.0) * d1]
+    }
+
     /// The bias of unit `h` at the start: spread over `[-0.5, 0.5]` so that the units differ.
     fn initial_bias(&self, h: usize) -> f64 {
         if self.hidden == 1 {
@@ -131,9 +149,158 @@ impl Mlp {
     }
 }
 
+/// The network's parameters split into `W1x`, `W1d`, `b`, `W2`, and where each entry sits in
+/// `y = (x, theta_k, theta)`.
+struct MlpParams<'a> {
+    w1x: &'a [f64],
+    w1d: &'a [f64],
+    bias: &'a [f64],
+    w2: &'a [f64],
+    /// The index of `theta`'s first entry in `y`.
+    offset: usize,
+    hidden: usize,
+    nx: usize,
+}
+
+impl<'a> MlpParams<'a> {
+    fn new(theta: &'a [f64], hidden: usize, nx: usize, offset: usize) -> Self {
+        let (w1x, rest) = theta.split_at(hidden * nx);
+        let (w1d, rest) = rest.split_at(hidden * nx);
+        let (bias, w2) = rest.split_at(hidden);
+        Self {
+            w1x,
+            w1d,
+            bias,
+            w2,
+            offset,
+            hidden,
+            nx,
+        }
+    }
+
+    /// `y`'s index of `W1x[h, i]`.
+    fn w1x_at(&self, h: usize, i: usize) -> usize {
+        self.offset + h * self.nx + i
+    }
+
+    /// Of `W1d[h, i]`.
+    fn w1d_at(&self, h: usize, i: usize) -> usize {
+        self.offset + (self.hidden + h) * self.nx + i
+    }
+
+    /// Of `b[h]`.
+    fn bias_at(&self, h: usize) -> usize {
+        self.offset + 2 * self.hidden * self.nx + h
+    }
+
+    /// Of `W2[a, h]`.
+    fn w2_at(&self, a: usize, h: usize) -> usize {
+        self.offset + 2 * self.hidden * self.nx + self.hidden + a * self.hidden + h
+    }
+
+    /// The gradient of unit `h`'s pre-activation `s_h = W1x_h x + b_h` in `y`, as
+    /// `(index, value)` pairs (`x_i`: `W1x[h, i]`; `W1x[h, i]`: `x_i`; `b_h`: 1).
+    fn pre_activation_gradient<const NX: usize>(
+        &self,
+        h: usize,
+        nominal: &[f64; NX],
+    ) -> Vec<(usize, f64)> {
+        let mut g: Vec<(usize, f64)> = (0..NX).map(|i| (i, self.w1x[h * NX + i])).collect();
+        g.extend((0..NX).map(|i| (self.w1x_at(h, i), nominal[i])));
+        g.push((self.bias_at(h), 1.0));
+        g
+    }
+}
+
 impl<const NX: usize, const NU: usize> PolicyClass<NX, NU> for Mlp {
     fn name(&self) -> String {
         format!("mlp:{}", self.hidden)
+    }
+
+    /// Closed forms: `K_ab = sum_h W2[a, h] t1_h W1d[h, b]`, with `t1_h = tanh'(s_h)`, is
+    /// linear in `W2` and `W1d` and depends on `x`, `W1x` and `b` through `s_h` alone. `K`
+    /// itself is [`super::gain`]'s.
+    fn gain_jacobian(
+        &self,
+        theta: &[f64],
+        theta_k: &[f64],
+        nominal: &[f64; NX],
+    ) -> (SMatrix<f64, NU, NX>, DMatrix<f64>) {
+        let net = MlpParams::new(theta, self.hidden, NX, NX + theta_k.len());
+        let mut jac = DMatrix::zeros(NU * NX, NX + theta_k.len() + theta.len());
+        for h in 0..self.hidden {
+            let [t1, t2, _] = self.slopes(&net, h, nominal);
+            let ds = net.pre_activation_gradient(h, nominal);
+            for a in 0..NU {
+                let w2 = net.w2[a * self.hidden + h];
+                for b in 0..NX {
+                    let (q, w1d) = (a * NX + b, net.w1d[h * NX + b]);
+                    for &(j, v) in &ds {
+                        jac[(q, j)] += w2 * t2 * w1d * v;
+                    }
+                    jac[(q, net.w1d_at(h, b))] += w2 * t1;
+                    jac[(q, net.w2_at(a, h))] += t1 * w1d;
+                }
+            }
+        }
+        (super::gain(self, theta, theta_k, nominal), jac)
+    }
+
+    /// Closed form: `phi = sum_ab c_ab K_ab = sum_h t1_h q_h`, with
+    /// `q_h = sum_ab W2[a, h] c_ab W1d[h, b]` bilinear in `W2` and `W1d`, so
+    /// `hess phi = sum_h (t3 q_h ds ds^T + t2 q_h hess s + t2 (ds dq^T + dq ds^T) + t1 hess q)`,
+    /// `t1, t2, t3` the first three derivatives of `tanh` at `s_h`.
+    fn gain_hessian(
+        &self,
+        theta: &[f64],
+        theta_k: &[f64],
+        nominal: &[f64; NX],
+        c: &SMatrix<f64, NU, NX>,
+    ) -> DMatrix<f64> {
+        let net = MlpParams::new(theta, self.hidden, NX, NX + theta_k.len());
+        let ny = NX + theta_k.len() + theta.len();
+        let mut hess = DMatrix::zeros(ny, ny);
+        for h in 0..self.hidden {
+            let [t1, t2, t3] = self.slopes(&net, h, nominal);
+            let ds = net.pre_activation_gradient(h, nominal);
+            // dq: W2[a, h] -> (c W1d_h)_a, W1d[h, b] -> (W2_h^T c)_b.
+            let mut dq = Vec::with_capacity(NU + NX);
+            let mut q = 0.0;
+            for a in 0..NU {
+                let r: f64 = (0..NX).map(|b| c[(a, b)] * net.w1d[h * NX + b]).sum();
+                q += net.w2[a * self.hidden + h] * r;
+                dq.push((net.w2_at(a, h), r));
+            }
+            for b in 0..NX {
+                let p: f64 = (0..NU)
+                    .map(|a| net.w2[a * self.hidden + h] * c[(a, b)])
+                    .sum();
+                dq.push((net.w1d_at(h, b), p));
+            }
+            for &(i, u) in &ds {
+                for &(j, v) in &ds {
+                    hess[(i, j)] += t3 * q * u * v;
+                }
+                for &(j, v) in &dq {
+                    hess[(i, j)] += t2 * u * v;
+                    hess[(j, i)] += t2 * u * v;
+                }
+            }
+            // hess s: d2 s / dx_i dW1x[h, i] = 1; hess q: d2 q / dW2[a, h] dW1d[h, b] = c_ab.
+            for i in 0..NX {
+                let (x, w) = (i, net.w1x_at(h, i));
+                hess[(x, w)] += t2 * q;
+                hess[(w, x)] += t2 * q;
+            }
+            for a in 0..NU {
+                for b in 0..NX {
+                    let (w2, w1d) = (net.w2_at(a, h), net.w1d_at(h, b));
+                    hess[(w2, w1d)] += t1 * c[(a, b)];
+                    hess[(w1d, w2)] += t1 * c[(a, b)];
+                }
+            }
+        }
+        hess
     }
 
     fn shared_params(&self) -> usize {
@@ -388,5 +555,30 @@ impl<const NX: usize, const NU: usize> PolicyClass<NX, NU> for Builtin {
 
     fn is_constant_gain(&self) -> bool {
         matches!(self, Builtin::Constant)
+    }
+
+    fn gain_jacobian(
+        &self,
+        theta: &[f64],
+        theta_k: &[f64],
+        nominal: &[f64; NX],
+    ) -> (SMatrix<f64, NU, NX>, DMatrix<f64>) {
+        match self {
+            Builtin::Mlp(m) => PolicyClass::<NX, NU>::gain_jacobian(m, theta, theta_k, nominal),
+            _ => gain_jacobian_by_duals(self, theta, theta_k, nominal),
+        }
+    }
+
+    fn gain_hessian(
+        &self,
+        theta: &[f64],
+        theta_k: &[f64],
+        nominal: &[f64; NX],
+        c: &SMatrix<f64, NU, NX>,
+    ) -> DMatrix<f64> {
+        match self {
+            Builtin::Mlp(m) => PolicyClass::<NX, NU>::gain_hessian(m, theta, theta_k, nominal, c),
+            _ => gain_hessian_by_duals(self, theta, theta_k, nominal, c),
+        }
     }
 }

@@ -115,6 +115,31 @@ pub trait PolicyClass<const NX: usize, const NU: usize>: Send + Sync {
     fn is_constant_gain(&self) -> bool {
         false
     }
+
+    /// `K` and its Jacobian in `y = (x_k, theta_k, theta)`, as [`gain_jacobian`] returns them.
+    /// By default from [`PolicyClass::feedback`] over hyper-dual numbers
+    /// ([`gain_jacobian_by_duals`]); a class with closed forms may override it (the built-in
+    /// network does), keeping `K` equal to [`gain`]'s.
+    fn gain_jacobian(
+        &self,
+        theta: &[f64],
+        theta_k: &[f64],
+        nominal: &[f64; NX],
+    ) -> (SMatrix<f64, NU, NX>, DMatrix<f64>) {
+        gain_jacobian_by_duals(self, theta, theta_k, nominal)
+    }
+
+    /// `sum_q c_q hess_y K_q`, as [`gain_hessian`] returns it. By default over dual numbers
+    /// ([`gain_hessian_by_duals`]); a class with closed forms may override it.
+    fn gain_hessian(
+        &self,
+        theta: &[f64],
+        theta_k: &[f64],
+        nominal: &[f64; NX],
+        c: &SMatrix<f64, NU, NX>,
+    ) -> DMatrix<f64> {
+        gain_hessian_by_duals(self, theta, theta_k, nominal, c)
+    }
 }
 
 /// Checks the lengths and finiteness of a parameter set for `class`.
@@ -173,7 +198,7 @@ pub fn check_origin<C: PolicyClass<NX, NU>, const NX: usize, const NU: usize>(
 }
 
 /// The linearisation `K = d pi / d dx` at `dx = 0` (nu x nx).
-pub fn gain<C: PolicyClass<NX, NU>, const NX: usize, const NU: usize>(
+pub fn gain<C: PolicyClass<NX, NU> + ?Sized, const NX: usize, const NU: usize>(
     class: &C,
     theta: &[f64],
     theta_k: &[f64],
@@ -217,8 +242,20 @@ fn seeded<T: Copy, const NX: usize>(
     (x, tk, th)
 }
 
-/// `K` and its Jacobian `dK_q / dy_j` (`q = a * nx + b` row-major, `y = (x_k, theta_k, theta)`).
+/// `K` and its Jacobian `dK_q / dy_j` (`q = a * nx + b` row-major, `y = (x_k, theta_k, theta)`):
+/// the class's [`PolicyClass::gain_jacobian`].
 pub fn gain_jacobian<C: PolicyClass<NX, NU>, const NX: usize, const NU: usize>(
+    class: &C,
+    theta: &[f64],
+    theta_k: &[f64],
+    nominal: &[f64; NX],
+) -> (SMatrix<f64, NU, NX>, DMatrix<f64>) {
+    class.gain_jacobian(theta, theta_k, nominal)
+}
+
+/// [`gain_jacobian`] from the class's feedback over hyper-dual numbers, one pass per entry of
+/// `y` and direction of `dx`.
+pub fn gain_jacobian_by_duals<C: PolicyClass<NX, NU> + ?Sized, const NX: usize, const NU: usize>(
     class: &C,
     theta: &[f64],
     theta_k: &[f64],
@@ -248,14 +285,26 @@ pub fn gain_jacobian<C: PolicyClass<NX, NU>, const NX: usize, const NU: usize>(
 /// `HESSIAN_CHUNK x HESSIAN_CHUNK` block of the Hessian.
 const HESSIAN_CHUNK: usize = 4;
 
-/// `sum_q c_q hess_y K_q` (ny x ny, symmetric) for the weights `c` (shape of `K`).
+/// `sum_q c_q hess_y K_q` (ny x ny, symmetric) for the weights `c` (shape of `K`): the class's
+/// [`PolicyClass::gain_hessian`].
+pub fn gain_hessian<C: PolicyClass<NX, NU>, const NX: usize, const NU: usize>(
+    class: &C,
+    theta: &[f64],
+    theta_k: &[f64],
+    nominal: &[f64; NX],
+    c: &SMatrix<f64, NU, NX>,
+) -> DMatrix<f64> {
+    class.gain_hessian(theta, theta_k, nominal, c)
+}
+
+/// [`gain_hessian`] from the class's feedback over dual numbers.
 ///
 /// Row `a` of `c` is a direction in `dx`, so `sum_b c_ab dK_ab` is the derivative of `pi_a`
 /// along it: the inner dual direction of a [`ChunkHyper`], whose hyper-dual directions take the
 /// entries of `y` four at a time. One pass per control and pair of chunks (the
 /// lower triangle of blocks), instead of one per pair of entries: the class is evaluated
 /// `ceil(ny / 4) (ceil(ny / 4) + 1) / 2` times per control rather than `ny (ny + 1) / 2`.
-pub fn gain_hessian<C: PolicyClass<NX, NU>, const NX: usize, const NU: usize>(
+pub fn gain_hessian_by_duals<C: PolicyClass<NX, NU> + ?Sized, const NX: usize, const NU: usize>(
     class: &C,
     theta: &[f64],
     theta_k: &[f64],

@@ -8,7 +8,8 @@ use robust_core::ipm::{Settings, Silent, Status};
 use robust_core::nlp::NlpProblem;
 use robust_core::policy::{
     Builtin, ConstantGain, Mlp, ParametricPolicy, PolicyClass, PolicyError, PolicyProblem,
-    ScheduleFeatures, Scheduled, TimeVaryingGain, check_origin, gain, gain_hessian, gain_jacobian,
+    ScheduleFeatures, Scheduled, TimeVaryingGain, check_origin, gain, gain_hessian,
+    gain_hessian_by_duals, gain_jacobian, gain_jacobian_by_duals,
 };
 use robust_core::sim::{MonteCarloSettings, NoiseModel, Policy as SimPolicy, monte_carlo};
 use robust_core::transcription::{
@@ -124,6 +125,40 @@ fn gain_hessian_matches_central_differences_of_the_jacobian() {
         }
         assert!((&hess - hess.transpose()).amax() < 1e-12);
     }
+}
+
+/// The network's closed-form gain derivatives against the dual-number ones at a point.
+fn network_closed_forms_match_duals<const NX: usize, const NU: usize>(hidden: usize, seed: u64) {
+    let class = Mlp::new(hidden).expect("mlp");
+    let y = numbers(NX + PolicyClass::<NX, NU>::shared_params(&class), seed);
+    let x: [f64; NX] = std::array::from_fn(|i| y[i]);
+    let th = &y[NX..];
+    let (k, jac) = gain_jacobian::<_, NX, NU>(&class, th, &[], &x);
+    let (kd, jacd) = gain_jacobian_by_duals::<_, NX, NU>(&class, th, &[], &x);
+    assert_eq!(k, gain::<_, NX, NU>(&class, th, &[], &x), "K is gain()'s");
+    assert!((k - kd).amax() < 1e-14);
+    let scale = 1.0 + jacd.amax();
+    assert!((&jac - &jacd).amax() < 1e-13 * scale, "{jac} vs {jacd}");
+    let c = SMatrix::<f64, NU, NX>::from_fn(|a, b| 0.9 - 0.7 * a as f64 + 0.4 * b as f64);
+    let hess = gain_hessian::<_, NX, NU>(&class, th, &[], &x, &c);
+    let hessd = gain_hessian_by_duals::<_, NX, NU>(&class, th, &[], &x, &c);
+    let scale = 1.0 + hessd.amax();
+    assert!((&hess - &hessd).amax() < 1e-13 * scale, "{hess} vs {hessd}");
+    assert!(hessd.amax() > 1e-3, "a curvature to compare");
+}
+
+#[test]
+fn the_networks_closed_form_derivatives_match_its_dual_numbers() {
+    network_closed_forms_match_duals::<2, 1>(3, 11);
+    network_closed_forms_match_duals::<4, 2>(2, 12);
+    // Through the run-time class too.
+    let class = Builtin::Mlp(Mlp::new(4).expect("mlp"));
+    let y = numbers(2 + PolicyClass::<2, 1>::shared_params(&class), 13);
+    let (x, th) = ([y[0], y[1]], &y[2..]);
+    let c = SMatrix::<f64, 1, 2>::new(0.7, -1.3);
+    let hess = gain_hessian::<_, 2, 1>(&class, th, &[], &x, &c);
+    let hessd = gain_hessian_by_duals::<_, 2, 1>(&class, th, &[], &x, &c);
+    assert!((&hess - &hessd).amax() < 1e-13 * (1.0 + hessd.amax()));
 }
 
 #[test]
