@@ -1,6 +1,7 @@
 //! `robust solve|simulate --policy CLASS` end to end: the reports carry the class, its
 //! parameters and its per-stage linearisations; the constant gain's reports stay without them;
-//! an unknown class is refused with a one-line error.
+//! a weight on the network's parameters makes its sampled solve converge; an unknown class and a
+//! negative weight are refused with a one-line error.
 
 use std::path::PathBuf;
 use std::process::Command;
@@ -107,4 +108,49 @@ fn unknown_class_is_refused() {
     assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("policy"), "{err}");
+}
+
+#[test]
+fn a_weight_on_the_networks_parameters_makes_its_sampled_solve_converge() {
+    // The short pendulum of the library's test: with the sampled worst case the network stops
+    // at the iteration limit without the weight and is optimal with it.
+    let args = [
+        "--horizon",
+        "40",
+        "--dt",
+        "0.1",
+        "--policy",
+        "mlp:2",
+        "--worst-case-samples",
+        "2",
+        "--max-iter",
+        "300",
+        "--policy-weight",
+        "0.1",
+    ];
+    let r = run_json("policy-weight", "solve", &args);
+    assert_eq!(r["status"], "optimal", "{r}");
+    assert_eq!(r["policy"]["class"], "mlp:2");
+    assert!(r["iterations"].as_u64().is_some_and(|i| i <= 300), "{r}");
+}
+
+#[test]
+fn a_negative_weight_on_the_parameters_is_refused_in_one_line() {
+    let out = Command::new(env!("CARGO_BIN_EXE_robust"))
+        .args([
+            "solve",
+            "pendulum",
+            "-q",
+            "--policy",
+            "mlp:2",
+            "--policy-weight",
+            "-1",
+        ])
+        .output()
+        .expect("run robust");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.starts_with("error: "), "{err}");
+    assert!(err.contains("weight"), "{err}");
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
 }
