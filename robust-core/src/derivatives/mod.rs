@@ -190,8 +190,8 @@ impl<'a, M> DualPasses<'a, M> {
     }
 }
 
-/// `d F_i / dz_j` etc. of the step term, with `z = (x, u)`: `x_j` is variable `j`, `u_j`
-/// variable `NX + j`.
+/// The step term's first derivatives added to `out`'s `A` and `B`. The polynomials' variables
+/// are `z = (x, u)`: `x_j` is variable `j`, `u_j` variable `NX + j`.
 fn add_taylor_first<const NX: usize, const NU: usize>(
     taylor: &[TaylorPolynomial],
     out: &mut Jacobians<NX, NU>,
