@@ -18,6 +18,7 @@ use super::{PolicyClass, PolicyError, gain_hessian, gain_jacobian};
 use crate::nlp::{EvalError, NlpProblem};
 use nalgebra::{DMatrix, SMatrix};
 use rayon::prelude::*;
+use std::collections::HashMap;
 
 /// Stages per rayon task in the per-stage loops (a stage's gain derivatives take from a
 /// microsecond for a constant gain to hundreds for a network).
@@ -73,13 +74,14 @@ struct JacTerm {
     coef: Coef,
 }
 
-/// One outer Hessian entry: `factor * h[inner] * u * v`.
+/// One term of an outer Hessian entry: `factor * h[inner] * u * v`, summed into entry `slot`.
 #[derive(Debug, Clone, Copy)]
 struct HessTerm {
     inner: usize,
     u: Coef,
     v: Coef,
     factor: f64,
+    slot: usize,
 }
 
 /// The program of a [`PolicyClass`] over an inner program with per-stage gains.
@@ -96,6 +98,9 @@ pub struct PolicyProblem<P, C, const NX: usize, const NU: usize> {
     theta0: usize,
     jac_terms: Vec<JacTerm>,
     hess_terms: Vec<HessTerm>,
+    /// The number of distinct outer Hessian entries the terms sum into (the first ones of
+    /// `hess_struct`).
+    term_slots: usize,
     /// Inner Jacobian entries in a gain column: `(entry, row, stage map, q)`.
     gain_columns: Vec<(usize, usize, usize, usize)>,
     jac_struct: Vec<(usize, usize)>,
@@ -184,6 +189,7 @@ where
             theta0,
             jac_terms: Vec::new(),
             hess_terms: Vec::new(),
+            term_slots: 0,
             gain_columns: Vec::new(),
             jac_struct: Vec::new(),
             hess_struct: Vec::new(),
@@ -237,6 +243,9 @@ where
         }
         let mut hess_terms = Vec::new();
         let mut hess_struct = Vec::new();
+        // One structure entry per outer pair: the many terms of a pair (every stage's gain
+        // entries land in the parameters' block) are summed here, not by the KKT assembly.
+        let mut slot_of = HashMap::new();
         for (e, &(a, b)) in hs.iter().enumerate() {
             let ua = self.expand(a);
             let ub = self.expand(b);
@@ -247,16 +256,22 @@ where
                         continue;
                     }
                     let factor = if a != b && oi == oj { 2.0 } else { 1.0 };
+                    let pair = (oi.max(oj), oi.min(oj));
+                    let slot = *slot_of.entry(pair).or_insert_with(|| {
+                        hess_struct.push(pair);
+                        hess_struct.len() - 1
+                    });
                     hess_terms.push(HessTerm {
                         inner: e,
                         u: ci,
                         v: cj,
                         factor,
+                        slot,
                     });
-                    hess_struct.push((oi.max(oj), oi.min(oj)));
                 }
             }
         }
+        self.term_slots = hess_struct.len();
         // The curvature of K, only with an exact Hessian (the structure is empty otherwise).
         if !self.inner.has_exact_hessian() {
             self.k_pairs.clear();
@@ -336,7 +351,7 @@ where
         if !(rho.is_finite() && rho >= 0.0) {
             return Err(PolicyError::InvalidWeight(rho));
         }
-        let at = self.hess_terms.len() + self.stages.len() * self.k_pairs.len();
+        let at = self.term_slots + self.stages.len() * self.k_pairs.len();
         let old = self.param_weight_entries();
         self.hess_struct.drain(at..at + old);
         self.param_weight = rho;
@@ -759,9 +774,10 @@ where
         self.inner_jac = jv;
         self.inner_grad = g;
         r?;
-        let nt = self.hess_terms.len();
-        for (out, t) in values[..nt].iter_mut().zip(&self.hess_terms) {
-            *out = t.factor * self.inner_hess[t.inner] * self.coef(t.u) * self.coef(t.v);
+        let nt = self.term_slots;
+        values[..nt].fill(0.0);
+        for t in &self.hess_terms {
+            values[t.slot] += t.factor * self.inner_hess[t.inner] * self.coef(t.u) * self.coef(t.v);
         }
         // dL/dK_k for every stage: objective and constraint parts.
         let nw = NU * NX;
