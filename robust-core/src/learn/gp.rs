@@ -359,16 +359,6 @@ impl Gp {
         (value, gradient)
     }
 
-    /// The posterior mean at `z`, its gradient and its Hessian in `z` (row-major, `d x d`), in
-    /// `f64` (one pass over the centres).
-    pub fn mean_gradient_hessian(&self, z: &[f64]) -> (f64, Vec<f64>, Vec<f64>) {
-        let d = z.len();
-        let e = self.mean_expansion(z, 2);
-        let gradient = (0..d).map(|i| e.first(i)).collect();
-        let hessian = (0..d * d).map(|ij| e.second(ij / d, ij % d)).collect();
-        (e.value(), gradient, hessian)
-    }
-
     /// `each(t, g)` for every centre `c`: its term `t = w exp(-s / 2)` of the mean at `z`,
     /// `s = sum_i (z_i - c_i)^2 / l_i^2`, and `g = (z - c) / l^2`.
     fn for_each_centre(&self, z: &[f64], mut each: impl FnMut(f64, &[f64])) {
@@ -770,7 +760,9 @@ mod tests {
         let y: Vec<f64> = z.iter().map(|p| (2.0 * p[0]).sin() * p[1] + p[2]).collect();
         let gp = Gp::fit(&z, &y, &GpSettings::default()).unwrap();
         let at = [0.3, -0.2, 0.5];
-        let (value, gradient, hessian) = gp.mean_gradient_hessian(&at);
+        let e = gp.mean_expansion(&at, 2);
+        let (value, gradient) = (e.value(), [e.first(0), e.first(1), e.first(2)]);
+        let hessian: Vec<f64> = (0..9).map(|ij| e.second(ij / 3, ij % 3)).collect();
         let (v, g) = gp.mean_and_gradient(&at);
         assert!((value - v).abs() < 1e-12);
         assert!(gradient.iter().zip(&g).all(|(a, b)| (a - b).abs() < 1e-12));

@@ -121,24 +121,6 @@ impl Mlp {
         self.hidden
     }
 
-    /// The first three derivatives of `tanh` at unit `h`'s pre-activation at the nominal
-    /// state, `s_h = W1x_h x + b_h`: `(1 - t^2, -2 t (1 - t^2), (6 t^2 - 2) (1 - t^2))` with
-    /// `t = tanh(s_h)` (the slope `K` takes from the unit, and its derivatives in `s_h`).
-    fn slopes<const NX: usize>(
-        &self,
-        net: &MlpParams<'_>,
-        h: usize,
-        nominal: &[f64; NX],
-    ) -> [f64; 3] {
-        let s = net.bias[h]
-            + (0..NX)
-                .map(|i| net.w1x[h * NX + i] * nominal[i])
-                .sum::<f64>();
-        let t = s.tanh();
-        let d1 = 1.0 - t * t;
-        [d1, -2.0 * t * d1, (6.0 * t * t - 2.0) * d1]
-    }
-
     /// The bias of unit `h` at the start: spread over `[-0.5, 0.5]` so that the units differ.
     fn initial_bias(&self, h: usize) -> f64 {
         if self.hidden == 1 {
@@ -198,6 +180,19 @@ impl<'a> MlpParams<'a> {
         self.offset + 2 * self.hidden * self.nx + self.hidden + a * self.hidden + h
     }
 
+    /// The first three derivatives of `tanh` at unit `h`'s pre-activation at the nominal
+    /// state, `s_h = W1x_h x + b_h`: `(1 - t^2, -2 t (1 - t^2), (6 t^2 - 2) (1 - t^2))` with
+    /// `t = tanh(s_h)` (the slope `K` takes from the unit, and its derivatives in `s_h`).
+    fn slopes<const NX: usize>(&self, h: usize, nominal: &[f64; NX]) -> [f64; 3] {
+        let s = self.bias[h]
+            + (0..NX)
+                .map(|i| self.w1x[h * NX + i] * nominal[i])
+                .sum::<f64>();
+        let t = s.tanh();
+        let d1 = 1.0 - t * t;
+        [d1, -2.0 * t * d1, (6.0 * t * t - 2.0) * d1]
+    }
+
     /// The gradient of unit `h`'s pre-activation `s_h = W1x_h x + b_h` in `y`, as
     /// `(index, value)` pairs (`x_i`: `W1x[h, i]`; `W1x[h, i]`: `x_i`; `b_h`: 1).
     fn pre_activation_gradient<const NX: usize>(
@@ -229,7 +224,7 @@ impl<const NX: usize, const NU: usize> PolicyClass<NX, NU> for Mlp {
         let net = MlpParams::new(theta, self.hidden, NX, NX + theta_k.len());
         let mut jac = DMatrix::zeros(NU * NX, NX + theta_k.len() + theta.len());
         for h in 0..self.hidden {
-            let [t1, t2, _] = self.slopes(&net, h, nominal);
+            let [t1, t2, _] = net.slopes(h, nominal);
             let ds = net.pre_activation_gradient(h, nominal);
             for a in 0..NU {
                 let w2 = net.w2[a * self.hidden + h];
@@ -261,7 +256,7 @@ impl<const NX: usize, const NU: usize> PolicyClass<NX, NU> for Mlp {
         let ny = NX + theta_k.len() + theta.len();
         let mut hess = DMatrix::zeros(ny, ny);
         for h in 0..self.hidden {
-            let [t1, t2, t3] = self.slopes(&net, h, nominal);
+            let [t1, t2, t3] = net.slopes(h, nominal);
             let ds = net.pre_activation_gradient(h, nominal);
             // dq: W2[a, h] -> (c W1d_h)_a, W1d[h, b] -> (W2_h^T c)_b.
             let mut dq = Vec::with_capacity(NU + NX);
