@@ -98,7 +98,7 @@ pub(super) fn user_solution<P: NlpProblem + ?Sized>(
             }
         }
         for i in 0..n {
-            if prep.pos[i].is_none() {
+            if prep.x_l[i] == prep.x_u[i] {
                 z_lower[i] = r[i].max(0.0);
                 z_upper[i] = (-r[i]).max(0.0);
             }

@@ -416,13 +416,6 @@ impl<'a, 's> Solver<'a, 's> {
         self.jtl_fresh = false;
     }
 
-    /// `grad f + J^T lambda - z_L + z_U`.
-    pub(super) fn grad_lag(&mut self) -> Vec<f64> {
-        let mut gl = Vec::new();
-        self.grad_lag_into(&mut gl);
-        gl
-    }
-
     /// `grad f + J^T lambda - z_L + z_U` into `gl`.
     pub(super) fn grad_lag_into(&mut self, gl: &mut Vec<f64>) {
         self.refresh_jtl();

@@ -125,8 +125,6 @@ pub(crate) struct Prepared<'a, P: NlpProblem + ?Sized> {
     pub m: usize,
     /// Internal variable `k < nx` is original variable `free[k]`.
     pub free: Vec<usize>,
-    /// Original index of each variable -> internal index (None when fixed).
-    pub pos: Vec<Option<usize>>,
     /// Constraint rows with a slack; slack `k` (internal variable `nx + k`) belongs to `ineq[k]`.
     pub ineq: Vec<usize>,
     pub slack_of_row: Vec<Option<usize>>,
@@ -307,7 +305,6 @@ impl<'a, P: NlpProblem + ?Sized> Prepared<'a, P> {
             n_orig: n,
             m,
             free,
-            pos,
             ineq,
             slack_of_row,
             x_l,
