@@ -19,8 +19,9 @@ starting at zero:
 For two states the largest eigenvalue of the symmetric [[a, b], [b, c]] is
 (a + c) / 2 + sqrt(((a - c) / 2)^2 + b^2), so CasADi differentiates it exactly (away from a
 repeated eigenvalue, as the program's own `d_max`). Each row prints IPOPT's iterations, its
-objective (compare with `robust bench`'s to the printed digits), the time in IPOPT with and
-without the callbacks, and the time to build the model.
+objective (compare with `robust bench`'s to the printed digits), the wall clock of the solver
+call (`solver_seconds`, callbacks included), the seconds in the callbacks, and the time to build
+the model, as one JSON line per horizon (the fastest of `--repeat` solves).
 """
 
 import argparse
@@ -89,6 +90,7 @@ def ipopt_program(n):
 
 
 def solve_ipopt(n):
+    """One IPOPT solve at horizon `n` from the all-zero start: its figures as a dict."""
     t0 = time.perf_counter()
     nlp, lbz, ubz = ipopt_program(n)
     opts = {"expand": True, "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes"}
@@ -112,6 +114,7 @@ def solve_ipopt(n):
 
 
 def main():
+    """Solves each horizon `--repeat` times and prints the fastest solve's figures."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--horizons", default="120,1000,10000")
     ap.add_argument("--repeat", type=int, default=3, help="solves per horizon; the fastest kept")
