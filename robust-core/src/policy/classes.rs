@@ -194,16 +194,17 @@ impl<'a> MlpParams<'a> {
     }
 
     /// The gradient of unit `h`'s pre-activation `s_h = W1x_h x + b_h` in `y`, as
-    /// `(index, value)` pairs (`x_i`: `W1x[h, i]`; `W1x[h, i]`: `x_i`; `b_h`: 1).
-    fn pre_activation_gradient<const NX: usize>(
-        &self,
+    /// `(index, value)` pairs (`x_i`: `W1x[h, i]`; `W1x[h, i]`: `x_i`; `b_h`: 1): an iterator,
+    /// so that the closed forms allocate nothing per unit.
+    fn pre_activation_gradient<'b, const NX: usize>(
+        &'b self,
         h: usize,
-        nominal: &[f64; NX],
-    ) -> Vec<(usize, f64)> {
-        let mut g: Vec<(usize, f64)> = (0..NX).map(|i| (i, self.w1x[h * NX + i])).collect();
-        g.extend((0..NX).map(|i| (self.w1x_at(h, i), nominal[i])));
-        g.push((self.bias_at(h), 1.0));
-        g
+        nominal: &'b [f64; NX],
+    ) -> impl Iterator<Item = (usize, f64)> + Clone + 'b {
+        (0..NX)
+            .map(move |i| (i, self.w1x[h * NX + i]))
+            .chain((0..NX).map(move |i| (self.w1x_at(h, i), nominal[i])))
+            .chain(std::iter::once((self.bias_at(h), 1.0)))
     }
 }
 
@@ -230,7 +231,7 @@ impl<const NX: usize, const NU: usize> PolicyClass<NX, NU> for Mlp {
                 let w2 = net.w2[a * self.hidden + h];
                 for b in 0..NX {
                     let (q, w1d) = (a * NX + b, net.w1d[h * NX + b]);
-                    for &(j, v) in &ds {
+                    for (j, v) in ds.clone() {
                         jac[(q, j)] += w2 * t2 * w1d * v;
                     }
                     jac[(q, net.w1d_at(h, b))] += w2 * t1;
@@ -258,25 +259,26 @@ impl<const NX: usize, const NU: usize> PolicyClass<NX, NU> for Mlp {
         for h in 0..self.hidden {
             let [t1, t2, t3] = net.slopes(h, nominal);
             let ds = net.pre_activation_gradient(h, nominal);
-            // dq: W2[a, h] -> (c W1d_h)_a, W1d[h, b] -> (W2_h^T c)_b.
-            let mut dq = Vec::with_capacity(NU + NX);
-            let mut q = 0.0;
-            for a in 0..NU {
-                let r: f64 = (0..NX).map(|b| c[(a, b)] * net.w1d[h * NX + b]).sum();
-                q += net.w2[a * self.hidden + h] * r;
-                dq.push((net.w2_at(a, h), r));
-            }
-            for b in 0..NX {
-                let p: f64 = (0..NU)
+            // dq: W2[a, h] -> r_a = (c W1d_h)_a, W1d[h, b] -> p_b = (W2_h^T c)_b.
+            let r: [f64; NU] =
+                std::array::from_fn(|a| (0..NX).map(|b| c[(a, b)] * net.w1d[h * NX + b]).sum());
+            let p: [f64; NX] = std::array::from_fn(|b| {
+                (0..NU)
                     .map(|a| net.w2[a * self.hidden + h] * c[(a, b)])
-                    .sum();
-                dq.push((net.w1d_at(h, b), p));
+                    .sum()
+            });
+            let mut q = 0.0;
+            for (a, ra) in r.iter().enumerate() {
+                q += net.w2[a * self.hidden + h] * ra;
             }
-            for &(i, u) in &ds {
-                for &(j, v) in &ds {
+            let dq = (0..NU)
+                .map(|a| (net.w2_at(a, h), r[a]))
+                .chain((0..NX).map(|b| (net.w1d_at(h, b), p[b])));
+            for (i, u) in ds.clone() {
+                for (j, v) in ds.clone() {
                     hess[(i, j)] += t3 * q * u * v;
                 }
-                for &(j, v) in &dq {
+                for (j, v) in dq.clone() {
                     hess[(i, j)] += t2 * u * v;
                     hess[(j, i)] += t2 * u * v;
                 }
