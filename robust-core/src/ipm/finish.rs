@@ -6,7 +6,7 @@
 //! the closing lines of the log.
 
 use super::log::{Observer, sci};
-use super::problem::{Inner, Prepared};
+use super::problem::{Inner, Prepared, is_fixed};
 use super::run::{End, Outcome, Shared};
 use super::solution::{DerivativeReport, Solution};
 use super::status::Status;
@@ -98,7 +98,7 @@ pub(super) fn user_solution<P: NlpProblem + ?Sized>(
             }
         }
         for i in 0..n {
-            if prep.x_l[i] == prep.x_u[i] {
+            if is_fixed(prep.x_l[i], prep.x_u[i]) {
                 z_lower[i] = r[i].max(0.0);
                 z_upper[i] = (-r[i]).max(0.0);
             }

@@ -118,6 +118,12 @@ fn first_non_finite(v: &[f64]) -> Option<usize> {
     v.iter().position(|x| !x.is_finite())
 }
 
+/// Whether a variable with these bounds is fixed: removed from the internal problem and
+/// held at its bound.
+pub(super) fn is_fixed(lower: f64, upper: f64) -> bool {
+    lower == upper
+}
+
 /// The user's problem prepared for the algorithm.
 pub(crate) struct Prepared<'a, P: NlpProblem + ?Sized> {
     problem: &'a mut P,
@@ -252,7 +258,7 @@ impl<'a, P: NlpProblem + ?Sized> Prepared<'a, P> {
         let mut free = Vec::new();
         let mut pos = vec![None; n];
         for i in 0..n {
-            if x_l[i] != x_u[i] {
+            if !is_fixed(x_l[i], x_u[i]) {
                 pos[i] = Some(free.len());
                 free.push(i);
             }

@@ -315,6 +315,8 @@ impl Solver<'_, '_> {
     /// of a long solve's memory (10 MiB above the iterations' at 100,000 stages).
     pub fn outcome(mut self, stop: Stop) -> Outcome {
         let e = self.errors(0.0).overall;
+        let mut grad_lag = std::mem::take(&mut self.work.gl);
+        self.grad_lag_into(&mut grad_lag);
         Outcome {
             end: stop.end,
             w: std::mem::take(&mut self.w),
@@ -323,8 +325,7 @@ impl Solver<'_, '_> {
             zu: std::mem::take(&mut self.zu),
             f: self.f,
             g: std::mem::take(&mut self.g),
-            // `errors` left the Lagrangian gradient at the iterate in this buffer.
-            grad_lag: std::mem::take(&mut self.work.gl),
+            grad_lag,
             nlp_error: e,
             message: stop.message,
             kkt: self.kkt.take(),
