@@ -58,6 +58,27 @@ struct StageMap {
     theta_k: usize,
     /// Outer indices of `y = (x_k, theta_k, theta)`.
     deps: Vec<usize>,
+    /// Inner Hessian entries between two of the stage's gain entries: `(entry, q, r)`.
+    gain_pairs: Vec<(usize, usize, usize)>,
+    /// Inner Hessian entries between gain entry `q` and the outer variable at local index `l`
+    /// of the stage's block (see [`block_index`]): `(entry, q, l)`.
+    gain_mixed: Vec<(usize, usize, usize)>,
+    /// The outer Hessian slot of each entry of the stage's block (empty: no block).
+    block_slots: Vec<usize>,
+}
+
+/// The index in a stage's block of the pair of local variables `(i, j)`, `i >= j`, `j < ny`.
+///
+/// A stage's block is the outer Hessian over its local variables, `y = (x_k, theta_k,
+/// theta)` (the first `ny`) and then the other outer variables its gain entries meet in the
+/// inner Hessian (`u_k`, say): the rows of `y`'s lower triangle, then a full row over `y` per
+/// other variable. Pairs of two other variables are the inner Hessian's own entries.
+fn block_index(ny: usize, i: usize, j: usize) -> usize {
+    if i < ny {
+        i * (i + 1) / 2 + j
+    } else {
+        ny * (ny + 1) / 2 + (i - ny) * ny + j
+    }
 }
 
 /// A factor of one expanded term: 1, or an entry `dK_q / dy_j` of stage `s`.
@@ -74,7 +95,8 @@ struct JacTerm {
     coef: Coef,
 }
 
-/// One term of an outer Hessian entry: `factor * h[inner] * u * v`, summed into entry `slot`.
+/// One term of an outer Hessian entry: `factor * h[inner] * u * v`, summed into entry `slot`
+/// (for inner entries between the gains of two stages, which the stage blocks do not cover).
 #[derive(Debug, Clone, Copy)]
 struct HessTerm {
     inner: usize,
@@ -82,6 +104,24 @@ struct HessTerm {
     v: Coef,
     factor: f64,
     slot: usize,
+}
+
+/// The outer Hessian's entries, one per pair `(row >= column)`, in the order first asked for.
+#[derive(Default)]
+struct PairSlots {
+    pairs: Vec<(usize, usize)>,
+    slot_of: HashMap<(usize, usize), usize>,
+}
+
+impl PairSlots {
+    /// The slot of the pair of outer variables `a` and `b` (in either order).
+    fn of(&mut self, a: usize, b: usize) -> usize {
+        let pair = (a.max(b), a.min(b));
+        *self.slot_of.entry(pair).or_insert_with(|| {
+            self.pairs.push(pair);
+            self.pairs.len() - 1
+        })
+    }
 }
 
 /// The program of a [`PolicyClass`] over an inner program with per-stage gains.
@@ -97,16 +137,19 @@ pub struct PolicyProblem<P, C, const NX: usize, const NU: usize> {
     /// First outer index of `theta`.
     theta0: usize,
     jac_terms: Vec<JacTerm>,
-    hess_terms: Vec<HessTerm>,
-    /// The number of distinct outer Hessian entries the terms sum into (the first ones of
-    /// `hess_struct`).
+    /// Inner Hessian entries between two outer variables: `(entry, slot)`.
+    direct_terms: Vec<(usize, usize)>,
+    /// Terms of the inner Hessian entries between the gains of two stages.
+    cross_terms: Vec<HessTerm>,
+    /// The number of distinct outer Hessian entries the inner Hessian and the curvature of
+    /// `K` sum into (the first ones of `hess_struct`).
     term_slots: usize,
     /// Inner Jacobian entries in a gain column: `(entry, row, stage map, q)`.
     gain_columns: Vec<(usize, usize, usize, usize)>,
     jac_struct: Vec<(usize, usize)>,
     hess_struct: Vec<(usize, usize)>,
-    /// Per stage map, the outer Hessian entries of `hess K`: local `(i, j)` pairs of `deps`.
-    k_pairs: Vec<(usize, usize)>,
+    /// Whether the stage blocks carry the curvature of `K` (with an exact Hessian only).
+    gain_curvature: bool,
     // Caches at `at`.
     at: Vec<f64>,
     v: Vec<f64>,
@@ -114,6 +157,11 @@ pub struct PolicyProblem<P, C, const NX: usize, const NU: usize> {
     inner_jac: Vec<f64>,
     inner_hess: Vec<f64>,
     inner_grad: Vec<f64>,
+    // Scratch of `hessian_values`: `dL/dK_k`, the values of every stage's block and the
+    // products that fill it.
+    gain_multipliers: Vec<SMatrix<f64, NU, NX>>,
+    block_values: Vec<Vec<f64>>,
+    block_scratch: Vec<Vec<f64>>,
     worst_case: Option<WorstCase<NX, NU>>,
     /// The weight `rho` of `rho / 2 |theta - centre|^2` in the objective (zero: none).
     param_weight: f64,
@@ -175,10 +223,12 @@ where
                     state,
                     theta_k: tk,
                     deps,
+                    gain_pairs: Vec::new(),
+                    gain_mixed: Vec::new(),
+                    block_slots: Vec::new(),
                 }
             })
             .collect();
-        let ny = NX + ntk + nth;
         let mut p = PolicyProblem {
             inner,
             class,
@@ -188,23 +238,27 @@ where
             stages,
             theta0,
             jac_terms: Vec::new(),
-            hess_terms: Vec::new(),
+            direct_terms: Vec::new(),
+            cross_terms: Vec::new(),
             term_slots: 0,
             gain_columns: Vec::new(),
             jac_struct: Vec::new(),
             hess_struct: Vec::new(),
-            k_pairs: (0..ny).flat_map(|i| (0..=i).map(move |j| (i, j))).collect(),
+            gain_curvature: false,
             at: vec![f64::NAN; n],
             v: vec![0.0; n_inner],
             jk: Vec::new(),
             inner_jac: Vec::new(),
             inner_hess: Vec::new(),
             inner_grad: vec![0.0; n_inner],
+            gain_multipliers: Vec::new(),
+            block_values: Vec::new(),
+            block_scratch: Vec::new(),
             worst_case: None,
             param_weight: 0.0,
             param_centre: Vec::new(),
         };
-        p.jk = vec![DMatrix::zeros(nw, ny); p.stages.len()];
+        p.jk = vec![DMatrix::zeros(nw, NX + ntk + nth); p.stages.len()];
         p.plan();
         p
     }
@@ -241,52 +295,85 @@ where
                 jac_struct.push((r, o));
             }
         }
-        let mut hess_terms = Vec::new();
-        let mut hess_struct = Vec::new();
-        // One structure entry per outer pair: the many terms of a pair (every stage's gain
-        // entries land in the parameters' block) are summed here, not by the KKT assembly.
-        let mut slot_of = HashMap::new();
+        self.jac_terms = jac_terms;
+        self.gain_columns = gain_columns;
+        self.jac_struct = jac_struct;
+        self.plan_hessian(&hs);
+    }
+
+    /// The outer Hessian's structure, one entry per outer pair, and how the inner Hessian's
+    /// entries reach it: directly between two outer variables, into the blocks of the stages
+    /// for a gain entry (`J^T H J`), as a list of terms between the gains of two stages.
+    fn plan_hessian(&mut self, hs: &[(usize, usize)]) {
+        let mut slots = PairSlots::default();
+        let mut direct_terms = Vec::new();
+        let mut cross_terms = Vec::new();
+        // Per stage, its local variables: y, then the other ones its gain entries meet.
+        let mut local: Vec<Vec<usize>> = self.stages.iter().map(|st| st.deps.clone()).collect();
         for (e, &(a, b)) in hs.iter().enumerate() {
-            let ua = self.expand(a);
-            let ub = self.expand(b);
-            for &(oi, ci) in &ua {
-                for &(oj, cj) in &ub {
-                    if a == b && oi < oj {
-                        // h u u^T: each unordered pair once.
-                        continue;
+            match (self.gain_of[a], self.gain_of[b]) {
+                (None, None) => {
+                    if let (Some(oa), Some(ob)) = (self.outer_of[a], self.outer_of[b]) {
+                        direct_terms.push((e, slots.of(oa, ob)));
                     }
-                    let factor = if a != b && oi == oj { 2.0 } else { 1.0 };
-                    let pair = (oi.max(oj), oi.min(oj));
-                    let slot = *slot_of.entry(pair).or_insert_with(|| {
-                        hess_struct.push(pair);
-                        hess_struct.len() - 1
+                }
+                (Some((s, q)), Some((t, r))) if s == t => self.stages[s].gain_pairs.push((e, q, r)),
+                (Some((s, q)), None) | (None, Some((s, q))) => {
+                    let other = if self.gain_of[a].is_some() { b } else { a };
+                    let Some(o) = self.outer_of[other] else {
+                        continue;
+                    };
+                    let l = local[s].iter().position(|&v| v == o).unwrap_or_else(|| {
+                        local[s].push(o);
+                        local[s].len() - 1
                     });
-                    hess_terms.push(HessTerm {
-                        inner: e,
-                        u: ci,
-                        v: cj,
-                        factor,
-                        slot,
-                    });
+                    self.stages[s].gain_mixed.push((e, q, l));
+                }
+                (Some(_), Some(_)) => {
+                    let ua = self.expand(a);
+                    for &(oi, ci) in &ua {
+                        for (oj, cj) in self.expand(b) {
+                            let factor = if oi == oj { 2.0 } else { 1.0 };
+                            cross_terms.push(HessTerm {
+                                inner: e,
+                                u: ci,
+                                v: cj,
+                                factor,
+                                slot: slots.of(oi, oj),
+                            });
+                        }
+                    }
                 }
             }
         }
-        self.term_slots = hess_struct.len();
         // The curvature of K, only with an exact Hessian (the structure is empty otherwise).
-        if !self.inner.has_exact_hessian() {
-            self.k_pairs.clear();
-        }
-        for st in &self.stages {
-            for &(i, j) in &self.k_pairs {
-                let (a, b) = (st.deps[i], st.deps[j]);
-                hess_struct.push((a.max(b), a.min(b)));
+        self.gain_curvature = self.inner.has_exact_hessian();
+        for (st, local) in self.stages.iter_mut().zip(&local) {
+            let has_block =
+                self.gain_curvature || !st.gain_pairs.is_empty() || !st.gain_mixed.is_empty();
+            if !has_block {
+                continue;
+            }
+            let ny = st.deps.len();
+            for (i, &oi) in local.iter().enumerate() {
+                for &oj in &local[..=i.min(ny - 1)] {
+                    st.block_slots.push(slots.of(oi, oj));
+                }
             }
         }
-        self.jac_terms = jac_terms;
-        self.hess_terms = hess_terms;
-        self.gain_columns = gain_columns;
-        self.jac_struct = jac_struct;
-        self.hess_struct = hess_struct;
+        self.block_values = self
+            .stages
+            .iter()
+            .map(|st| vec![0.0; st.block_slots.len()])
+            .collect();
+        let nw = NU * NX;
+        let scratch = |st: &StageMap| vec![0.0; nw * (nw + st.deps.len())];
+        self.block_scratch = self.stages.iter().map(scratch).collect();
+        self.gain_multipliers = vec![SMatrix::zeros(); self.stages.len()];
+        self.direct_terms = direct_terms;
+        self.cross_terms = cross_terms;
+        self.hess_struct = slots.pairs;
+        self.term_slots = self.hess_struct.len();
     }
 
     /// Adds the sampled worst case of the nonlinear closed loop to the objective
@@ -351,7 +438,7 @@ where
         if !(rho.is_finite() && rho >= 0.0) {
             return Err(PolicyError::InvalidWeight(rho));
         }
-        let at = self.term_slots + self.stages.len() * self.k_pairs.len();
+        let at = self.term_slots;
         let old = self.param_weight_entries();
         self.hess_struct.drain(at..at + old);
         self.param_weight = rho;
@@ -612,6 +699,106 @@ where
             Coef::Gain { s, q, j } => self.jk[s][(q, j)],
         }
     }
+
+    /// `dL/dK_k` of every stage into `gain_multipliers`: the objective's part (times
+    /// `obj_factor`) and the constraints' (times `lambda`), from the inner gradient and
+    /// Jacobian last evaluated.
+    fn gain_multipliers_into(&mut self, obj_factor: f64, lambda: &[f64]) {
+        for (dl, st) in self.gain_multipliers.iter_mut().zip(&self.stages) {
+            for q in 0..NU * NX {
+                dl[(q / NX, q % NX)] = obj_factor * self.inner_grad[st.gain + q];
+            }
+        }
+        for &(e, r, s, q) in &self.gain_columns {
+            self.gain_multipliers[s][(q / NX, q % NX)] += lambda[r] * self.inner_jac[e];
+        }
+    }
+}
+
+/// What the stages' blocks of the outer Hessian read, borrowed from the program for the
+/// parallel pass over the stages.
+struct BlockInputs<'a, C, const NX: usize, const NU: usize> {
+    class: &'a C,
+    inner_hess: &'a [f64],
+    jk: &'a [DMatrix<f64>],
+    gain_multipliers: &'a [SMatrix<f64, NU, NX>],
+    /// The inner point.
+    v: &'a [f64],
+    /// The outer point.
+    x: &'a [f64],
+    theta: &'a [f64],
+    gain_curvature: bool,
+}
+
+impl<C: PolicyClass<NX, NU>, const NX: usize, const NU: usize> BlockInputs<'_, C, NX, NU> {
+    /// Stage `s`'s block of the outer Hessian (in the order of [`block_index`]): `J^T H J`
+    /// over its gain entries, the inner entries between a gain entry and another variable
+    /// times `J`, and the curvature of `K` contracted with `dL/dK`.
+    /// `scratch` holds `nw (nw + ny)` numbers.
+    fn stage_block(&self, s: usize, st: &StageMap, out: &mut [f64], scratch: &mut [f64]) {
+        out.fill(0.0);
+        if out.is_empty() {
+            return;
+        }
+        let (h, ny, nw) = (self.inner_hess, st.deps.len(), NU * NX);
+        // J = dK/dy is column-major: J[q, j] at j nw + q.
+        let jk = self.jk[s].as_slice();
+        let row_of_j = |q: usize| jk[q..].iter().step_by(nw);
+        if !st.gain_pairs.is_empty() {
+            // H_KK (nw x nw) and M = H_KK J (row q at q ny), then row i of J^T M.
+            let (hkk, m) = scratch.split_at_mut(nw * nw);
+            hkk.fill(0.0);
+            for &(e, q, r) in &st.gain_pairs {
+                hkk[q * nw + r] += h[e];
+                if q != r {
+                    hkk[r * nw + q] += h[e];
+                }
+            }
+            m.fill(0.0);
+            for (q, m_q) in m.chunks_exact_mut(ny).enumerate() {
+                for r in 0..nw {
+                    let c = hkk[q * nw + r];
+                    if c != 0.0 {
+                        for (o, &j) in m_q.iter_mut().zip(row_of_j(r)) {
+                            *o += c * j;
+                        }
+                    }
+                }
+            }
+            for i in 0..ny {
+                let row = &mut out[block_index(ny, i, 0)..=block_index(ny, i, i)];
+                for (q, m_q) in m.chunks_exact(ny).enumerate() {
+                    let c = jk[i * nw + q];
+                    for (o, &mq) in row.iter_mut().zip(m_q) {
+                        *o += c * mq;
+                    }
+                }
+            }
+        }
+        for &(e, q, l) in &st.gain_mixed {
+            for (j, &jq) in row_of_j(q).enumerate() {
+                let v = h[e] * jq;
+                if j == l {
+                    out[block_index(ny, j, j)] += 2.0 * v;
+                } else {
+                    out[block_index(ny, l.max(j), l.min(j))] += v;
+                }
+            }
+        }
+        let dl = &self.gain_multipliers[s];
+        if !self.gain_curvature || dl.iter().all(|c| *c == 0.0) {
+            return;
+        }
+        let xk: [f64; NX] = std::array::from_fn(|i| self.v[st.state + i]);
+        let tk = &self.x[st.theta_k..st.theta_k + self.class.stage_params()];
+        let hk = gain_hessian(self.class, self.theta, tk, &xk, dl);
+        for i in 0..ny {
+            let row = &mut out[block_index(ny, i, 0)..=block_index(ny, i, i)];
+            for (o, &c) in row.iter_mut().zip(hk.row(i).iter()) {
+                *o += c;
+            }
+        }
+    }
 }
 
 fn all<'a>(mut v: impl Iterator<Item = &'a f64>) -> bool {
@@ -776,46 +963,44 @@ where
         r?;
         let nt = self.term_slots;
         values[..nt].fill(0.0);
-        for t in &self.hess_terms {
+        for &(e, slot) in &self.direct_terms {
+            values[slot] += self.inner_hess[e];
+        }
+        for t in &self.cross_terms {
             values[t.slot] += t.factor * self.inner_hess[t.inner] * self.coef(t.u) * self.coef(t.v);
         }
-        // dL/dK_k for every stage: objective and constraint parts.
-        let nw = NU * NX;
-        let mut dl = vec![SMatrix::<f64, NU, NX>::zeros(); self.stages.len()];
-        for (s, st) in self.stages.iter().enumerate() {
-            for q in 0..nw {
-                dl[s][(q / NX, q % NX)] = obj_factor * self.inner_grad[st.gain + q];
+        self.gain_multipliers_into(obj_factor, lambda);
+        // The stages' blocks in parallel, then summed into the slots in stage order (the same
+        // bits on any number of threads).
+        let mut blocks = std::mem::take(&mut self.block_values);
+        let mut scratch = std::mem::take(&mut self.block_scratch);
+        let inputs = BlockInputs {
+            class: &self.class,
+            inner_hess: &self.inner_hess,
+            jk: &self.jk,
+            gain_multipliers: &self.gain_multipliers,
+            v: &self.v,
+            x,
+            theta: self.theta(x),
+            gain_curvature: self.gain_curvature,
+        };
+        blocks
+            .par_iter_mut()
+            .zip(scratch.par_iter_mut())
+            .with_min_len(STAGES_PER_TASK)
+            .zip(self.stages.par_iter().enumerate())
+            .for_each(|((out, scratch), (s, st))| inputs.stage_block(s, st, out, scratch));
+        for (st, block) in self.stages.iter().zip(&blocks) {
+            for (&slot, &b) in st.block_slots.iter().zip(block) {
+                values[slot] += b;
             }
         }
-        for &(e, r, s, q) in &self.gain_columns {
-            dl[s][(q / NX, q % NX)] += lambda[r] * self.inner_jac[e];
-        }
-        let theta = self.theta(x);
-        let ntk = self.class.stage_params();
-        let np = self.k_pairs.len();
-        let (v, class, k_pairs) = (&self.v, &self.class, &self.k_pairs);
-        // Each stage's block of the curvature of K is its own slice: filled in parallel.
-        values[nt..nt + self.stages.len() * np]
-            .par_chunks_mut(np.max(1))
-            .with_min_len(STAGES_PER_TASK)
-            .zip(self.stages.par_iter().zip(dl.par_iter()))
-            .for_each(|(out, (st, dl))| {
-                if dl.iter().all(|c| *c == 0.0) {
-                    out.fill(0.0);
-                    return;
-                }
-                let xk: [f64; NX] = std::array::from_fn(|i| v[st.state + i]);
-                let tk = &x[st.theta_k..st.theta_k + ntk];
-                let h = gain_hessian(class, theta, tk, &xk, dl);
-                for (o, &(i, j)) in out.iter_mut().zip(k_pairs) {
-                    *o = h[(i, j)];
-                }
-            });
-        let nk = nt + self.stages.len() * np;
+        self.block_values = blocks;
+        self.block_scratch = scratch;
         let n_weight = self.param_weight_entries();
-        values[nk..nk + n_weight].fill(obj_factor * self.param_weight);
+        values[nt..nt + n_weight].fill(obj_factor * self.param_weight);
         if self.inner.has_exact_hessian() {
-            self.worst_case_hessian(x, obj_factor, &mut values[nk + n_weight..]);
+            self.worst_case_hessian(x, obj_factor, &mut values[nt + n_weight..]);
         }
         if values.iter().any(|v| !v.is_finite()) {
             return Err(EvalError::new("non-finite Hessian of the policy"));
