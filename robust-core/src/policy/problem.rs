@@ -15,6 +15,7 @@
 
 use super::sampled::WorstCaseTerm;
 use super::{PolicyClass, PolicyError, gain_hessian, gain_jacobian};
+use crate::linalg::{LinsolveError, StageLdlt, StageRole, StructuredKkt};
 use crate::nlp::{EvalError, NlpProblem};
 use nalgebra::{DMatrix, SMatrix};
 use rayon::prelude::*;
@@ -35,6 +36,15 @@ pub trait StageGainLayout<const NX: usize, const NU: usize>: NlpProblem {
     /// Index of the first entry of `u_k` (by default right after `x_k`).
     fn control_at(&self, k: usize) -> usize {
         self.state_at(k) + NX
+    }
+    /// The stage roles of the variables and constraint rows (the gains' entries
+    /// [`StageRole::Other`]: the composed program replaces them), for the composed program's
+    /// offer of a stage-structured KKT factorisation; or why the program has none (the
+    /// default).
+    fn stage_roles(&self) -> Result<(Vec<StageRole>, Vec<StageRole>), LinsolveError> {
+        Err(LinsolveError::NoStageStructure(
+            "the inner program offers no stage roles".into(),
+        ))
     }
 }
 
@@ -1006,6 +1016,32 @@ where
             return Err(EvalError::new("non-finite Hessian of the policy"));
         }
         Ok(())
+    }
+
+    /// The inner program's stage roles with `theta` as the border, for a class without
+    /// per-stage parameters (the stage factorisation has no place for `theta_k`).
+    fn structured_kkt(&self) -> Result<StructuredKkt, LinsolveError> {
+        if self.class.stage_params() > 0 {
+            return Err(LinsolveError::NoStageStructure(
+                "per-stage policy parameters".into(),
+            ));
+        }
+        let (inner_variables, rows) = self.inner.stage_roles()?;
+        let mut variables = vec![StageRole::Other; self.num_variables()];
+        for (role, o) in inner_variables.into_iter().zip(&self.outer_of) {
+            if let Some(o) = o {
+                variables[*o] = role;
+            }
+        }
+        let border = self.class.shared_params();
+        for (i, role) in variables[self.theta0..].iter_mut().enumerate() {
+            *role = StageRole::Border { i };
+        }
+        Ok(StructuredKkt {
+            variables,
+            rows,
+            factorization: Box::new(StageLdlt::<NX, NU>::new(self.inner.stage_count(), border)),
+        })
     }
 
     fn has_exact_hessian(&self) -> bool {

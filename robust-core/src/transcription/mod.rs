@@ -30,6 +30,7 @@ pub use scenario::{
 pub use user_terms::{NoConstraints, NoCost, PathConstraints, StageCost};
 
 use crate::ipm::{self, Observer, Settings, Solution, SolveError, Status};
+use crate::linalg::{LinsolveError, StageRole};
 use crate::model::Model;
 use crate::nlp::EvalError;
 use crate::policy::{
@@ -390,5 +391,9 @@ where
 
     fn stage_gain_at(&self, k: usize) -> Option<usize> {
         self.stage_gain_index(k)
+    }
+
+    fn stage_roles(&self) -> Result<(Vec<StageRole>, Vec<StageRole>), LinsolveError> {
+        stage_kkt::roles::<NX, NU>(&self.lay)
     }
 }

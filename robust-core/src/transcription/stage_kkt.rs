@@ -15,17 +15,34 @@ use crate::linalg::{LinsolveError, StageLdlt, StageRole, StructuredKkt};
 pub(super) fn offer<const NX: usize, const NU: usize>(
     lay: &Layout,
 ) -> Result<StructuredKkt, LinsolveError> {
-    let refuse = |why: &str| Err(LinsolveError::NoStageStructure(why.to_string()));
+    if lay.stage_gains {
+        return Err(refusal("a gain K_k per stage"));
+    }
+    let (variables, rows) = roles::<NX, NU>(lay)?;
+    let factorization = Box::new(StageLdlt::<NX, NU>::new(lay.horizon, lay.n - lay.w0));
+    Ok(StructuredKkt {
+        variables,
+        rows,
+        factorization,
+    })
+}
+
+fn refusal(why: &str) -> LinsolveError {
+    LinsolveError::NoStageStructure(why.to_string())
+}
+
+/// The roles of `lay`'s variables and constraint rows (per-stage gains `K_k` are
+/// [`StageRole::Other`], for a program that replaces them), or why the layout has none.
+pub(super) fn roles<const NX: usize, const NU: usize>(
+    lay: &Layout,
+) -> Result<(Vec<StageRole>, Vec<StageRole>), LinsolveError> {
     match lay.form {
-        RobustForm::Propagated => return refuse("the propagated form's E_k blocks"),
-        RobustForm::Epigraph => return refuse("the epigraph slacks"),
+        RobustForm::Propagated => return Err(refusal("the propagated form's E_k blocks")),
+        RobustForm::Epigraph => return Err(refusal("the epigraph slacks")),
         _ => {}
     }
-    if lay.stage_gains {
-        return refuse("a gain K_k per stage");
-    }
     if !lay.margin.is_empty() {
-        return refuse("the input-margin rows");
+        return Err(refusal("the input-margin rows"));
     }
     let n_st = lay.horizon;
     let mut variables = vec![StageRole::Other; lay.n];
@@ -60,10 +77,5 @@ pub(super) fn offer<const NX: usize, const NU: usize>(
     for role in &mut rows[lay.row[n_st]..] {
         *role = StageRole::StageRow { stage: n_st };
     }
-    let factorization = Box::new(StageLdlt::<NX, NU>::new(n_st, lay.n - lay.w0));
-    Ok(StructuredKkt {
-        variables,
-        rows,
-        factorization,
-    })
+    Ok((variables, rows))
 }

@@ -411,3 +411,73 @@ fn the_propagated_form_falls_back_to_the_band_with_the_reason() {
         out.4
     );
 }
+
+/// The composed program of a policy class without per-stage parameters, on the pendulum's
+/// stage-gain transcription: its `theta` is the stage factorisation's border.
+fn composed<C: robust_core::policy::PolicyClass<2, 1>>(
+    form: RobustForm,
+    class: C,
+) -> robust_core::policy::PolicyProblem<
+    robust_core::transcription::TrajectoryProblem<robust_models::Pendulum, 2, 1>,
+    C,
+    2,
+    1,
+> {
+    let mut sc = robust_models::scenarios::default_scenario("pendulum").expect("registered");
+    sc.horizon = 20;
+    sc.robust.form = form;
+    sc.robust.eps = Some(robust_core::transcription::Eps::Constant(0.5));
+    let res = sc
+        .resolve::<2, 1>(robust_models::Pendulum::info())
+        .expect("valid scenario");
+    let inner = robust_core::transcription::TrajectoryProblem::with_stage_gains(
+        robust_models::Pendulum::default(),
+        res,
+        robust_core::transcription::NoCost,
+        robust_core::transcription::NoConstraints,
+    );
+    robust_core::policy::PolicyProblem::new(inner, class)
+}
+
+/// The composed policy programs' KKT matrices (a network and a gain schedule, whose 12 and 6
+/// shared parameters are the border), in one sweep and in two segments: faer's inertia and
+/// solution. A class with per-stage parameters is refused with the reason.
+#[test]
+fn stage_backend_matches_faer_on_composed_policy_programs() {
+    use robust_core::policy::{Builtin, Mlp, ScheduleFeatures, Scheduled};
+    let classes = [
+        Builtin::Mlp(Mlp::new(2).expect("two units")),
+        Builtin::Scheduled(Scheduled {
+            features: ScheduleFeatures::Affine,
+        }),
+    ];
+    let mut wrong_inertia = 0;
+    let mut cases = 0;
+    for form in [RobustForm::Objective, RobustForm::Constraint] {
+        for class in classes {
+            for seed in 0..2 {
+                let mut nlp = composed(form, class);
+                let kkt = real_kkt(&mut nlp, seed);
+                for (dw, sigma) in [(0.0, 1e-3), (1.0, 1.0), (1e-4, 1e2)] {
+                    let name = format!("{form:?}, {class:?}, seed {seed}");
+                    let one = offer(&nlp, &kkt).expect("a class without per-stage parameters");
+                    let one_right = compare(&name, &kkt, one, dw, sigma);
+                    let two = offer_split::<_, 2, 1>(&nlp, &kkt, 20);
+                    let two_right = compare(&format!("{name}, split"), &kkt, two, dw, sigma);
+                    assert_eq!(one_right, two_right, "{name}");
+                    wrong_inertia += usize::from(!one_right);
+                    cases += 1;
+                }
+            }
+        }
+    }
+    assert!(
+        wrong_inertia > 0 && wrong_inertia < cases,
+        "{wrong_inertia} of {cases} with the wrong inertia"
+    );
+    let per_stage = composed(RobustForm::Objective, Builtin::TimeVarying);
+    assert!(matches!(
+        per_stage.structured_kkt(),
+        Err(LinsolveError::NoStageStructure(why)) if why.contains("per-stage")
+    ));
+}

@@ -1018,3 +1018,31 @@ fn a_network_with_a_weight_on_its_parameters_converges() {
         short_sampled_task("cart-pole", 15, 0.2),
     );
 }
+
+/// A gain schedule with the sampled worst case: under `auto` its composed program is
+/// factored stage by stage (the schedule's parameters as the border), to faer's optimum.
+#[test]
+fn the_composed_program_takes_the_stage_backend_to_faers_optimum() {
+    use robust_core::linalg::LinearSolver;
+    let mut sc = default_scenario("pendulum").expect("pendulum scenario");
+    sc.policy = Some(Builtin::Scheduled(Scheduled {
+        features: ScheduleFeatures::Affine,
+    }));
+    sc.worst_case_samples = Some(4);
+    let solve = |linear_solver| {
+        let settings = Settings {
+            linear_solver,
+            ..Settings::default()
+        };
+        solve_trajectory(&Pendulum::default(), &sc, &settings, &mut Silent).expect("solve")
+    };
+    let (auto, faer) = (solve(LinearSolver::Auto), solve(LinearSolver::Faer));
+    assert_eq!(auto.ipm.stats.linear_solver, LinearSolver::Structured);
+    assert_eq!(faer.ipm.stats.linear_solver, LinearSolver::Faer);
+    assert_eq!(
+        (auto.status, faer.status),
+        (Status::Optimal, Status::Optimal)
+    );
+    let rel = (auto.objective - faer.objective).abs() / faer.objective.abs();
+    assert!(rel <= 1e-8, "{} against {}", auto.objective, faer.objective);
+}

@@ -45,7 +45,8 @@ pub(super) struct Lower<const NX: usize, const NU: usize> {
     lam: Vec<SMatrix<f64, NX, NX>>,
     lam_swap: Vec<[usize; NX]>,
     lw: Vec<f64>,
-    /// The segment's part of the separator's block, its border coupling, the border's block.
+    /// The segment's part of the separator's block, its border coupling, the border's block
+    /// (its lower triangle).
     pub(super) pf: SMatrix<f64, NX, NX>,
     pub(super) pwf: Vec<f64>,
     pub(super) sww: Vec<f64>,
@@ -227,7 +228,7 @@ impl<const NX: usize, const NU: usize> Lower<NX, NU> {
             for i in 0..NX {
                 lw[i + g * NX] = -dy(i, NX + g);
             }
-            for h2 in 0..nw {
+            for h2 in g..nw {
                 let v: f64 = (0..nz)
                     .map(|r| self.zw_cur[r + h2 * nz] * self.y[r + (NX + g) * nz])
                     .sum();
@@ -259,7 +260,7 @@ impl<const NX: usize, const NU: usize> Lower<NX, NU> {
             dense::solve(lf.as_slice(), NX, &lswap, v.as_mut_slice());
             let pw = -(c.tr_mul(&v));
             self.pwf[g * NX..(g + 1) * NX].copy_from_slice(pw.as_slice());
-            for h2 in 0..nw {
+            for h2 in g..nw {
                 let l = SVector::<f64, NX>::from_column_slice(&lw[h2 * NX..(h2 + 1) * NX]);
                 self.sww[h2 + g * nw] -= l.dot(&v);
             }

@@ -29,7 +29,7 @@ mod lower;
 
 use std::fmt;
 
-use nalgebra::{SMatrix, SVector};
+use nalgebra::{Const, Dyn, MatrixView, SMatrix, SVector};
 
 use super::band::SPLIT_MIN_ROWS;
 use super::factor::{Inertia, LinsolveError, SymmetricFactorization};
@@ -260,7 +260,8 @@ pub struct StageLdlt<const NX: usize, const NU: usize> {
     rw: Vec<f64>,
     /// Each stage row's pivot (its diagonal with the slacks condensed).
     row_pivot: Vec<f64>,
-    /// `x_0`'s pivot block, its border coupling, the border's Schur complement.
+    /// `x_0`'s pivot block, its border coupling, the border's Schur complement (the
+    /// eliminations update its lower triangle only, mirrored before it is factored).
     p0: SMatrix<f64, NX, NX>,
     p0_swap: [usize; NX],
     pw0: Vec<f64>,
@@ -755,7 +756,7 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
             let col = &mut self.t[..NX];
             col.copy_from_slice(&self.pw0[g * NX..(g + 1) * NX]);
             dense::solve(self.p0.as_slice(), NX, &self.p0_swap, col);
-            for h2 in 0..nw {
+            for h2 in g..nw {
                 let d: f64 = (0..NX).map(|i| self.pw0[i + h2 * NX] * col[i]).sum();
                 self.sww[h2 + g * nw] -= d;
             }
@@ -840,7 +841,7 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
             for i in 0..nz {
                 self.zw_cur[i + g * nz] -= lam(y, i);
             }
-            for h2 in 0..nw {
+            for h2 in g..nw {
                 let v: f64 = (0..NX).map(|r| self.pw_cur[r + h2 * NX] * y[r]).sum();
                 self.sww[h2 + g * nw] -= v;
             }
@@ -888,8 +889,9 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
         h.0 -= a.tr_mul(&lla);
         h.1 -= b.tr_mul(&lla);
         h.2 -= b.tr_mul(&llb);
+        let pw = MatrixView::from_slice_generic(&self.pw_cur[..], Const::<NX>, Dyn(nw));
         for gi in 0..nw {
-            let pwg = column::<NX>(&self.pw_cur, gi);
+            let pwg = pw.column(gi);
             let lam = inv.lx * pwg;
             let (dx, du) = (a.tr_mul(&lam), b.tr_mul(&lam));
             for i in 0..NX {
@@ -899,8 +901,8 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
                 self.zw_cur[NX + i + gi * nz] -= du[i];
             }
             let v = inv.xx * pwg;
-            for h2 in 0..nw {
-                self.sww[h2 + gi * nw] -= column::<NX>(&self.pw_cur, h2).dot(&v);
+            for h2 in gi..nw {
+                self.sww[h2 + gi * nw] -= pw.column(h2).dot(&v);
             }
         }
         Some(inertia)
@@ -939,7 +941,7 @@ impl<const NX: usize, const NU: usize> StageLdlt<NX, NU> {
                 let v: f64 = (0..NU).map(|r| h.1[(r, i)] * x2[r]).sum();
                 self.pw_cur[i + g * NX] = self.zw_cur[i + g * nz] - v;
             }
-            for h2 in 0..nw {
+            for h2 in g..nw {
                 let v: f64 = (0..NU).map(|r| rw[r + h2 * NU] * x2[r]).sum();
                 self.sww[h2 + g * nw] -= v;
             }
@@ -1212,7 +1214,7 @@ fn eliminate_rows<const NX: usize, const NU: usize>(
             for i in 0..nz {
                 zw[i + g * nz] -= cz[i] * sg;
             }
-            for h2 in 0..nw {
+            for h2 in g..nw {
                 sww[h2 + g * nw] -= cw[h2] * sg;
             }
         }
@@ -1230,11 +1232,6 @@ fn gather(blocks: &mut [f64], source: &[u32], values: &[f64]) {
             0.0 + values[p as usize]
         };
     }
-}
-
-/// Column `g` of the column-major `R x nw` block `m`.
-fn column<const R: usize>(m: &[f64], g: usize) -> SVector<f64, R> {
-    SVector::from_column_slice(&m[g * R..(g + 1) * R])
 }
 
 /// The inertia and the inverse of the symmetric block `m` (its lower triangle), by the
