@@ -5,7 +5,8 @@
 //! In: problems whose callbacks do not allocate (the paper's robust pendulum at a short horizon,
 //! with the exact and the Gauss-Newton Hessian; the acrobot's swing-up, whose line search runs
 //! the watchdog; Hock-Schittkowski 71; the pendulum at 4,200 stages, where the stage loops and
-//! the band factorisation's two segments run on rayon). Out: the number of heap allocations
+//! the band factorisation's two segments run on rayon; the composed program of a network
+//! policy over per-stage gains). Out: the number of heap allocations
 //! between consecutive iteration records, counted by dhat's global allocator, must be zero from
 //! iteration 1 to iteration 2 onwards, at 4,200 stages as well.
 
@@ -14,7 +15,8 @@ use std::ops::ControlFlow;
 use robust_core::Model;
 use robust_core::ipm::{self, IterationRecord, Observer, Settings, Status};
 use robust_core::nlp::NlpProblem;
-use robust_core::transcription::{HessianMode, TrajectoryProblem};
+use robust_core::policy::{Builtin, Mlp, PolicyProblem};
+use robust_core::transcription::{HessianMode, NoConstraints, NoCost, TrajectoryProblem};
 use robust_models::scenarios::default_scenario;
 use robust_models::{Acrobot, Pendulum};
 
@@ -156,6 +158,20 @@ fn iterations_after_the_first_do_not_allocate() {
     let (bad, checked) = counter.allocating_iterations();
     assert!(checked >= 50, "acrobot: only {checked} iterations checked");
     assert!(bad.is_empty(), "acrobot: (iteration, blocks) {bad:?}");
+
+    // The composed program of a network (closed-form gain derivatives), linearised term.
+    let resolved = default_scenario("pendulum")
+        .expect("pendulum scenario")
+        .resolve::<2, 1>(Pendulum::info())
+        .expect("valid scenario");
+    let inner =
+        TrajectoryProblem::with_stage_gains(Pendulum::default(), resolved, NoCost, NoConstraints);
+    let network = Builtin::Mlp(Mlp::new(2).expect("two units"));
+    let mut nlp = PolicyProblem::new(inner, network);
+    let (_, counter) = solve_counting(&mut nlp);
+    let (bad, checked) = counter.allocating_iterations();
+    assert!(checked >= 10, "mlp:2: only {checked} iterations checked");
+    assert!(bad.is_empty(), "mlp:2: (iteration, blocks) {bad:?}");
 
     let mut hs71 = robust_tests::hs::find(71).expect("HS 71").problem();
     let (sol, counter) = solve_counting(&mut *hs71);

@@ -214,16 +214,17 @@ impl<const NX: usize, const NU: usize> PolicyClass<NX, NU> for Mlp {
     }
 
     /// Closed forms: `K_ab = sum_h W2[a, h] t1_h W1d[h, b]`, with `t1_h = tanh'(s_h)`, is
-    /// linear in `W2` and `W1d` and depends on `x`, `W1x` and `b` through `s_h` alone. `K`
-    /// itself is [`super::gain`]'s.
-    fn gain_jacobian(
+    /// linear in `W2` and `W1d` and depends on `x`, `W1x` and `b` through `s_h` alone.
+    fn gain_jacobian_into(
         &self,
         theta: &[f64],
         theta_k: &[f64],
         nominal: &[f64; NX],
-    ) -> (SMatrix<f64, NU, NX>, DMatrix<f64>) {
+        jac: &mut DMatrix<f64>,
+    ) -> SMatrix<f64, NU, NX> {
         let net = MlpParams::new(theta, self.hidden, NX, NX + theta_k.len());
-        let mut jac = DMatrix::zeros(NU * NX, NX + theta_k.len() + theta.len());
+        let mut k = SMatrix::<f64, NU, NX>::zeros();
+        jac.fill(0.0);
         for h in 0..self.hidden {
             let [t1, t2, _] = net.slopes(h, nominal);
             let ds = net.pre_activation_gradient(h, nominal);
@@ -236,26 +237,27 @@ impl<const NX: usize, const NU: usize> PolicyClass<NX, NU> for Mlp {
                     }
                     jac[(q, net.w1d_at(h, b))] += w2 * t1;
                     jac[(q, net.w2_at(a, h))] += t1 * w1d;
+                    k[(a, b)] += w2 * t1 * w1d;
                 }
             }
         }
-        (super::gain(self, theta, theta_k, nominal), jac)
+        k
     }
 
     /// Closed form: `phi = sum_ab c_ab K_ab = sum_h t1_h q_h`, with
     /// `q_h = sum_ab W2[a, h] c_ab W1d[h, b]` bilinear in `W2` and `W1d`, so
     /// `hess phi = sum_h (t3 q_h ds ds^T + t2 q_h hess s + t2 (ds dq^T + dq ds^T) + t1 hess q)`,
     /// `t1, t2, t3` the first three derivatives of `tanh` at `s_h`.
-    fn gain_hessian(
+    fn gain_hessian_into(
         &self,
         theta: &[f64],
         theta_k: &[f64],
         nominal: &[f64; NX],
         c: &SMatrix<f64, NU, NX>,
-    ) -> DMatrix<f64> {
+        hess: &mut DMatrix<f64>,
+    ) {
         let net = MlpParams::new(theta, self.hidden, NX, NX + theta_k.len());
-        let ny = NX + theta_k.len() + theta.len();
-        let mut hess = DMatrix::zeros(ny, ny);
+        hess.fill(0.0);
         for h in 0..self.hidden {
             let [t1, t2, t3] = net.slopes(h, nominal);
             let ds = net.pre_activation_gradient(h, nominal);
@@ -297,7 +299,6 @@ impl<const NX: usize, const NU: usize> PolicyClass<NX, NU> for Mlp {
                 }
             }
         }
-        hess
     }
 
     fn shared_params(&self) -> usize {
@@ -554,28 +555,34 @@ impl<const NX: usize, const NU: usize> PolicyClass<NX, NU> for Builtin {
         matches!(self, Builtin::Constant)
     }
 
-    fn gain_jacobian(
+    fn gain_jacobian_into(
         &self,
         theta: &[f64],
         theta_k: &[f64],
         nominal: &[f64; NX],
-    ) -> (SMatrix<f64, NU, NX>, DMatrix<f64>) {
-        match self {
-            Builtin::Mlp(m) => PolicyClass::<NX, NU>::gain_jacobian(m, theta, theta_k, nominal),
-            _ => gain_jacobian_by_duals(self, theta, theta_k, nominal),
+        jac: &mut DMatrix<f64>,
+    ) -> SMatrix<f64, NU, NX> {
+        if let Builtin::Mlp(m) = self {
+            return PolicyClass::<NX, NU>::gain_jacobian_into(m, theta, theta_k, nominal, jac);
         }
+        let (k, by_duals) = gain_jacobian_by_duals(self, theta, theta_k, nominal);
+        jac.copy_from(&by_duals);
+        k
     }
 
-    fn gain_hessian(
+    fn gain_hessian_into(
         &self,
         theta: &[f64],
         theta_k: &[f64],
         nominal: &[f64; NX],
         c: &SMatrix<f64, NU, NX>,
-    ) -> DMatrix<f64> {
+        hess: &mut DMatrix<f64>,
+    ) {
         match self {
-            Builtin::Mlp(m) => PolicyClass::<NX, NU>::gain_hessian(m, theta, theta_k, nominal, c),
-            _ => gain_hessian_by_duals(self, theta, theta_k, nominal, c),
+            Builtin::Mlp(m) => {
+                PolicyClass::<NX, NU>::gain_hessian_into(m, theta, theta_k, nominal, c, hess)
+            }
+            _ => hess.copy_from(&gain_hessian_by_duals(self, theta, theta_k, nominal, c)),
         }
     }
 }

@@ -116,29 +116,35 @@ pub trait PolicyClass<const NX: usize, const NU: usize>: Send + Sync {
         false
     }
 
-    /// `K` and its Jacobian in `y = (x_k, theta_k, theta)`, as [`gain_jacobian`] returns them.
-    /// By default from [`PolicyClass::feedback`] over hyper-dual numbers
-    /// ([`gain_jacobian_by_duals`]); a class with closed forms may override it (the built-in
-    /// network does), keeping `K` equal to [`gain`]'s.
-    fn gain_jacobian(
+    /// `K`, with its Jacobian in `y = (x_k, theta_k, theta)` written into `jac` (`nu nx` rows,
+    /// `ny` columns, overwritten), as [`gain_jacobian`] returns them. By default from
+    /// [`PolicyClass::feedback`] over hyper-dual numbers ([`gain_jacobian_by_duals`]); a class
+    /// with closed forms may override it (the built-in network does, without allocating),
+    /// keeping `K` equal to [`gain`]'s to rounding.
+    fn gain_jacobian_into(
         &self,
         theta: &[f64],
         theta_k: &[f64],
         nominal: &[f64; NX],
-    ) -> (SMatrix<f64, NU, NX>, DMatrix<f64>) {
-        gain_jacobian_by_duals(self, theta, theta_k, nominal)
+        jac: &mut DMatrix<f64>,
+    ) -> SMatrix<f64, NU, NX> {
+        let (k, by_duals) = gain_jacobian_by_duals(self, theta, theta_k, nominal);
+        jac.copy_from(&by_duals);
+        k
     }
 
-    /// `sum_q c_q hess_y K_q`, as [`gain_hessian`] returns it. By default over dual numbers
-    /// ([`gain_hessian_by_duals`]); a class with closed forms may override it.
-    fn gain_hessian(
+    /// `sum_q c_q hess_y K_q` written into `hess` (`ny x ny`, overwritten), as
+    /// [`gain_hessian`] returns it. By default over dual numbers ([`gain_hessian_by_duals`]);
+    /// a class with closed forms may override it.
+    fn gain_hessian_into(
         &self,
         theta: &[f64],
         theta_k: &[f64],
         nominal: &[f64; NX],
         c: &SMatrix<f64, NU, NX>,
-    ) -> DMatrix<f64> {
-        gain_hessian_by_duals(self, theta, theta_k, nominal, c)
+        hess: &mut DMatrix<f64>,
+    ) {
+        hess.copy_from(&gain_hessian_by_duals(self, theta, theta_k, nominal, c));
     }
 }
 
@@ -243,14 +249,16 @@ fn seeded<T: Copy, const NX: usize>(
 }
 
 /// `K` and its Jacobian `dK_q / dy_j` (`q = a * nx + b` row-major, `y = (x_k, theta_k, theta)`):
-/// the class's [`PolicyClass::gain_jacobian`].
+/// the class's [`PolicyClass::gain_jacobian_into`].
 pub fn gain_jacobian<C: PolicyClass<NX, NU>, const NX: usize, const NU: usize>(
     class: &C,
     theta: &[f64],
     theta_k: &[f64],
     nominal: &[f64; NX],
 ) -> (SMatrix<f64, NU, NX>, DMatrix<f64>) {
-    class.gain_jacobian(theta, theta_k, nominal)
+    let mut jac = DMatrix::zeros(NU * NX, NX + theta_k.len() + theta.len());
+    let k = class.gain_jacobian_into(theta, theta_k, nominal, &mut jac);
+    (k, jac)
 }
 
 /// [`gain_jacobian`] from the class's feedback over hyper-dual numbers, one pass per entry of
@@ -286,7 +294,7 @@ pub fn gain_jacobian_by_duals<C: PolicyClass<NX, NU> + ?Sized, const NX: usize, 
 const HESSIAN_CHUNK: usize = 4;
 
 /// `sum_q c_q hess_y K_q` (ny x ny, symmetric) for the weights `c` (shape of `K`): the class's
-/// [`PolicyClass::gain_hessian`].
+/// [`PolicyClass::gain_hessian_into`].
 pub fn gain_hessian<C: PolicyClass<NX, NU>, const NX: usize, const NU: usize>(
     class: &C,
     theta: &[f64],
@@ -294,7 +302,10 @@ pub fn gain_hessian<C: PolicyClass<NX, NU>, const NX: usize, const NU: usize>(
     nominal: &[f64; NX],
     c: &SMatrix<f64, NU, NX>,
 ) -> DMatrix<f64> {
-    class.gain_hessian(theta, theta_k, nominal, c)
+    let ny = NX + theta_k.len() + theta.len();
+    let mut hess = DMatrix::zeros(ny, ny);
+    class.gain_hessian_into(theta, theta_k, nominal, c, &mut hess);
+    hess
 }
 
 /// [`gain_hessian`] from the class's feedback over dual numbers.

@@ -9,12 +9,12 @@
 //! With `phi(y) = v` the map from the outer variables `y` to the inner ones `v` (the identity
 //! except on the gains), derivatives follow by the chain rule: gradient `J^T grad f`, Jacobian
 //! `J_c J`, Lagrangian Hessian `J^T H J + sum_k sum_q (dL/dK_k,q) hess K_k,q` with
-//! `J = d phi / d y`; `dK/dy` and the contracted `hess K` come from [`super::gain_jacobian`] and
-//! [`super::gain_hessian`]. Structures may list an entry more than once (the solver sums them),
-//! which keeps the expansion a plain list of terms.
+//! `J = d phi / d y`; `dK/dy` and the contracted `hess K` come from
+//! [`PolicyClass::gain_jacobian_into`] and [`PolicyClass::gain_hessian_into`]. The Hessian's
+//! structure lists each outer pair once; each stage's block is formed densely and summed in.
 
 use super::sampled::WorstCaseTerm;
-use super::{PolicyClass, PolicyError, gain_hessian, gain_jacobian};
+use super::{PolicyClass, PolicyError};
 use crate::linalg::{LinsolveError, StageLdlt, StageRole, StructuredKkt};
 use crate::nlp::{EvalError, NlpProblem};
 use nalgebra::{DMatrix, SMatrix};
@@ -167,11 +167,13 @@ pub struct PolicyProblem<P, C, const NX: usize, const NU: usize> {
     inner_jac: Vec<f64>,
     inner_hess: Vec<f64>,
     inner_grad: Vec<f64>,
-    // Scratch of `hessian_values`: `dL/dK_k`, the values of every stage's block and the
-    // products that fill it.
+    /// Scratch of `refresh`: every stage's `K_k`.
+    gains: Vec<SMatrix<f64, NU, NX>>,
+    // Scratch of `hessian_values`: `dL/dK_k`, the values of every stage's block and what
+    // fills it.
     gain_multipliers: Vec<SMatrix<f64, NU, NX>>,
     block_values: Vec<Vec<f64>>,
-    block_scratch: Vec<Vec<f64>>,
+    block_scratch: Vec<BlockScratch>,
     worst_case: Option<WorstCase<NX, NU>>,
     /// The weight `rho` of `rho / 2 |theta - centre|^2` in the objective (zero: none).
     param_weight: f64,
@@ -261,6 +263,7 @@ where
             inner_jac: Vec::new(),
             inner_hess: Vec::new(),
             inner_grad: vec![0.0; n_inner],
+            gains: Vec::new(),
             gain_multipliers: Vec::new(),
             block_values: Vec::new(),
             block_scratch: Vec::new(),
@@ -376,9 +379,12 @@ where
             .iter()
             .map(|st| vec![0.0; st.block_slots.len()])
             .collect();
-        let nw = NU * NX;
-        let scratch = |st: &StageMap| vec![0.0; nw * (nw + st.deps.len())];
-        self.block_scratch = self.stages.iter().map(scratch).collect();
+        self.block_scratch = self
+            .stages
+            .iter()
+            .map(BlockScratch::new::<NX, NU>)
+            .collect();
+        self.gains = vec![SMatrix::zeros(); self.stages.len()];
         self.gain_multipliers = vec![SMatrix::zeros(); self.stages.len()];
         self.direct_terms = direct_terms;
         self.cross_terms = cross_terms;
@@ -644,12 +650,20 @@ where
     /// outer point.
     pub fn inner_point(&self, x: &[f64]) -> Vec<f64> {
         let mut v = vec![0.0; self.outer_of.len()];
-        self.map_point(x, &mut v, None);
+        let mut gains = vec![SMatrix::zeros(); self.stages.len()];
+        let mut jk = self.jk.clone();
+        self.map_point(x, &mut v, &mut gains, &mut jk);
         v
     }
 
-    /// Writes `phi(x)` into `v`, and `dK/dy` into `jk` when given.
-    fn map_point(&self, x: &[f64], v: &mut [f64], mut jk: Option<&mut [DMatrix<f64>]>) {
+    /// Writes `phi(x)` into `v` and `dK/dy` into `jk`, through `gains` (one per stage).
+    fn map_point(
+        &self,
+        x: &[f64],
+        v: &mut [f64],
+        gains: &mut [SMatrix<f64, NU, NX>],
+        jk: &mut [DMatrix<f64>],
+    ) {
         for (i, o) in self.outer_of.iter().enumerate() {
             if let Some(o) = o {
                 v[i] = x[*o];
@@ -657,28 +671,19 @@ where
         }
         let theta = self.theta(x);
         let ntk = self.class.stage_params();
-        let with_jacobian = jk.is_some();
-        // Stages are independent: their gains (and Jacobians) in parallel, then written in order.
+        // Stages are independent: their gains and Jacobians in parallel, then written in order.
         let (v_ro, class): (&[f64], &C) = (v, &self.class);
-        let per_stage: Vec<(SMatrix<f64, NU, NX>, Option<DMatrix<f64>>)> = self
-            .stages
-            .par_iter()
+        gains
+            .par_iter_mut()
+            .zip(jk.par_iter_mut())
+            .zip(self.stages.par_iter())
             .with_min_len(STAGES_PER_TASK)
-            .map(|st| {
+            .for_each(|((k, j), st)| {
                 let xk: [f64; NX] = std::array::from_fn(|i| v_ro[st.state + i]);
                 let tk = &x[st.theta_k..st.theta_k + ntk];
-                if with_jacobian {
-                    let (k, j) = gain_jacobian(class, theta, tk, &xk);
-                    (k, Some(j))
-                } else {
-                    (super::gain(class, theta, tk, &xk), None)
-                }
-            })
-            .collect();
-        for (s, (st, (k, j))) in self.stages.iter().zip(per_stage).enumerate() {
-            if let (Some(jk), Some(j)) = (jk.as_deref_mut(), j) {
-                jk[s] = j;
-            }
+                *k = class.gain_jacobian_into(theta, tk, &xk, j);
+            });
+        for (st, k) in self.stages.iter().zip(gains.iter()) {
             for q in 0..NU * NX {
                 v[st.gain + q] = k[(q / NX, q % NX)];
             }
@@ -692,9 +697,11 @@ where
         if self.at.as_slice() != x {
             let mut v = std::mem::take(&mut self.v);
             let mut jk = std::mem::take(&mut self.jk);
-            self.map_point(x, &mut v, Some(&mut jk));
+            let mut gains = std::mem::take(&mut self.gains);
+            self.map_point(x, &mut v, &mut gains, &mut jk);
             self.v = v;
             self.jk = jk;
+            self.gains = gains;
             self.at.copy_from_slice(x);
         }
         if self.v.iter().any(|v| !v.is_finite()) || self.jk.iter().any(|j| !all(j.iter())) {
@@ -725,6 +732,23 @@ where
     }
 }
 
+/// A stage's working storage for its block of the outer Hessian: `H_KK` and `H_KK J`
+/// (`nw (nw + ny)` numbers), and the curvature of `K` (`ny x ny`).
+struct BlockScratch {
+    products: Vec<f64>,
+    curvature: DMatrix<f64>,
+}
+
+impl BlockScratch {
+    fn new<const NX: usize, const NU: usize>(st: &StageMap) -> Self {
+        let (nw, ny) = (NU * NX, st.deps.len());
+        Self {
+            products: vec![0.0; nw * (nw + ny)],
+            curvature: DMatrix::zeros(ny, ny),
+        }
+    }
+}
+
 /// What the stages' blocks of the outer Hessian read, borrowed from the program for the
 /// parallel pass over the stages.
 struct BlockInputs<'a, C, const NX: usize, const NU: usize> {
@@ -744,8 +768,7 @@ impl<C: PolicyClass<NX, NU>, const NX: usize, const NU: usize> BlockInputs<'_, C
     /// Stage `s`'s block of the outer Hessian (in the order of [`block_index`]): `J^T H J`
     /// over its gain entries, the inner entries between a gain entry and another variable
     /// times `J`, and the curvature of `K` contracted with `dL/dK`.
-    /// `scratch` holds `nw (nw + ny)` numbers.
-    fn stage_block(&self, s: usize, st: &StageMap, out: &mut [f64], scratch: &mut [f64]) {
+    fn stage_block(&self, s: usize, st: &StageMap, out: &mut [f64], scratch: &mut BlockScratch) {
         out.fill(0.0);
         if out.is_empty() {
             return;
@@ -756,7 +779,7 @@ impl<C: PolicyClass<NX, NU>, const NX: usize, const NU: usize> BlockInputs<'_, C
         let row_of_j = |q: usize| jk[q..].iter().step_by(nw);
         if !st.gain_pairs.is_empty() {
             // H_KK (nw x nw) and M = H_KK J (row q at q ny), then row i of J^T M.
-            let (hkk, m) = scratch.split_at_mut(nw * nw);
+            let (hkk, m) = scratch.products.split_at_mut(nw * nw);
             hkk.fill(0.0);
             for &(e, q, r) in &st.gain_pairs {
                 hkk[q * nw + r] += h[e];
@@ -801,7 +824,8 @@ impl<C: PolicyClass<NX, NU>, const NX: usize, const NU: usize> BlockInputs<'_, C
         }
         let xk: [f64; NX] = std::array::from_fn(|i| self.v[st.state + i]);
         let tk = &self.x[st.theta_k..st.theta_k + self.class.stage_params()];
-        let hk = gain_hessian(self.class, self.theta, tk, &xk, dl);
+        let hk = &mut scratch.curvature;
+        self.class.gain_hessian_into(self.theta, tk, &xk, dl, hk);
         for i in 0..ny {
             let row = &mut out[block_index(ny, i, 0)..=block_index(ny, i, i)];
             for (o, &c) in row.iter_mut().zip(hk.row(i).iter()) {

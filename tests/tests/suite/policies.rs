@@ -135,8 +135,10 @@ fn network_closed_forms_match_duals<const NX: usize, const NU: usize>(hidden: us
     let th = &y[NX..];
     let (k, jac) = gain_jacobian::<_, NX, NU>(&class, th, &[], &x);
     let (kd, jacd) = gain_jacobian_by_duals::<_, NX, NU>(&class, th, &[], &x);
-    assert_eq!(k, gain::<_, NX, NU>(&class, th, &[], &x), "K is gain()'s");
-    assert!((k - kd).amax() < 1e-14);
+    // K in closed form: gain()'s to rounding.
+    let kg = gain::<_, NX, NU>(&class, th, &[], &x);
+    assert!((k - kg).amax() < 1e-14 * (1.0 + kg.amax()), "{k} vs {kg}");
+    assert!((k - kd).amax() < 1e-14 * (1.0 + kd.amax()), "{k} vs {kd}");
     let scale = 1.0 + jacd.amax();
     assert!((&jac - &jacd).amax() < 1e-13 * scale, "{jac} vs {jacd}");
     let c = SMatrix::<f64, NU, NX>::from_fn(|a, b| 0.9 - 0.7 * a as f64 + 0.4 * b as f64);
