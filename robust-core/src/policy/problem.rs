@@ -116,6 +116,13 @@ struct HessTerm {
     slot: usize,
 }
 
+/// Which inner derivatives the composed program holds at its cached point.
+#[derive(Debug, Clone, Copy, Default)]
+struct Current {
+    gradient: bool,
+    jacobian: bool,
+}
+
 /// The outer Hessian's entries, one per pair `(row >= column)`, in the order first asked for.
 #[derive(Default)]
 struct PairSlots {
@@ -167,6 +174,8 @@ pub struct PolicyProblem<P, C, const NX: usize, const NU: usize> {
     inner_jac: Vec<f64>,
     inner_hess: Vec<f64>,
     inner_grad: Vec<f64>,
+    /// Which of `inner_grad` and `inner_jac` hold the values at `at`.
+    current: Current,
     /// Scratch of `refresh`: every stage's `K_k`.
     gains: Vec<SMatrix<f64, NU, NX>>,
     // Scratch of `hessian_values`: `dL/dK_k`, the values of every stage's block and what
@@ -263,6 +272,7 @@ where
             inner_jac: Vec::new(),
             inner_hess: Vec::new(),
             inner_grad: vec![0.0; n_inner],
+            current: Current::default(),
             gains: Vec::new(),
             gain_multipliers: Vec::new(),
             block_values: Vec::new(),
@@ -618,6 +628,8 @@ where
 
     /// The inner program, mutably (to read its diagnostics at an inner point).
     pub fn inner_mut(&mut self) -> &mut P {
+        // The caller may change what the inner program evaluates.
+        self.current = Current::default();
         &mut self.inner
     }
 
@@ -703,9 +715,28 @@ where
             self.jk = jk;
             self.gains = gains;
             self.at.copy_from_slice(x);
+            self.current = Current::default();
         }
         if self.v.iter().any(|v| !v.is_finite()) || self.jk.iter().any(|j| !all(j.iter())) {
             return Err(EvalError::new("non-finite policy gain"));
+        }
+        Ok(())
+    }
+
+    /// The inner gradient at the current point into `inner_grad`, unless it is there.
+    fn inner_gradient(&mut self) -> Result<(), EvalError> {
+        if !self.current.gradient {
+            self.inner.gradient(&self.v, &mut self.inner_grad)?;
+            self.current.gradient = true;
+        }
+        Ok(())
+    }
+
+    /// The inner Jacobian at the current point into `inner_jac`, unless it is there.
+    fn inner_jacobian(&mut self) -> Result<(), EvalError> {
+        if !self.current.jacobian {
+            self.inner.jacobian_values(&self.v, &mut self.inner_jac)?;
+            self.current.jacobian = true;
         }
         Ok(())
     }
@@ -921,12 +952,7 @@ where
 
     fn gradient(&mut self, x: &[f64], grad: &mut [f64]) -> Result<(), EvalError> {
         self.refresh(x)?;
-        let v = std::mem::take(&mut self.v);
-        let mut g = std::mem::take(&mut self.inner_grad);
-        let r = self.inner.gradient(&v, &mut g);
-        self.v = v;
-        self.inner_grad = g;
-        r?;
+        self.inner_gradient()?;
         grad.fill(0.0);
         for (i, o) in self.outer_of.iter().enumerate() {
             if let Some(o) = o {
@@ -961,12 +987,7 @@ where
 
     fn jacobian_values(&mut self, x: &[f64], values: &mut [f64]) -> Result<(), EvalError> {
         self.refresh(x)?;
-        let v = std::mem::take(&mut self.v);
-        let mut jv = std::mem::take(&mut self.inner_jac);
-        let r = self.inner.jacobian_values(&v, &mut jv);
-        self.v = v;
-        self.inner_jac = jv;
-        r?;
+        self.inner_jacobian()?;
         for (out, t) in values.iter_mut().zip(&self.jac_terms) {
             *out = self.inner_jac[t.inner] * self.coef(t.coef);
         }
@@ -981,20 +1002,11 @@ where
         values: &mut [f64],
     ) -> Result<(), EvalError> {
         self.refresh(x)?;
-        let v = std::mem::take(&mut self.v);
-        let mut hv = std::mem::take(&mut self.inner_hess);
-        let mut jv = std::mem::take(&mut self.inner_jac);
-        let mut g = std::mem::take(&mut self.inner_grad);
-        let r = self
-            .inner
-            .hessian_values(&v, obj_factor, lambda, &mut hv)
-            .and_then(|_| self.inner.jacobian_values(&v, &mut jv))
-            .and_then(|_| self.inner.gradient(&v, &mut g));
-        self.v = v;
-        self.inner_hess = hv;
-        self.inner_jac = jv;
-        self.inner_grad = g;
-        r?;
+        self.inner
+            .hessian_values(&self.v, obj_factor, lambda, &mut self.inner_hess)?;
+        // dL/dK needs the inner gradient and Jacobian here (usually current already).
+        self.inner_jacobian()?;
+        self.inner_gradient()?;
         let nt = self.term_slots;
         values[..nt].fill(0.0);
         for &(e, slot) in &self.direct_terms {
