@@ -15,7 +15,7 @@ use std::ops::ControlFlow;
 use robust_core::Model;
 use robust_core::ipm::{self, IterationRecord, Observer, Settings, Status};
 use robust_core::nlp::NlpProblem;
-use robust_core::policy::{Builtin, Mlp, PolicyProblem};
+use robust_core::policy::{Builtin, Mlp, PolicyProblem, ScheduleFeatures, Scheduled};
 use robust_core::transcription::{HessianMode, NoConstraints, NoCost, TrajectoryProblem};
 use robust_models::scenarios::default_scenario;
 use robust_models::{Acrobot, Pendulum};
@@ -159,19 +159,30 @@ fn iterations_after_the_first_do_not_allocate() {
     assert!(checked >= 50, "acrobot: only {checked} iterations checked");
     assert!(bad.is_empty(), "acrobot: (iteration, blocks) {bad:?}");
 
-    // The composed program of a network (closed-form gain derivatives), linearised term.
-    let resolved = default_scenario("pendulum")
-        .expect("pendulum scenario")
-        .resolve::<2, 1>(Pendulum::info())
-        .expect("valid scenario");
-    let inner =
-        TrajectoryProblem::with_stage_gains(Pendulum::default(), resolved, NoCost, NoConstraints);
+    // The composed programs of a network and a schedule (closed-form gain derivatives),
+    // linearised term.
     let network = Builtin::Mlp(Mlp::new(2).expect("two units"));
-    let mut nlp = PolicyProblem::new(inner, network);
-    let (_, counter) = solve_counting(&mut nlp);
-    let (bad, checked) = counter.allocating_iterations();
-    assert!(checked >= 10, "mlp:2: only {checked} iterations checked");
-    assert!(bad.is_empty(), "mlp:2: (iteration, blocks) {bad:?}");
+    let schedule = Builtin::Scheduled(Scheduled {
+        features: ScheduleFeatures::Trig,
+    });
+    for class in [network, schedule] {
+        let resolved = default_scenario("pendulum")
+            .expect("pendulum scenario")
+            .resolve::<2, 1>(Pendulum::info())
+            .expect("valid scenario");
+        let inner = TrajectoryProblem::with_stage_gains(
+            Pendulum::default(),
+            resolved,
+            NoCost,
+            NoConstraints,
+        );
+        let name = class.name();
+        let mut nlp = PolicyProblem::new(inner, class);
+        let (_, counter) = solve_counting(&mut nlp);
+        let (bad, checked) = counter.allocating_iterations();
+        assert!(checked >= 10, "{name}: only {checked} iterations checked");
+        assert!(bad.is_empty(), "{name}: (iteration, blocks) {bad:?}");
+    }
 
     let mut hs71 = robust_tests::hs::find(71).expect("HS 71").problem();
     let (sol, counter) = solve_counting(&mut *hs71);

@@ -5,7 +5,7 @@
 //! network fed the nominal state and the deviation, and a gain scheduled on fixed features of
 //! the nominal state.
 
-use super::{PolicyClass, PolicyError, gain_hessian_by_duals, gain_jacobian_by_duals};
+use super::{PolicyClass, PolicyError};
 use crate::model::Scalar;
 use nalgebra::{DMatrix, SMatrix};
 use serde::{Deserialize, Serialize};
@@ -24,6 +24,79 @@ fn linear<D: Scalar, const NX: usize, const NU: usize>(p: &[D], dx: &[D; NX]) ->
 
 fn row_major<const NX: usize, const NU: usize>(w: &SMatrix<f64, NU, NX>) -> Vec<f64> {
     (0..NU * NX).map(|q| w[(q / NX, q % NX)]).collect()
+}
+
+/// A gain linear in its parameters, `K(x) = sum_{j < count} phi_j(x) Theta_j`, with the
+/// features `phi_j` of [`ScheduleFeatures`] and `Theta_j` row-major at `offset + j nu nx` of
+/// `y = (x_k, theta_k, theta)`: the closed forms of its Jacobian and contracted Hessian, which
+/// every linear class (constant, time-varying, scheduled) shares. Each feature depends on at
+/// most one state, so the Hessian has entries only between that state and itself or `Theta_j`.
+struct LinearGain {
+    features: ScheduleFeatures,
+    count: usize,
+    offset: usize,
+}
+
+impl LinearGain {
+    /// One gain `Theta_0` (the constant feature) at `offset` of `y`.
+    fn constant(offset: usize) -> Self {
+        LinearGain {
+            features: ScheduleFeatures::Affine,
+            count: 1,
+            offset,
+        }
+    }
+
+    /// `K` from `params` (the `Theta_j`, one after another), its Jacobian into `jac`.
+    fn jacobian_into<const NX: usize, const NU: usize>(
+        &self,
+        params: &[f64],
+        nominal: &[f64; NX],
+        jac: &mut DMatrix<f64>,
+    ) -> SMatrix<f64, NU, NX> {
+        let nw = NU * NX;
+        let mut k = SMatrix::<f64, NU, NX>::zeros();
+        jac.fill(0.0);
+        for j in 0..self.count {
+            let (phi, slope) = self.features.derivatives(j, nominal);
+            for q in 0..nw {
+                let t = params[j * nw + q];
+                k[(q / NX, q % NX)] += phi * t;
+                jac[(q, self.offset + j * nw + q)] = phi;
+                if let Some(s) = slope {
+                    jac[(q, s.state)] += s.first * t;
+                }
+            }
+        }
+        k
+    }
+
+    /// `sum_q c_q hess_y K_q` into `hess`: `phi_j'' (c . Theta_j)` on the state's diagonal and
+    /// `phi_j' c_q` between the state and `Theta_j`'s entry `q`.
+    fn hessian_into<const NX: usize, const NU: usize>(
+        &self,
+        params: &[f64],
+        nominal: &[f64; NX],
+        c: &SMatrix<f64, NU, NX>,
+        hess: &mut DMatrix<f64>,
+    ) {
+        let nw = NU * NX;
+        hess.fill(0.0);
+        for j in 0..self.count {
+            let Some(s) = self.features.derivatives(j, nominal).1 else {
+                continue;
+            };
+            let theta_j = &params[j * nw..(j + 1) * nw];
+            let weighted: f64 = (0..nw).map(|q| c[(q / NX, q % NX)] * theta_j[q]).sum();
+            hess[(s.state, s.state)] += s.second * weighted;
+            for q in 0..nw {
+                let (i, p) = (s.state, self.offset + j * nw + q);
+                let v = s.first * c[(q / NX, q % NX)];
+                hess[(i, p)] += v;
+                hess[(p, i)] += v;
+            }
+        }
+    }
 }
 
 /// The paper's policy: `pi = W dx` with one gain for the whole horizon, `theta = vec(W)`
@@ -58,6 +131,27 @@ impl<const NX: usize, const NU: usize> PolicyClass<NX, NU> for ConstantGain {
     fn is_constant_gain(&self) -> bool {
         true
     }
+
+    fn gain_jacobian_into(
+        &self,
+        theta: &[f64],
+        theta_k: &[f64],
+        nominal: &[f64; NX],
+        jac: &mut DMatrix<f64>,
+    ) -> SMatrix<f64, NU, NX> {
+        LinearGain::constant(NX + theta_k.len()).jacobian_into(theta, nominal, jac)
+    }
+
+    fn gain_hessian_into(
+        &self,
+        theta: &[f64],
+        theta_k: &[f64],
+        nominal: &[f64; NX],
+        c: &SMatrix<f64, NU, NX>,
+        hess: &mut DMatrix<f64>,
+    ) {
+        LinearGain::constant(NX + theta_k.len()).hessian_into(theta, nominal, c, hess)
+    }
 }
 
 /// One gain per stage: `pi = K_k dx`, `theta_k = vec(K_k)` (row-major), no shared parameters.
@@ -90,6 +184,27 @@ impl<const NX: usize, const NU: usize> PolicyClass<NX, NU> for TimeVaryingGain {
 
     fn initial_params(&self, w: &SMatrix<f64, NU, NX>) -> (Vec<f64>, Vec<f64>) {
         (Vec::new(), row_major(w))
+    }
+
+    fn gain_jacobian_into(
+        &self,
+        _theta: &[f64],
+        theta_k: &[f64],
+        nominal: &[f64; NX],
+        jac: &mut DMatrix<f64>,
+    ) -> SMatrix<f64, NU, NX> {
+        LinearGain::constant(NX).jacobian_into(theta_k, nominal, jac)
+    }
+
+    fn gain_hessian_into(
+        &self,
+        _theta: &[f64],
+        theta_k: &[f64],
+        nominal: &[f64; NX],
+        c: &SMatrix<f64, NU, NX>,
+        hess: &mut DMatrix<f64>,
+    ) {
+        LinearGain::constant(NX).hessian_into(theta_k, nominal, c, hess)
     }
 }
 
@@ -385,6 +500,38 @@ impl ScheduleFeatures {
             (ScheduleFeatures::Trig, j) => x[j - 1 - NX].cos(),
         }
     }
+
+    /// `phi_j(x)` and, unless it is the constant feature, its slope in the one state it
+    /// depends on.
+    fn derivatives<const NX: usize>(self, j: usize, x: &[f64; NX]) -> (f64, Option<Slope>) {
+        let slope = |state: usize, first: f64, second: f64| {
+            Some(Slope {
+                state,
+                first,
+                second,
+            })
+        };
+        match (self, j) {
+            (_, 0) => (1.0, None),
+            (ScheduleFeatures::Affine, j) => (x[j - 1], slope(j - 1, 1.0, 0.0)),
+            (ScheduleFeatures::Trig, j) if j <= NX => {
+                let (sin, cos) = x[j - 1].sin_cos();
+                (sin, slope(j - 1, cos, -sin))
+            }
+            (ScheduleFeatures::Trig, j) => {
+                let (sin, cos) = x[j - 1 - NX].sin_cos();
+                (cos, slope(j - 1 - NX, -sin, -cos))
+            }
+        }
+    }
+}
+
+/// The first and second derivative of a feature in the state `x_state` it depends on.
+#[derive(Debug, Clone, Copy)]
+struct Slope {
+    state: usize,
+    first: f64,
+    second: f64,
 }
 
 /// A gain scheduled on the nominal state: `pi = K(x) dx`, `K(x) = sum_j phi_j(x) Theta_j`
@@ -432,6 +579,37 @@ impl<const NX: usize, const NU: usize> PolicyClass<NX, NU> for Scheduled {
         let mut theta = row_major(w);
         theta.resize(self.features.count(NX) * NU * NX, 0.0);
         (theta, Vec::new())
+    }
+
+    fn gain_jacobian_into(
+        &self,
+        theta: &[f64],
+        theta_k: &[f64],
+        nominal: &[f64; NX],
+        jac: &mut DMatrix<f64>,
+    ) -> SMatrix<f64, NU, NX> {
+        LinearGain {
+            features: self.features,
+            count: self.features.count(NX),
+            offset: NX + theta_k.len(),
+        }
+        .jacobian_into(theta, nominal, jac)
+    }
+
+    fn gain_hessian_into(
+        &self,
+        theta: &[f64],
+        theta_k: &[f64],
+        nominal: &[f64; NX],
+        c: &SMatrix<f64, NU, NX>,
+        hess: &mut DMatrix<f64>,
+    ) {
+        LinearGain {
+            features: self.features,
+            count: self.features.count(NX),
+            offset: NX + theta_k.len(),
+        }
+        .hessian_into(theta, nominal, c, hess)
     }
 }
 
@@ -562,12 +740,14 @@ impl<const NX: usize, const NU: usize> PolicyClass<NX, NU> for Builtin {
         nominal: &[f64; NX],
         jac: &mut DMatrix<f64>,
     ) -> SMatrix<f64, NU, NX> {
-        if let Builtin::Mlp(m) = self {
-            return PolicyClass::<NX, NU>::gain_jacobian_into(m, theta, theta_k, nominal, jac);
+        match self {
+            Builtin::Constant => ConstantGain.gain_jacobian_into(theta, theta_k, nominal, jac),
+            Builtin::TimeVarying => {
+                TimeVaryingGain.gain_jacobian_into(theta, theta_k, nominal, jac)
+            }
+            Builtin::Mlp(m) => m.gain_jacobian_into(theta, theta_k, nominal, jac),
+            Builtin::Scheduled(s) => s.gain_jacobian_into(theta, theta_k, nominal, jac),
         }
-        let (k, by_duals) = gain_jacobian_by_duals(self, theta, theta_k, nominal);
-        jac.copy_from(&by_duals);
-        k
     }
 
     fn gain_hessian_into(
@@ -579,10 +759,12 @@ impl<const NX: usize, const NU: usize> PolicyClass<NX, NU> for Builtin {
         hess: &mut DMatrix<f64>,
     ) {
         match self {
-            Builtin::Mlp(m) => {
-                PolicyClass::<NX, NU>::gain_hessian_into(m, theta, theta_k, nominal, c, hess)
+            Builtin::Constant => ConstantGain.gain_hessian_into(theta, theta_k, nominal, c, hess),
+            Builtin::TimeVarying => {
+                TimeVaryingGain.gain_hessian_into(theta, theta_k, nominal, c, hess)
             }
-            _ => hess.copy_from(&gain_hessian_by_duals(self, theta, theta_k, nominal, c)),
+            Builtin::Mlp(m) => m.gain_hessian_into(theta, theta_k, nominal, c, hess),
+            Builtin::Scheduled(s) => s.gain_hessian_into(theta, theta_k, nominal, c, hess),
         }
     }
 }

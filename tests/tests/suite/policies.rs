@@ -127,40 +127,61 @@ fn gain_hessian_matches_central_differences_of_the_jacobian() {
     }
 }
 
-/// The network's closed-form gain derivatives against the dual-number ones at a point.
-fn network_closed_forms_match_duals<const NX: usize, const NU: usize>(hidden: usize, seed: u64) {
-    let class = Mlp::new(hidden).expect("mlp");
-    let y = numbers(NX + PolicyClass::<NX, NU>::shared_params(&class), seed);
+/// A class's closed-form gain derivatives against the dual-number ones at a point.
+fn closed_forms_match_duals<C: PolicyClass<NX, NU>, const NX: usize, const NU: usize>(
+    class: &C,
+    seed: u64,
+) {
+    let name = class.name();
+    let ntk = class.stage_params();
+    let y = numbers(NX + ntk + class.shared_params(), seed);
     let x: [f64; NX] = std::array::from_fn(|i| y[i]);
-    let th = &y[NX..];
-    let (k, jac) = gain_jacobian::<_, NX, NU>(&class, th, &[], &x);
-    let (kd, jacd) = gain_jacobian_by_duals::<_, NX, NU>(&class, th, &[], &x);
+    let (tk, th) = (&y[NX..NX + ntk], &y[NX + ntk..]);
+    let (k, jac) = gain_jacobian::<_, NX, NU>(class, th, tk, &x);
+    let (kd, jacd) = gain_jacobian_by_duals::<_, NX, NU>(class, th, tk, &x);
     // K in closed form: gain()'s to rounding.
-    let kg = gain::<_, NX, NU>(&class, th, &[], &x);
-    assert!((k - kg).amax() < 1e-14 * (1.0 + kg.amax()), "{k} vs {kg}");
-    assert!((k - kd).amax() < 1e-14 * (1.0 + kd.amax()), "{k} vs {kd}");
+    let kg = gain::<_, NX, NU>(class, th, tk, &x);
+    assert!(
+        (k - kg).amax() < 1e-14 * (1.0 + kg.amax()),
+        "{name}: {k} vs {kg}"
+    );
+    assert!(
+        (k - kd).amax() < 1e-14 * (1.0 + kd.amax()),
+        "{name}: {k} vs {kd}"
+    );
     let scale = 1.0 + jacd.amax();
-    assert!((&jac - &jacd).amax() < 1e-13 * scale, "{jac} vs {jacd}");
+    assert!(
+        (&jac - &jacd).amax() < 1e-13 * scale,
+        "{name}: {jac} vs {jacd}"
+    );
     let c = SMatrix::<f64, NU, NX>::from_fn(|a, b| 0.9 - 0.7 * a as f64 + 0.4 * b as f64);
-    let hess = gain_hessian::<_, NX, NU>(&class, th, &[], &x, &c);
-    let hessd = gain_hessian_by_duals::<_, NX, NU>(&class, th, &[], &x, &c);
+    let hess = gain_hessian::<_, NX, NU>(class, th, tk, &x, &c);
+    let hessd = gain_hessian_by_duals::<_, NX, NU>(class, th, tk, &x, &c);
     let scale = 1.0 + hessd.amax();
-    assert!((&hess - &hessd).amax() < 1e-13 * scale, "{hess} vs {hessd}");
-    assert!(hessd.amax() > 1e-3, "a curvature to compare");
+    assert!(
+        (&hess - &hessd).amax() < 1e-13 * scale,
+        "{name}: {hess} vs {hessd}"
+    );
 }
 
 #[test]
-fn the_networks_closed_form_derivatives_match_its_dual_numbers() {
-    network_closed_forms_match_duals::<2, 1>(3, 11);
-    network_closed_forms_match_duals::<4, 2>(2, 12);
-    // Through the run-time class too.
-    let class = Builtin::Mlp(Mlp::new(4).expect("mlp"));
-    let y = numbers(2 + PolicyClass::<2, 1>::shared_params(&class), 13);
-    let (x, th) = ([y[0], y[1]], &y[2..]);
-    let c = SMatrix::<f64, 1, 2>::new(0.7, -1.3);
-    let hess = gain_hessian::<_, 2, 1>(&class, th, &[], &x, &c);
-    let hessd = gain_hessian_by_duals::<_, 2, 1>(&class, th, &[], &x, &c);
-    assert!((&hess - &hessd).amax() < 1e-13 * (1.0 + hessd.amax()));
+fn every_builtins_closed_form_derivatives_match_its_dual_numbers() {
+    let mut with_curvature = 0;
+    for (i, class) in classes().into_iter().enumerate() {
+        let seed = 11 + i as u64;
+        closed_forms_match_duals::<_, 2, 1>(&class, seed);
+        closed_forms_match_duals::<_, 4, 2>(&class, seed);
+        let y = point(&class, seed);
+        let (x, tk, th) = split(&y, PolicyClass::<2, 1>::stage_params(&class));
+        let c = SMatrix::<f64, 1, 2>::new(0.7, -1.3);
+        let hess = gain_hessian_by_duals::<_, 2, 1>(&class, &th, &tk, &x, &c);
+        with_curvature += usize::from(hess.amax() > 1e-3);
+    }
+    // The network and both schedules have a curvature to compare.
+    assert_eq!(with_curvature, 3);
+    // The network with other sizes, through its own type.
+    closed_forms_match_duals::<_, 2, 1>(&Mlp::new(4).expect("mlp"), 13);
+    closed_forms_match_duals::<_, 4, 2>(&Mlp::new(2).expect("mlp"), 12);
 }
 
 #[test]
