@@ -116,9 +116,12 @@ struct HessTerm {
     slot: usize,
 }
 
-/// Which inner derivatives the composed program holds at its cached point.
+/// What the composed program knows of its cached point: whether its gains are finite, and
+/// which inner derivatives it holds.
 #[derive(Debug, Clone, Copy, Default)]
 struct Current {
+    /// The gains and their Jacobians are finite (checked once per point).
+    finite_gains: bool,
     gradient: bool,
     jacobian: bool,
 }
@@ -629,7 +632,10 @@ where
     /// The inner program, mutably (to read its diagnostics at an inner point).
     pub fn inner_mut(&mut self) -> &mut P {
         // The caller may change what the inner program evaluates.
-        self.current = Current::default();
+        self.current = Current {
+            finite_gains: self.current.finite_gains,
+            ..Current::default()
+        };
         &mut self.inner
     }
 
@@ -715,9 +721,12 @@ where
             self.jk = jk;
             self.gains = gains;
             self.at.copy_from_slice(x);
-            self.current = Current::default();
+            self.current = Current {
+                finite_gains: all(self.v.iter()) && self.jk.iter().all(|j| all(j.iter())),
+                ..Current::default()
+            };
         }
-        if self.v.iter().any(|v| !v.is_finite()) || self.jk.iter().any(|j| !all(j.iter())) {
+        if !self.current.finite_gains {
             return Err(EvalError::new("non-finite policy gain"));
         }
         Ok(())
