@@ -831,7 +831,7 @@ impl Scenario {
     }
 
     /// A smoothing width is finite and non-negative, and a positive one needs the paper's
-    /// `d_max` (objective, constraint or epigraph form) with the constant gain.
+    /// `d_max` (objective, constraint or epigraph form).
     fn validate_smoothing(&self) -> Result<(), ScenarioError> {
         let mu = self.robust.smoothing;
         let fail = |why: String| Err(ScenarioError::InvalidSmoothing(why));
@@ -847,12 +847,6 @@ impl Scenario {
                 return fail("the propagated form has no d_max to smooth".into());
             }
             _ => {}
-        }
-        if self.has_policy_class() {
-            return fail("needs the constant gain (no policy class)".into());
-        }
-        if self.worst_case_samples.is_some() {
-            return fail("cannot be combined with the sampled worst case".into());
         }
         Ok(())
     }

@@ -523,7 +523,7 @@ fn smoothing_widths_that_are_negative_or_not_finite_are_rejected() {
 }
 
 #[test]
-fn smoothing_needs_the_paper_term_and_the_constant_gain() {
+fn smoothing_needs_the_papers_term() {
     let with = |edit: fn(&mut Scenario)| {
         let mut sc = pendulum_scenario();
         sc.robust.smoothing = 0.01;
@@ -537,14 +537,6 @@ fn smoothing_needs_the_paper_term_and_the_constant_gain() {
     rejected_with(
         &with(|sc| sc.robust.form = RobustForm::Propagated),
         "invalid scenario: robust.smoothing: the propagated form has no d_max to smooth",
-    );
-    rejected_with(
-        &with(|sc| sc.policy = Some(robust_core::policy::Builtin::TimeVarying)),
-        "invalid scenario: robust.smoothing: needs the constant gain (no policy class)",
-    );
-    rejected_with(
-        &with(|sc| sc.worst_case_samples = Some(4)),
-        "invalid scenario: robust.smoothing: cannot be combined with the sampled worst case",
     );
 }
 

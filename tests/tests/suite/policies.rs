@@ -347,15 +347,19 @@ fn moved_start<P: NlpProblem>(p: &P, seed: u64) -> Vec<f64> {
 
 #[test]
 fn composed_program_derivatives_match_differences() {
+    // (form, margin, smoothing width of d_max)
     let cases = [
-        (RobustForm::Objective, 0.0),
-        (RobustForm::Constraint, 0.0),
-        (RobustForm::Propagated, 0.0),
-        (RobustForm::Propagated, 0.5),
-        (RobustForm::Objective, 0.5),
+        (RobustForm::Objective, 0.0, 0.0),
+        (RobustForm::Constraint, 0.0, 0.0),
+        (RobustForm::Propagated, 0.0, 0.0),
+        (RobustForm::Propagated, 0.5, 0.0),
+        (RobustForm::Objective, 0.5, 0.0),
+        (RobustForm::Objective, 0.0, 0.3),
+        (RobustForm::Constraint, 0.0, 0.3),
     ];
-    for (form, kappa) in cases {
+    for (form, kappa, mu) in cases {
         let mut sc = small_scenario(form, kappa);
+        sc.robust.smoothing = mu;
         if form == RobustForm::Constraint {
             sc.robust.eps = Some(robust_core::transcription::Eps::Constant(50.0));
         }
@@ -381,7 +385,7 @@ fn composed_program_derivatives_match_differences() {
             let errs = check_derivatives(&mut p, &x, 0.7, &lambda).expect("derivatives");
             assert!(
                 errs.max() < 1e-5,
-                "{form:?} kappa {kappa}, {}: {errs:?}",
+                "{form:?} kappa {kappa} mu {mu}, {}: {errs:?}",
                 PolicyClass::<2, 1>::name(&class)
             );
         }
@@ -1068,4 +1072,37 @@ fn the_composed_program_takes_the_stage_backend_to_faers_optimum() {
     );
     let rel = (auto.objective - faer.objective).abs() / faer.objective.abs();
     assert!(rel <= 1e-8, "{} against {}", auto.objective, faer.objective);
+}
+
+/// On the default cart-pole the exact `lambda_max` stalls a schedule and a network at the kink
+/// where the top two eigenvalues meet (1000 iterations without convergence); the smoothed
+/// maximum takes both to `optimal`, at or below the constant gain's smoothed objective.
+#[test]
+fn the_smoothed_maximum_takes_nonlinear_classes_to_optimal_on_the_cart_pole() {
+    let mut sc = default_scenario("cart-pole").expect("cart-pole scenario");
+    sc.robust.smoothing = 0.01;
+    let settings = Settings {
+        max_iter: 300,
+        ..Settings::default()
+    };
+    let model = robust_models::CartPole::default();
+    let constant = solve_trajectory(&model, &sc, &settings, &mut Silent).expect("constant gain");
+    assert_eq!(constant.status, Status::Optimal);
+    let schedule = Builtin::Scheduled(Scheduled {
+        features: ScheduleFeatures::Affine,
+    });
+    for class in [schedule, Builtin::Mlp(Mlp::new(2).expect("mlp"))] {
+        let mut with_class = sc.clone();
+        with_class.policy = Some(class);
+        let sol = solve_trajectory(&model, &with_class, &settings, &mut Silent).expect("solve");
+        assert_eq!(sol.status, Status::Optimal, "{}", class.name());
+        assert_eq!(sol.start_iterations, constant.iterations);
+        assert!(
+            sol.objective <= constant.objective * (1.0 + 1e-9),
+            "{}: {} vs the constant gain's {}",
+            class.name(),
+            sol.objective,
+            constant.objective
+        );
+    }
 }
