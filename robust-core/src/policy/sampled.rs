@@ -17,10 +17,19 @@
 
 use super::PolicyClass;
 use crate::derivatives::Discretization;
-use crate::derivatives::seeding::{dual64, hyper_dual64, unit};
 use crate::model::{Model, Scalar};
-use nalgebra::{SMatrix, SVector};
-use num_dual::{Dual64, HyperDual64};
+use nalgebra::{Const, SMatrix, SVector, U1};
+use num_dual::{DualSVec64, HyperDualSVec64};
+
+/// Entries of `z` per chunk of the derivatives' passes: each gradient pass gives `CHUNK`
+/// entries, each Hessian pass one `CHUNK x CHUNK` block.
+const CHUNK: usize = 4;
+
+/// A dual over one chunk of `z`, the scalar of one gradient pass.
+type ChunkedDual = DualSVec64<CHUNK>;
+
+/// A hyper-dual over two chunks of `z`, the scalar of one Hessian pass.
+type Chunked = HyperDualSVec64<CHUNK, CHUNK>;
 
 /// Default exponent `p` of the power mean that smooths the maximum over the directions: the
 /// smooth value exceeds the maximum by at most a factor `n^(1/p)` (1.06 for 16 directions).
@@ -66,8 +75,8 @@ pub fn directions<const NX: usize>(samples: usize) -> Vec<SVector<f64, NX>> {
 /// The discrete step of a model behind a trait object, for the scalars the term needs.
 pub(crate) trait Step<const NX: usize, const NU: usize>: Send + Sync {
     fn f64(&self, x: &[f64; NX], u: &[f64; NU]) -> [f64; NX];
-    fn dual(&self, x: &[Dual64; NX], u: &[Dual64; NU]) -> [Dual64; NX];
-    fn hyper(&self, x: &[HyperDual64; NX], u: &[HyperDual64; NU]) -> [HyperDual64; NX];
+    fn chunked_dual(&self, x: &[ChunkedDual; NX], u: &[ChunkedDual; NU]) -> [ChunkedDual; NX];
+    fn chunked(&self, x: &[Chunked; NX], u: &[Chunked; NU]) -> [Chunked; NX];
 }
 
 struct ModelStep<M> {
@@ -79,10 +88,10 @@ impl<M: Model<NX, NU>, const NX: usize, const NU: usize> Step<NX, NU> for ModelS
     fn f64(&self, x: &[f64; NX], u: &[f64; NU]) -> [f64; NX] {
         self.disc.step(&self.model, x, u)
     }
-    fn dual(&self, x: &[Dual64; NX], u: &[Dual64; NU]) -> [Dual64; NX] {
+    fn chunked_dual(&self, x: &[ChunkedDual; NX], u: &[ChunkedDual; NU]) -> [ChunkedDual; NX] {
         self.disc.step(&self.model, x, u)
     }
-    fn hyper(&self, x: &[HyperDual64; NX], u: &[HyperDual64; NU]) -> [HyperDual64; NX] {
+    fn chunked(&self, x: &[Chunked; NX], u: &[Chunked; NU]) -> [Chunked; NX] {
         self.disc.step(&self.model, x, u)
     }
 }
@@ -188,48 +197,79 @@ impl<const NX: usize, const NU: usize> WorstCaseTerm<NX, NU> {
         power_mean(&g, self.power)
     }
 
-    /// The gradient of [`WorstCaseTerm::value`] in `z`.
+    /// The gradient of [`WorstCaseTerm::value`] in `z`, one pass per chunk of [`CHUNK`]
+    /// entries (a dual number over the chunk's directions).
     pub fn gradient<C: PolicyClass<NX, NU>>(&self, class: &C, i: usize, z: &[f64]) -> Vec<f64> {
-        (0..z.len())
-            .map(|a| {
-                let zd: Vec<Dual64> = z
-                    .iter()
-                    .enumerate()
-                    .map(|(q, &v)| dual64(v, unit(q == a)))
-                    .collect();
-                let g = samples(
-                    &|x, u| self.step.dual(x, u),
-                    class,
-                    &self.p,
-                    &self.stages[i].s_inv_sqrt,
-                    &self.directions,
-                    &zd,
-                );
-                power_mean(&g, self.power).eps
-            })
-            .collect()
+        let nz = z.len();
+        let mut out = vec![0.0; nz];
+        let mut zd: Vec<ChunkedDual> = z.iter().map(|&v| ChunkedDual::from_re(v)).collect();
+        for c in 0..nz.div_ceil(CHUNK) {
+            let entries = c * CHUNK..((c + 1) * CHUNK).min(nz);
+            for p in entries.clone() {
+                zd[p] = ChunkedDual::from_re(z[p]).derivative(p % CHUNK);
+            }
+            let g = samples(
+                &|x, u| self.step.chunked_dual(x, u),
+                class,
+                &self.p,
+                &self.stages[i].s_inv_sqrt,
+                &self.directions,
+                &zd,
+            );
+            let grad = power_mean(&g, self.power)
+                .eps
+                .unwrap_generic(Const::<CHUNK>, U1);
+            for p in entries {
+                out[p] = grad[p % CHUNK];
+                zd[p] = ChunkedDual::from_re(z[p]);
+            }
+        }
+        out
     }
 
     /// The lower triangle `(a, b)`, `b <= a`, of the Hessian of [`WorstCaseTerm::value`] in
     /// `z`, row by row.
+    ///
+    /// Each pass seeds two chunks of [`CHUNK`] entries of `z` (the first and second directions
+    /// of a hyper-dual) and gives their block of the Hessian: `c (c + 1) / 2` passes for
+    /// `c = ceil(nz / CHUNK)` chunks instead of `nz (nz + 1) / 2`, and the entries outside the
+    /// two chunks carry no derivative parts.
     pub fn hessian<C: PolicyClass<NX, NU>>(&self, class: &C, i: usize, z: &[f64]) -> Vec<f64> {
-        let mut out = Vec::with_capacity(z.len() * (z.len() + 1) / 2);
-        for a in 0..z.len() {
-            for b in 0..=a {
-                let zd: Vec<HyperDual64> = z
-                    .iter()
-                    .enumerate()
-                    .map(|(q, &v)| hyper_dual64(v, unit(q == a), unit(q == b)))
-                    .collect();
+        let nz = z.len();
+        let mut out = vec![0.0; nz * (nz + 1) / 2];
+        let mut zd: Vec<Chunked> = z.iter().map(|&v| Chunked::from_re(v)).collect();
+        let chunk = |c: usize| c * CHUNK..((c + 1) * CHUNK).min(nz);
+        for bi in 0..nz.div_ceil(CHUNK) {
+            for bj in 0..=bi {
+                for p in chunk(bi).chain(chunk(bj)) {
+                    let mut v = Chunked::from_re(z[p]);
+                    if p / CHUNK == bi {
+                        v = v.derivative1(p % CHUNK);
+                    }
+                    if p / CHUNK == bj {
+                        v = v.derivative2(p % CHUNK);
+                    }
+                    zd[p] = v;
+                }
                 let g = samples(
-                    &|x, u| self.step.hyper(x, u),
+                    &|x, u| self.step.chunked(x, u),
                     class,
                     &self.p,
                     &self.stages[i].s_inv_sqrt,
                     &self.directions,
                     &zd,
                 );
-                out.push(power_mean(&g, self.power).eps1eps2);
+                let block = power_mean(&g, self.power)
+                    .eps1eps2
+                    .unwrap_generic(Const::<CHUNK>, Const::<CHUNK>);
+                for a in chunk(bi) {
+                    for b in chunk(bj).filter(|&b| b <= a) {
+                        out[a * (a + 1) / 2 + b] = block[(a % CHUNK, b % CHUNK)];
+                    }
+                }
+                for p in chunk(bi).chain(chunk(bj)) {
+                    zd[p] = Chunked::from_re(z[p]);
+                }
             }
         }
         out
