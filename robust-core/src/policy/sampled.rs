@@ -197,7 +197,7 @@ impl<const NX: usize, const NU: usize> WorstCaseTerm<NX, NU> {
         power_mean(&g, self.power)
     }
 
-    /// The gradient of [`WorstCaseTerm::value`] in `z`, one pass per chunk of [`CHUNK`]
+    /// The gradient of [`WorstCaseTerm::value`] in `z`, one pass per chunk of four
     /// entries (a dual number over the chunk's directions).
     pub fn gradient<C: PolicyClass<NX, NU>>(&self, class: &C, i: usize, z: &[f64]) -> Vec<f64> {
         let nz = z.len();
@@ -230,9 +230,9 @@ impl<const NX: usize, const NU: usize> WorstCaseTerm<NX, NU> {
     /// The lower triangle `(a, b)`, `b <= a`, of the Hessian of [`WorstCaseTerm::value`] in
     /// `z`, row by row.
     ///
-    /// Each pass seeds two chunks of [`CHUNK`] entries of `z` (the first and second directions
+    /// Each pass seeds two chunks of four entries of `z` (the first and second directions
     /// of a hyper-dual) and gives their block of the Hessian: `c (c + 1) / 2` passes for
-    /// `c = ceil(nz / CHUNK)` chunks instead of `nz (nz + 1) / 2`, and the entries outside the
+    /// `c = ceil(nz / 4)` chunks instead of `nz (nz + 1) / 2`, and the entries outside the
     /// two chunks carry no derivative parts.
     pub fn hessian<C: PolicyClass<NX, NU>>(&self, class: &C, i: usize, z: &[f64]) -> Vec<f64> {
         let nz = z.len();
