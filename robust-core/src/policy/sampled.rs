@@ -170,30 +170,34 @@ impl<const NX: usize, const NU: usize> WorstCaseTerm<NX, NU> {
         self.stages.iter().map(|s| s.stage)
     }
 
-    /// The largest `g_j` of stage entry `i` (no smoothing), in f64.
-    pub fn max_sample<C: PolicyClass<NX, NU>>(&self, class: &C, i: usize, z: &[f64]) -> f64 {
-        let g = samples(
-            &|x, u| self.step.f64(x, u),
+    /// `g_j` of every direction at stage entry `i`, stepped in the scalar of `step`.
+    fn stage_samples<D: Scalar, C: PolicyClass<NX, NU>>(
+        &self,
+        step: &StepFn<'_, D, NX, NU>,
+        class: &C,
+        i: usize,
+        z: &[D],
+    ) -> Vec<D> {
+        samples(
+            step,
             class,
             &self.p,
             &self.stages[i].s_inv_sqrt,
             &self.directions,
             z,
-        );
+        )
+    }
+
+    /// The largest `g_j` of stage entry `i` (no smoothing), in f64.
+    pub fn max_sample<C: PolicyClass<NX, NU>>(&self, class: &C, i: usize, z: &[f64]) -> f64 {
+        let g = self.stage_samples(&|x, u| self.step.f64(x, u), class, i, z);
         g.into_iter().fold(0.0, f64::max)
     }
 
     /// The smoothed value `smax_j g_j` (without `alpha`) of stage entry `i` at
     /// `z = (x_k, u_k, theta_k, theta)`.
     pub fn value<C: PolicyClass<NX, NU>>(&self, class: &C, i: usize, z: &[f64]) -> f64 {
-        let g = samples(
-            &|x, u| self.step.f64(x, u),
-            class,
-            &self.p,
-            &self.stages[i].s_inv_sqrt,
-            &self.directions,
-            z,
-        );
+        let g = self.stage_samples(&|x, u| self.step.f64(x, u), class, i, z);
         power_mean(&g, self.power)
     }
 
@@ -204,18 +208,11 @@ impl<const NX: usize, const NU: usize> WorstCaseTerm<NX, NU> {
         let mut out = vec![0.0; nz];
         let mut zd: Vec<ChunkedDual> = z.iter().map(|&v| ChunkedDual::from_re(v)).collect();
         for c in 0..nz.div_ceil(CHUNK) {
-            let entries = c * CHUNK..((c + 1) * CHUNK).min(nz);
+            let entries = chunk(c, nz);
             for p in entries.clone() {
                 zd[p] = ChunkedDual::from_re(z[p]).derivative(p % CHUNK);
             }
-            let g = samples(
-                &|x, u| self.step.chunked_dual(x, u),
-                class,
-                &self.p,
-                &self.stages[i].s_inv_sqrt,
-                &self.directions,
-                &zd,
-            );
+            let g = self.stage_samples(&|x, u| self.step.chunked_dual(x, u), class, i, &zd);
             let grad = power_mean(&g, self.power)
                 .eps
                 .unwrap_generic(Const::<CHUNK>, U1);
@@ -238,10 +235,9 @@ impl<const NX: usize, const NU: usize> WorstCaseTerm<NX, NU> {
         let nz = z.len();
         let mut out = vec![0.0; nz * (nz + 1) / 2];
         let mut zd: Vec<Chunked> = z.iter().map(|&v| Chunked::from_re(v)).collect();
-        let chunk = |c: usize| c * CHUNK..((c + 1) * CHUNK).min(nz);
         for bi in 0..nz.div_ceil(CHUNK) {
             for bj in 0..=bi {
-                for p in chunk(bi).chain(chunk(bj)) {
+                for p in chunk(bi, nz).chain(chunk(bj, nz)) {
                     let mut v = Chunked::from_re(z[p]);
                     if p / CHUNK == bi {
                         v = v.derivative1(p % CHUNK);
@@ -251,29 +247,27 @@ impl<const NX: usize, const NU: usize> WorstCaseTerm<NX, NU> {
                     }
                     zd[p] = v;
                 }
-                let g = samples(
-                    &|x, u| self.step.chunked(x, u),
-                    class,
-                    &self.p,
-                    &self.stages[i].s_inv_sqrt,
-                    &self.directions,
-                    &zd,
-                );
+                let g = self.stage_samples(&|x, u| self.step.chunked(x, u), class, i, &zd);
                 let block = power_mean(&g, self.power)
                     .eps1eps2
                     .unwrap_generic(Const::<CHUNK>, Const::<CHUNK>);
-                for a in chunk(bi) {
-                    for b in chunk(bj).filter(|&b| b <= a) {
+                for a in chunk(bi, nz) {
+                    for b in chunk(bj, nz).filter(|&b| b <= a) {
                         out[a * (a + 1) / 2 + b] = block[(a % CHUNK, b % CHUNK)];
                     }
                 }
-                for p in chunk(bi).chain(chunk(bj)) {
+                for p in chunk(bi, nz).chain(chunk(bj, nz)) {
                     zd[p] = Chunked::from_re(z[p]);
                 }
             }
         }
         out
     }
+}
+
+/// The entries of chunk `c` of a vector of `n`.
+fn chunk(c: usize, n: usize) -> std::ops::Range<usize> {
+    c * CHUNK..((c + 1) * CHUNK).min(n)
 }
 
 /// A discrete step in one scalar type.
